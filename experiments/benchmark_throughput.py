@@ -69,14 +69,24 @@ def _rss() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def run_one(batch: int, episodes: int, mode: str, workers: int) -> dict:
+ROBOT_HPARAMS = {"PointRobot-Lidar": ("seed001_softmax", {}),
+                 "PointRobot-Goal-30": ("seed000", {"max_steps": 300})}
+
+
+def run_one(batch: int, episodes: int, mode: str, workers: int, env_name: str = "TeleportGrid-10x10",
+            lam: float = 0.0) -> dict:
     """One measurement (called in a fresh subprocess)."""
     import jax
 
     import jaxqnav as jq
 
-    env, params = jq.make("TeleportGrid-10x10", obstacle_sampling=mode)
-    hp = jq.HParams(alpha=0.1, gamma=0.95, epsilon=0.1, max_steps=100)
+    if env_name in ROBOT_HPARAMS:
+        env, params = jq.make(env_name)
+        preset, overrides = ROBOT_HPARAMS[env_name]
+        hp = jq.HParams.preset(preset, **overrides, lam=lam)
+    else:
+        env, params = jq.make(env_name, obstacle_sampling=mode)
+        hp = jq.HParams(alpha=0.1, gamma=0.95, epsilon=0.1, max_steps=100)
     rss_start = _rss()
     stacked = jq.HParams(**{f: np.full(batch, getattr(hp, f)) for f in hp.__dataclass_fields__})
     keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(0), s))(np.arange(batch))
@@ -94,9 +104,10 @@ def run_one(batch: int, episodes: int, mode: str, workers: int) -> dict:
                 bytes_per_agent=max(peak - rss_start, 0) / batch)
 
 
-def measure_subprocess(batch: int, episodes: int, mode: str, workers: int) -> dict:
+def measure_subprocess(batch: int, episodes: int, mode: str, workers: int, env_name: str = "TeleportGrid-10x10",
+                       lam: float = 0.0) -> dict:
     cmd = [sys.executable, __file__, "--one", str(batch), "--episodes", str(episodes), "--mode", mode,
-           "--workers", str(workers)]
+           "--workers", str(workers), "--env", env_name, "--lam", str(lam)]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -299,9 +310,13 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--mode", default="full", help=argparse.SUPPRESS)
     parser.add_argument("--workers", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--env", default="TeleportGrid-10x10", help=argparse.SUPPRESS)
+    parser.add_argument("--lam", type=float, default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument("--robots", default="PointRobot-Lidar,PointRobot-Goal-30",
+                        help="point-robot envs to measure at B = 1,024 and 8,192 ('' for none)")
     args = parser.parse_args(argv)
     if args.one is not None:  # a subprocess measurement
-        print(json.dumps(run_one(args.one, args.episodes, args.mode, args.workers)))
+        print(json.dumps(run_one(args.one, args.episodes, args.mode, args.workers, args.env, args.lam)))
         return 0
     batches = [int(b) for b in args.batch.split(",")]
     modes = args.modes.split(",")
@@ -340,6 +355,22 @@ def main(argv=None) -> int:
             print(f"{mode:>8} {b:>8} {episodes:>5} {local['rate'] / 1e6:>15.2f} "
                   f"{(pool['rate'] / 1e6 if pool else float('nan')):>12.2f} {memory:>12.0f} "
                   f"{nb_rate / 1e6:>10.2f} {np_rate / 1e6:>10.2f} {best / nb_rate:>14.2f}", flush=True)
+    robots = [r for r in args.robots.split(",") if r][:1 if args.quick else None]
+    if robots:
+        print("point robots (presets seed001_softmax / seed000 with T 300; lambda 0 is Q-learning, "
+              "0.7 Watkins Q(lambda) with replacing traces):")
+        print(f"{'env':>20} {'lambda':>6} {'B':>6} {'E':>4} {'in-process M/s':>15} {'workers M/s':>12} "
+              f"{'mean steps/episode':>19}")
+        for name in robots:
+            for lam in ((0.0,) if args.quick else (0.0, 0.7)):
+                for b in ([64] if args.quick else [1024, 8192]):
+                    episodes = 2 if args.quick else max(2, int(3e7 / (b * 250)))
+                    local = measure_subprocess(b, episodes, "full", 0, name, lam)
+                    pool = measure_subprocess(b, episodes, "full", cores, name, lam) if (
+                        cores > 1 and not args.quick) else None
+                    print(f"{name:>20} {lam:>6.1f} {b:>6} {episodes:>4} {local['rate'] / 1e6:>15.2f} "
+                          f"{(pool['rate'] / 1e6 if pool else float('nan')):>12.2f} "
+                          f"{local['steps'] / (b * episodes):>19.1f}", flush=True)
     seeds, episodes = (16, 20) if args.quick else (512, 300)
     together, alone = bench_horizon_sweep(seeds, episodes)
     print(f"horizon sweep T in (100, 200, 500, 1000), {seeds} seeds x {episodes} episodes each: "

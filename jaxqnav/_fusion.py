@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["materialize", "MATERIALIZE_LIMIT"]
+__all__ = ["materialize", "materialize_nonnegative", "MATERIALIZE_LIMIT"]
 
 MATERIALIZE_LIMIT = 2**22
 
@@ -30,3 +30,12 @@ def materialize(x: jax.Array) -> jax.Array:
     """Return the integer ``x`` (``0 <= x < 2**22``) unchanged, computed once by XLA."""
     f = x.astype(jnp.float32)
     return jnp.floor(jnp.sqrt(f * (f + 1.0))).astype(x.dtype)
+
+
+def materialize_nonnegative(x: jax.Array) -> jax.Array:
+    """Return the float32 ``x`` (0, or in ``[1e-18, 1e18]``) unchanged, computed
+    once by XLA: ``sqrt(4 x^2) / 2`` is exact there (scaling by powers of two
+    is exact and ``sqrt(fl(y^2)) == y`` in IEEE arithmetic; checked in the
+    tests), and XLA does not rewrite it away as it does ``sqrt(x * x)``."""
+    x = x.astype(jnp.float32)
+    return jnp.sqrt(x * x * 4.0) * 0.5

@@ -26,7 +26,6 @@ every goal and horizon: common random numbers), Monte Carlo evaluation
 from __future__ import annotations
 
 import functools
-import math
 from typing import Sequence
 
 import numpy as np

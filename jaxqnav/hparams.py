@@ -20,13 +20,18 @@ from ._pytree import pytree_dataclass
 from .learning.exploration import EXPLORATION_KINDS
 from .learning.schedules import SCHEDULE_KINDS
 
-__all__ = ["HParams", "Variant", "validate_hparams", "hparams_as_arrays", "variant_of", "CODE_FIELDS"]
+__all__ = ["HParams", "Variant", "validate_hparams", "hparams_as_arrays", "variant_of", "CODE_FIELDS",
+           "TRACE_KINDS", "TRACE_CUTS", "PRESETS"]
 
+TRACE_KINDS = {"replacing": 0, "accumulating": 1}
+TRACE_CUTS = {"watkins": 0, "none": 1}
 # Fields stored as int codes, with their name -> code tables.
 CODE_FIELDS = {
     "exploration": EXPLORATION_KINDS,
     "epsilon_schedule": SCHEDULE_KINDS,
     "temperature_schedule": SCHEDULE_KINDS,
+    "traces": TRACE_KINDS,
+    "trace_cut": TRACE_CUTS,
 }
 _INT_FIELDS = ("max_steps", "epsilon_decay_episodes", "temperature_decay_episodes")
 
@@ -65,6 +70,12 @@ class HParams:
       q_init_low, q_init_high: the Q-table starts uniform in
         ``[q_init_low, q_init_high]``; equal values give a constant table
         (0, 0 = zeros, the default; positive = optimistic).
+      lam: lambda of Watkins' Q(lambda), in [0, 1]; 0 (the default) is plain
+        one-step Q-learning.
+      traces: ``"replacing"`` (e(s, a) <- 1, seed 000) or ``"accumulating"``
+        (e(s, a) <- e(s, a) + 1) eligibility traces.
+      trace_cut: ``"watkins"`` (cut all traces after an exploratory action) or
+        ``"none"`` (never cut, as seed 000 writes its algorithm).
     """
 
     alpha: Any = 0.1
@@ -83,6 +94,9 @@ class HParams:
     temperature_decay_episodes: Any = 500
     q_init_low: Any = 0.0
     q_init_high: Any = 0.0
+    lam: Any = 0.0
+    traces: Any = "replacing"
+    trace_cut: Any = "watkins"
 
     def __post_init__(self):
         # Names -> codes. Unflattening inside jit passes arrays/tracers, which
@@ -154,6 +168,7 @@ def validate_hparams(hp: HParams) -> None:
                "integers >= 1")
     for field in ("q_init_low", "q_init_high"):
         _check(field, getattr(hp, field), finite, "finite numbers")
+    _check("lam", hp.lam, lambda x: finite(x) & (x >= 0) & (x <= 1), "[0, 1]")
     low, high = np.broadcast_arrays(_values("q_init_low", hp.q_init_low), _values("q_init_high", hp.q_init_high))
     if np.any(low > high):
         raise ValueError(
@@ -181,6 +196,7 @@ class Variant(NamedTuple):
     temperature_schedule: tuple = tuple(sorted(SCHEDULE_KINDS.values()))
     random_q_init: bool = True
     q_mean: bool = True
+    traces: bool = True
 
 
 def _codes_present(value, all_codes) -> tuple:
@@ -201,5 +217,34 @@ def variant_of(hp: HParams) -> Variant:
     eps = _codes_present(hp.epsilon_schedule, SCHEDULE_KINDS.values())
     tau = _codes_present(hp.temperature_schedule, SCHEDULE_KINDS.values())
     random_init = bool(np.any(np.asarray(hp.q_init_low) != np.asarray(hp.q_init_high)))
+    traces = bool(np.any(np.asarray(hp.lam, dtype=np.float64) > 0))
     return Variant(exploration=exploration, epsilon_schedule=eps, temperature_schedule=tau,
-                   random_q_init=random_init)
+                   random_q_init=random_init, traces=traces)
+
+
+# Named hyperparameter presets of the seed papers: ``HParams(**PRESETS[name])``
+# or ``HParams.preset(name, **overrides)``.
+PRESETS = {
+    # seed 001, Table II: softmax with T0 = 25 decaying by 0.95 per epoch
+    "seed001_softmax": dict(exploration="boltzmann", temperature=25.0, temperature_schedule="exponential",
+                            temperature_decay=0.95, temperature_end=0.0, alpha=0.5, gamma=0.9, max_steps=300),
+    # seed 001's epsilon-greedy comparison (its epsilon is not given: 0.1 chosen here)
+    "seed001_egreedy": dict(exploration="epsilon_greedy", epsilon=0.1, alpha=0.5, gamma=0.9, max_steps=300),
+    # seed 000: Boltzmann selection with replacing eligibility traces e(s, a)
+    # (its temperature and lambda are not given: chosen here)
+    "seed000": dict(exploration="boltzmann", temperature=1.0, temperature_schedule="exponential",
+                    temperature_decay=0.99, temperature_end=0.05, alpha=0.5, gamma=0.95, lam=0.7,
+                    traces="replacing", trace_cut="watkins", max_steps=2000),
+    # seed 003's defaults
+    "seed003": dict(alpha=0.1, gamma=0.95, epsilon=0.1, max_steps=100),
+}
+
+
+def _preset(cls, name: str, **overrides) -> "HParams":
+    """The named preset (see :data:`PRESETS`), with any field overridden."""
+    if name not in PRESETS:
+        raise ValueError(f"preset: unknown name {name!r}; valid: {sorted(PRESETS)}")
+    return cls(**{**PRESETS[name], **overrides})
+
+
+HParams.preset = classmethod(_preset)

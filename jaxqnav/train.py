@@ -49,12 +49,13 @@ from ._devices import compiler_options
 from ._fusion import materialize
 from ._pytree import pytree_dataclass
 from . import rng
-from .hparams import HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
+from .hparams import TRACE_CUTS, TRACE_KINDS, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
 from .learning import exploration as explore
+from .learning.q_lambda import mark_trace, trace_update
 from .learning.q_learning import q_learning_td_error
 from .learning.schedules import schedule_value
 
-__all__ = ["TrainOutput", "AgentState", "train", "init_agent", "run_block", "agent_done",
+__all__ = ["TrainOutput", "AgentState", "train", "record_episode", "init_agent", "run_block", "agent_done",
            "finish", "run_agents", "METRIC_FIELDS", "validate_run_args", "step_autoreset", "select_action"]
 
 METRIC_FIELDS = ("return", "length", "success", "collisions")
@@ -102,6 +103,8 @@ class AgentState:
       agent_key, episode_key: ``hash32`` keys as ``(k0, k1)`` uint32 words.
       metrics: int32 ``[E, 4]`` packed episode metrics (return as float32 bits).
       limit: int32 episodes this agent runs (``<= E``; 0 pads a batch).
+      traces: float32 ``[S, A]`` eligibility traces of Q(lambda) (``[0, 0]`` when
+        every lambda is 0: ``Variant.traces`` False).
     """
 
     tables: Any
@@ -116,6 +119,7 @@ class AgentState:
     episode_key: Any
     metrics: Any
     limit: Any
+    traces: Any
 
 
 def validate_run_args(env, num_episodes) -> None:
@@ -237,17 +241,24 @@ def init_agent(env, params, hp: HParams, key: jax.Array, num_episodes: int,
         episode_key=episode_key,
         metrics=jnp.zeros((num_episodes, 4), jnp.int32),
         limit=jnp.asarray(num_episodes if limit is None else limit, jnp.int32),
+        traces=jnp.zeros((s, a) if variant.traces else (0, 0), jnp.float32),
     )
+
+
+def _decide(state: AgentState, hp: HParams, variant: Variant):
+    """The action of this step and the environment's keys (module docstring)."""
+    policy_words = rng.stream_words(*rng.fold_words(*state.episode_key, 2 * state.time + 1), 2)
+    action = materialize(_action_from_words(policy_words, state.row[:, 0], hp, state.episode, variant))
+    env_key = rng.words_key(*rng.fold_words(*state.episode_key, 2 * state.time))
+    next_episode_key = rng.fold_words(*state.agent_key, state.episode + 1)
+    return action, env_key, next_episode_key
 
 
 def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, state: AgentState) -> AgentState:
     active = state.episode < state.limit
-    policy_words = rng.stream_words(*rng.fold_words(*state.episode_key, 2 * state.time + 1), 2)
-    action = materialize(_action_from_words(policy_words, state.row[:, 0], hp, state.episode, variant))
+    action, env_key, next_episode_key = _decide(state, hp, variant)
     time = state.time + 1
     truncated = time >= hp.max_steps
-    env_key = rng.words_key(*rng.fold_words(*state.episode_key, 2 * state.time))
-    next_episode_key = rng.fold_words(*state.agent_key, state.episode + 1)
     obs, next_obs, env_state, reward, terminated, info = step_autoreset(
         env, env_key, rng.words_key(*next_episode_key), state.env_state, action, params, truncated)
 
@@ -255,13 +266,17 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
     discount = hp.gamma * (1.0 - terminated.astype(jnp.float32))
     q_sa = _pick(state.row[:, 0], action)
     td = q_learning_td_error(q_sa, reward, discount, state.tables[obs, :, 0])
-    new_q = jnp.where(active, q_sa + hp.alpha * td, q_sa)
-    if variant.q_mean:
-        lag_sa = _pick(state.row[:, 1], action)
-        new_lag = jnp.where(active, lag_sa - (new_q - q_sa) * state.episode.astype(jnp.float32), lag_sa)
-        tables = state.tables.at[state.obs, action].set(jnp.stack([new_q, new_lag]))
+    traces = state.traces
+    if variant.traces:
+        tables, traces = _trace_update(state, action, td, hp, active, variant)
     else:
-        tables = state.tables.at[state.obs, action, 0].set(new_q)
+        new_q = jnp.where(active, q_sa + hp.alpha * td, q_sa)
+        if variant.q_mean:
+            lag_sa = _pick(state.row[:, 1], action)
+            new_lag = jnp.where(active, lag_sa - (new_q - q_sa) * state.episode.astype(jnp.float32), lag_sa)
+            tables = state.tables.at[state.obs, action].set(jnp.stack([new_q, new_lag]))
+        else:
+            tables = state.tables.at[state.obs, action, 0].set(new_q)
 
     episode_return = state.episode_return + reward
     episode_collisions = state.episode_collisions + info.collision.astype(jnp.int32)
@@ -292,7 +307,36 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
         episode_key=episode_key,
         metrics=metrics,
         limit=state.limit,
+        traces=traces,
     )
+
+
+def _trace_update(state: AgentState, action, td, hp: HParams, active, variant: Variant):
+    """Watkins' Q(lambda) (Sutton & Barto 7.6; seed 000's e(s, a), Steps 5-6).
+
+    The traces of the previous step decay by ``gamma * lambda`` now that the
+    action taken after it is known, or are cut to zero when that action was
+    exploratory (``trace_cut="watkins"``; ``"none"`` never cuts, as seed 000
+    writes it) and at the start of an episode. Then ``e(s, a)`` is set to 1
+    (replacing traces) or incremented (accumulating), and every entry moves
+    by ``alpha * td * e``. With ``lambda = 0`` every trace but ``e(s, a) = 1`` is
+    zero, so this is plain Q-learning, value for value (tested).
+
+    Returns:
+      ``(tables, traces)``.
+    """
+    q_row = state.row[:, 0]
+    greedy = _pick(q_row, action) == jnp.max(q_row)
+    keep = (state.time > 0) & (greedy | (hp.trace_cut == TRACE_CUTS["none"]))
+    e = mark_trace(state.traces, state.obs, action, keep, hp.gamma * hp.lam,
+                   hp.traces == TRACE_KINDS["replacing"])
+    q = state.tables[..., 0]
+    new_q = trace_update(q, e, td, hp.alpha, active)
+    channels = [new_q]
+    if variant.q_mean:
+        lag = state.tables[..., 1]
+        channels.append(jnp.where(active, lag - (new_q - q) * state.episode.astype(jnp.float32), lag))
+    return jnp.stack(channels, axis=-1), e
 
 
 def run_block(env, params, hp: HParams, num_episodes: int, variant: Variant, block_steps: int,
@@ -417,3 +461,46 @@ def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
 
 def _traced(*trees) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(trees))
+
+
+def record_episode(env, params, hp: HParams, key: jax.Array, episode: int, max_steps: int):
+    """The environment states of one training episode of ``train(..., key)``.
+
+    Runs the same agent as :func:`train` through ``episode`` episodes, then
+    records episode ``episode`` (0-based) while it learns, step by step: the
+    path seed 000 draws for its first and its 237th learning cycle.
+
+    Args:
+      env, params, hp, key: as for :func:`train` (scalars).
+      episode: static index of the episode to record.
+      max_steps: static length of the record (at least the episode's length
+        to see all of it; the horizon ``hp.max_steps`` ends it anyway).
+
+    Returns:
+      ``(states, live)``: the environment state after each recorded step (a
+      pytree with a leading axis ``max_steps``; the start state is
+      ``env.reset`` of the episode) and bool ``[max_steps]``, True while the
+      episode is still running.
+    """
+    validate_hparams(hp)
+    fn = functools.partial(_record_impl, env, episode=episode, max_steps=max_steps, variant=variant_of(hp))
+    return jax.jit(fn)(params, hparams_as_arrays(hp), key)
+
+
+def _record_impl(env, params, hp, key, *, episode, max_steps, variant):
+    num_episodes = episode + 1
+    state = init_agent(env, params, hp, key, num_episodes, variant, limit=episode)
+    state = jax.lax.while_loop(lambda s: ~agent_done(s),
+                               lambda s: _agent_step(env, params, hp, num_episodes, variant, s), state)
+    state = state.replace(limit=jnp.int32(num_episodes))
+
+    def body(s, _):
+        live = s.episode == episode
+        # the state the step reaches, before any automatic reset
+        action, env_key, _ = _decide(s, hp, variant)
+        _, reached, *_ = env.step(env_key, s.env_state, action, params)
+        s = _agent_step(env, params, hp, num_episodes, variant, s)
+        return s, (reached, live)
+
+    _, (states, live) = jax.lax.scan(body, state, None, length=max_steps)
+    return states, live

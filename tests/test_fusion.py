@@ -28,3 +28,13 @@ def test_materialize_keeps_the_value_computed_once():
     fenced = jax.jit(lambda v: f(v, materialize)).lower(x).compile().as_text()
     # without the barrier XLA recomputes the chain in each of the 3 consumers
     assert fenced.count("multiply(") < plain.count("multiply(")
+
+
+def test_materialize_nonnegative_is_bit_exact():
+    from jaxqnav._fusion import materialize_nonnegative
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(0, 1e3, 1_000_000), 10 ** rng.uniform(-18, 18, 1_000_000),
+                        [0.0, 1e-18, 1.0, 1e18]]).astype(np.float32)
+    y = np.asarray(jax.jit(materialize_nonnegative)(jnp.asarray(x)))
+    assert np.array_equal(y.view(np.uint32), x.view(np.uint32))

@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-import jax
 import pytest
 
 import jaxqnav as jq

@@ -8,7 +8,6 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 import pytest
-from scipy import stats
 
 import jaxqnav as jq
 from jaxqnav import planning

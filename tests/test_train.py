@@ -189,3 +189,65 @@ def test_marginal_mode_learns_like_the_full_simulation():
         a = out["full"]["length"].isel(episode=window).mean("episode").values
         b = out["marginal"]["length"].isel(episode=window).mean("episode").values
         assert abs(stats.ttest_ind(a, b, equal_var=False).statistic) < 4, (window, a.mean(), b.mean())
+
+
+def replay_q_lambda(env, params, hp, key, num_episodes):
+    """Watkins' Q(lambda) as documented in jaxqnav.learning.q_lambda, step by step."""
+    reset, step = _jitted(env)
+    agent = rng.key_words(key)
+    q = np.zeros((env.num_states, env.num_actions), np.float32)
+    e = np.zeros_like(q)
+    lengths = []
+    for ep_index in range(num_episodes):
+        ep = rng.fold_words(*agent, ep_index)
+        obs, state = reset(rng.words_key(*ep), params)
+        t = 0
+        while True:
+            words = jnp.stack(rng.stream_words(*rng.fold_words(*ep, 2 * t + 1), 2))
+            a = int(ex.epsilon_greedy_action(words, jnp.asarray(q[int(obs)]), hp.epsilon))
+            greedy = q[int(obs), a] == q[int(obs)].max()
+            if t == 0 or not (greedy or hp.trace_cut == 1):
+                e[:] = 0.0
+            else:
+                e *= np.float32(hp.gamma * hp.lam)
+            e[int(obs), a] = 1.0 if hp.traces == 0 else e[int(obs), a] + 1.0
+            obs2, state, r, term, _, info = step(rng.words_key(*rng.fold_words(*ep, 2 * t)), state, a, params)
+            t += 1
+            target = float(r) + (0.0 if bool(term) else hp.gamma * q[int(obs2)].max())
+            q = q + np.float32(hp.alpha) * (np.float32(target - q[int(obs), a]) * e)
+            obs = obs2
+            if bool(term) or t >= hp.max_steps:
+                break
+        lengths.append(t)
+    return q, np.array(lengths)
+
+
+@pytest.mark.parametrize("traces, cut", [("replacing", "watkins"), ("accumulating", "watkins"),
+                                         ("replacing", "none")])
+def test_q_lambda_equals_step_by_step_replay(traces, cut):
+    env, params = jq.make("TeleportGrid-10x10", height=4, width=4, n_obstacles=2)
+    hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.3, max_steps=30, lam=0.8, traces=traces, trace_cut=cut)
+    key = jax.random.key(5)
+    out = jq.train(env, params, hp, key, num_episodes=5)
+    q, lengths = replay_q_lambda(env, params, hp, key, 5)
+    assert np.array_equal(np.asarray(out.metrics["length"]), lengths)
+    np.testing.assert_allclose(np.asarray(out.q), q, rtol=1e-4, atol=1e-6)
+
+
+def test_q_lambda_zero_equals_q_learning_exactly():
+    for name, hp in (("TeleportGrid-10x10", jq.HParams(max_steps=60)),
+                     ("PointRobot-Goal-30", jq.HParams.preset("seed000", max_steps=150))):
+        env, params = jq.make(name)
+        mixed = jq.sweep(env, params, grid={"lam": [0.0, 0.8]}, num_seeds=4, num_episodes=8, keep_q=True, hp=hp)
+        plain = jq.sweep(env, params, grid={"lam": [0.0]}, num_seeds=4, num_episodes=8, keep_q=True, hp=hp)
+        for k in ("return", "length", "q", "q_mean"):
+            assert np.array_equal(mixed[k].sel(lam=0.0).values, plain[k].sel(lam=0.0).values), (name, k)
+        assert not np.array_equal(mixed["q"].sel(lam=0.8).values, plain["q"].sel(lam=0.0).values)
+
+
+def test_presets():
+    hp = jq.HParams.preset("seed001_softmax")
+    assert (hp.exploration, float(hp.temperature), float(hp.temperature_decay)) == (1, 25.0, 0.95)
+    assert jq.HParams.preset("seed001_softmax", alpha=0.3).alpha == 0.3
+    with pytest.raises(ValueError, match="preset: unknown name"):
+        jq.HParams.preset("seed999")
