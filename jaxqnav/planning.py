@@ -48,6 +48,9 @@ __all__ = [
     "random_walk_policy",
     "shortest_path",
     "ShortestPath",
+    "graph_value_iteration",
+    "graph_bfs_hops",
+    "graph_dijkstra",
 ]
 
 
@@ -342,3 +345,106 @@ def epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
     success = float(success_probability_policy(model, policy, int(max_steps))[start])
     length = float(expected_steps_policy(model, policy, int(max_steps))[start])
     return success, length
+
+
+# ------------------------------------------------------------ street graphs
+def graph_value_iteration(neighbours, mask, rewards, goal, gamma, *, tol: float = 1e-6,
+                          max_iterations: int = 10_000):
+    """Value iteration on a graph whose moves are deterministic (seed 004, eq. (3)).
+
+    ``V(n) = max_d [rewards[n, d] + gamma * V(neighbours[n, d])]`` over the
+    real streets ``mask[n, d]``, with ``V(goal) = 0`` (terminal), iterated
+    from ``V = 0`` until the largest change is ``<= tol`` (synchronous
+    sweeps; at most ``max_iterations``). With ``rewards = -1`` and
+    ``gamma = 1`` the fixed point is minus the number of streets of a
+    shortest path (:func:`graph_bfs_hops`); with ``rewards = -length`` it is
+    minus the Euclidean shortest-path length (:func:`graph_dijkstra`).
+
+    Args:
+      neighbours: int32 ``[N, D]``; mask: bool ``[N, D]``.
+      rewards: float32 ``[N, D]`` reward of each street (e.g.
+        :func:`jaxqnav.envs.street_graph.street_rewards`).
+      goal: int32 goal node; gamma: discount in [0, 1] (all may be traced
+        and vmapped; with gamma = 1 every node must reach the goal).
+
+    Returns:
+      ``(v, slot, iterations)``: float32 ``[N]`` values, int32 ``[N]`` a greedy
+      street slot per node (the lowest of the best), int32 sweeps done.
+    """
+    neighbours = jnp.asarray(neighbours, jnp.int32)
+    mask = jnp.asarray(mask, bool)
+    rewards = jnp.asarray(rewards, jnp.float32)
+    n = neighbours.shape[0]
+    is_goal = jnp.arange(n) == goal
+
+    def backup(v):
+        q = jnp.where(mask, rewards + gamma * v[neighbours], -jnp.inf)
+        return jnp.where(is_goal, 0.0, jnp.max(q, axis=1)), q
+
+    def cond(c):
+        _, delta, i = c
+        return (delta > tol) & (i < max_iterations)
+
+    def body(c):
+        v, _, i = c
+        new, _ = backup(v)
+        return new, jnp.max(jnp.abs(new - v)), i + 1
+
+    v, _, iterations = jax.lax.while_loop(cond, body, (jnp.zeros((n,), jnp.float32), jnp.float32(jnp.inf),
+                                                       jnp.int32(0)))
+    _, q = backup(v)
+    return v, jnp.argmax(q, axis=1).astype(jnp.int32), iterations
+
+
+def graph_bfs_hops(neighbours, mask, goal) -> np.ndarray:
+    """Fewest streets from every node to ``goal`` (breadth-first search, NumPy).
+
+    Args:
+      neighbours: int ``[N, D]``; mask: bool ``[N, D]``; goal: int node.
+
+    Returns:
+      int64 ``[N]``, -1 where the goal is unreachable.
+    """
+    neighbours, mask = np.asarray(neighbours), np.asarray(mask, bool)
+    n = neighbours.shape[0]
+    hops = np.full(n, -1, np.int64)
+    goal = int(goal)
+    hops[goal] = 0
+    frontier = [goal]
+    while frontier:
+        nxt = []
+        for u in frontier:
+            for w in neighbours[u][mask[u]].tolist():
+                if hops[w] < 0:
+                    hops[w] = hops[u] + 1
+                    nxt.append(w)
+        frontier = nxt
+    return hops
+
+
+def graph_dijkstra(xy, neighbours, mask, goal) -> np.ndarray:
+    """Euclidean shortest-path length from every node to ``goal`` (Dijkstra, NumPy;
+    a street costs the distance between its ends).
+
+    Args:
+      xy: float ``[N, 2]``; neighbours: int ``[N, D]``; mask: bool ``[N, D]``; goal: int.
+
+    Returns:
+      float64 ``[N]``, inf where unreachable.
+    """
+    xy = np.asarray(xy, np.float64)
+    neighbours, mask = np.asarray(neighbours), np.asarray(mask, bool)
+    dist = np.full(neighbours.shape[0], np.inf)
+    goal = int(goal)
+    dist[goal] = 0.0
+    queue = [(0.0, goal)]
+    while queue:
+        d, u = heapq.heappop(queue)
+        if d > dist[u]:
+            continue
+        for w in neighbours[u][mask[u]].tolist():
+            nd = d + float(np.hypot(*(xy[w] - xy[u])))
+            if nd < dist[w] - 1e-12:
+                dist[w] = nd
+                heapq.heappush(queue, (nd, w))
+    return dist

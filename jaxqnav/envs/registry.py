@@ -5,8 +5,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
+import functools
+
+import numpy as np
+
 from .grid import GridParams, GridSpec, GridWorld
 from .maps import STATIC_20X20
+from .point_robot import PointRobot, PointRobotParams, PointRobotSpec, layout_is_feasible, random_layout
+from .street_graph import IRREGULAR_MAP, StreetGraph, StreetGraphParams, StreetGraphSpec, random_street_graph
 
 __all__ = ["make", "registered", "register"]
 
@@ -90,4 +96,97 @@ register(
     _corners,
     "10x10, 6 obstacles stepping to random free neighbours (MiniGrid Dynamic-Obstacles "
     "rule, a collision ends the episode), the robot sees its 4 neighbours, start (0,0), goal (9,9)",
+)
+
+
+PointRobot.spec_class = PointRobotSpec
+PointRobot.params_class = PointRobotParams
+
+# Seed 000: arena 50 x 40, start (10, 15) heading 0, target (42, 30). The
+# circles are not given in the paper: a fixed random layout (radii 1-2.5),
+# the first of keys 0, 1, ... whose layout leaves a collision-free path.
+_GOAL = dict(arena=(50.0, 40.0), start=(10.0, 15.0), start_heading=0.0, target=(42.0, 30.0))
+# Seed 001: the Gazebo world is not given; chosen here: a 10 m x 10 m walled
+# arena with 12 circles of radius 0.2-0.5 m, the robot starting at the centre,
+# dt = 0.1 s. (With the paper's velocities the turning radius is 0.86 m
+# against a 1 m sensing range; in a 4 m arena even a hand-written reactive
+# policy collided within ~20 steps, here it survives most 300-step episodes.)
+_LIDAR = dict(arena=(10.0, 10.0), start=(5.0, 5.0), start_heading=0.0, target=(5.0, 5.0), sensor_range=3.5,
+              lidar_range=1.0, lidar_collision=0.14, collision_distance=0.05, reward_collision=-100.0,
+              dt=0.1, d_safe=0.7, d_min=0.4)
+
+
+@functools.lru_cache(maxsize=None)
+def _feasible_layout(n, arena, start, target, radius_range, clearance, collision_distance):
+    import jax
+
+    for seed in range(1000):
+        centers, radii = random_layout(jax.random.key(seed), n, np.array(arena), radius_range,
+                                       keep_clear=(np.array(start), np.array(target)), clearance=clearance)
+        params = PointRobotParams(arena=np.array(arena), start=np.array(start), start_heading=0.0,
+                                  target=np.array(target), centers=np.asarray(centers), radii=np.asarray(radii),
+                                  collision_distance=collision_distance)
+        if n == 0 or layout_is_feasible(params):
+            return np.asarray(centers).tolist(), np.asarray(radii).tolist(), seed
+    raise RuntimeError("no feasible layout found")
+
+
+def _goal_params(spec):
+    centers, radii, _ = _feasible_layout(spec.n_obstacles, _GOAL["arena"], _GOAL["start"], _GOAL["target"],
+                                         (1.0, 2.5), 1.5, 0.5)
+    return dict(_GOAL, centers=centers, radii=radii)
+
+
+def _lidar_params(spec):
+    centers, radii, _ = _feasible_layout(spec.n_obstacles, _LIDAR["arena"], _LIDAR["start"], _LIDAR["start"],
+                                         (0.2, 0.5), 1.0, 0.05)
+    return dict(_LIDAR, centers=centers, radii=radii)
+
+
+for _k in (30, 40):
+    register(
+        f"PointRobot-Goal-{_k}",
+        PointRobot,
+        dict(n_obstacles=_k, discretiser="sectors", actions="rotate5", task="goal", n_rays=19),
+        _goal_params,
+        f"seed 000: point robot in a 50x40 arena with {_k} random circles, start (10,15) heading 0, "
+        "target (42,30); 216 sector states, 5 rotate/step actions; a collision returns it to the start",
+    )
+register(
+    "PointRobot-Lidar",
+    PointRobot,
+    dict(n_obstacles=12, discretiser="lidar", actions="vw3", task="avoid", n_rays=31),
+    _lidar_params,
+    "seed 001: obstacle avoidance in a 10x10 m arena with 12 circles, 144 LIDAR states (+-75 deg, 1 m), "
+    "3 (v, w) actions, -100 and the end of the episode on a collision (use max_steps=300)",
+)
+
+
+StreetGraph.spec_class = StreetGraphSpec
+StreetGraph.params_class = StreetGraphParams
+
+
+@functools.cache
+def _irregular_map():
+    xy, neighbours, mask = random_street_graph(**IRREGULAR_MAP)
+    return xy.tolist(), neighbours.tolist(), mask.tolist()
+
+
+def _street_params(spec):
+    xy, neighbours, mask = _irregular_map()
+    if spec.num_nodes != len(xy):
+        raise ValueError(f"num_nodes: StreetGraph-Irregular has {len(xy)} nodes, got {spec.num_nodes}")
+    nb, mk = np.asarray(neighbours), np.asarray(mask)
+    return {"xy": xy, "neighbours": nb[:, :spec.max_degree], "mask": mk[:, :spec.max_degree], "start": 0,
+            "goal": len(xy) - 1}
+
+
+register(
+    "StreetGraph-Irregular",
+    StreetGraph,
+    {"num_nodes": 50, "max_degree": 8, "view": "heading", "n_headings": 36},
+    _street_params,
+    "seed 004: 50 irregular intersections (5x10 perturbed lattice with random diagonals and removals, "
+    "random_street_graph(seed=4)), 8 quadrant x nearer states (view='node': 50), 36 headings, "
+    "+1 nearer / -1 farther; start node 0 (bottom left), goal node 49 (top right)",
 )

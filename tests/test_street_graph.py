@@ -1,0 +1,432 @@
+"""StreetGraph (seed 004): generator, heading choice, rewards, 8-state view,
+planners vs a NumPy BFS, the value-iteration robot, training, bad inputs."""
+
+from collections import deque
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import jaxqnav as jq
+from jaxqnav.envs.street_graph import (
+    StreetGraph,
+    StreetGraphSpec,
+    goal_of_episode,
+    graph_from_edges,
+    random_street_graph,
+    run_value_iteration_agent,
+    street_directions,
+    street_rewards,
+    validate_graph,
+)
+from jaxqnav.planning import graph_bfs_hops, graph_dijkstra, graph_value_iteration
+
+# A hand-built intersection: centre 0 at the origin with streets to the east
+# (1), north-east (2), north-west (3) and south (4); the leaves link back
+# through a ring 1-2-3-4 far out so that the graph is connected.
+STAR_XY = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (-1.0, 1.0), (0.0, -1.0)]
+STAR_EDGES = [(0, 1), (0, 2), (0, 3), (0, 4), (1, 2), (2, 3), (3, 4), (4, 1)]
+
+
+def star_env(goal=2, view="heading", **overrides):
+    xy, nb, mask = graph_from_edges(STAR_XY, STAR_EDGES, max_degree=4)
+    env = StreetGraph(StreetGraphSpec(num_nodes=5, max_degree=4, view=view))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=goal, **overrides)
+    return env, params
+
+
+def line_graph(n):
+    """Nodes 0..n-1 on the x axis, i -- i+1."""
+    xy = [(float(i), 0.0) for i in range(n)]
+    return graph_from_edges(xy, [(i, i + 1) for i in range(n - 1)], max_degree=2)
+
+
+def bfs_reference(nb, mask, goal):
+    """Plain BFS over an adjacency dict, independent of the library's."""
+    adj = {i: [int(j) for j, m in zip(nb[i], mask[i]) if m] for i in range(len(nb))}
+    dist = {goal: 0}
+    queue = deque([goal])
+    while queue:
+        u = queue.popleft()
+        for w in adj[u]:
+            if w not in dist:
+                dist[w] = dist[u] + 1
+                queue.append(w)
+    return np.array([dist.get(i, -1) for i in range(len(nb))])
+
+
+# ------------------------------------------------------------------ generator
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), rows=st.integers(2, 6), cols=st.integers(2, 6),
+       removal=st.floats(0.0, 1.0))
+def test_generator_connected_symmetric_in_range(seed, rows, cols, removal):
+    xy, nb, mask = random_street_graph(seed, rows, cols, removal=removal)
+    n = rows * cols
+    assert xy.shape == (n, 2) and nb.shape == (n, 8) and mask.shape == (n, 8)
+    assert (mask.sum(1) >= 1).all()
+    for i in range(n):
+        for j in nb[i][mask[i]]:
+            assert j != i and i in nb[j][mask[j]]  # two-way streets
+    assert (bfs_reference(nb, mask, 0) >= 0).all()  # connected
+    # padding slots point at the node itself
+    assert (nb[~mask] == np.repeat(np.arange(n)[:, None], 8, 1)[~mask]).all()
+
+
+def test_generator_deterministic_and_irregular():
+    a = random_street_graph(4)
+    b = random_street_graph(4)
+    c = random_street_graph(5)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[0], c[0])
+    degrees = a[2].sum(1)
+    assert len(np.unique(degrees)) >= 3  # irregular intersections
+    key_graph = random_street_graph(jax.random.key(1), 3, 3)
+    assert all(np.array_equal(x, y) for x, y in zip(key_graph, random_street_graph(jax.random.key(1), 3, 3)))
+
+
+def test_registered_map():
+    env, params = jq.make("StreetGraph-Irregular")
+    assert "StreetGraph-Irregular" in jq.registered()
+    assert env.num_states == 8 and env.num_actions == 36
+    assert env.action_names[0] == "heading_0" and env.action_names[-1] == "heading_350"
+    assert int(params.start) == 0 and int(params.goal) == 49
+    env_node, _ = jq.make("StreetGraph-Irregular", view="node")
+    assert env_node.num_states == 50
+
+
+# ---------------------------------------------------------- heading -> street
+@pytest.mark.parametrize("heading_deg, expected_node", [
+    (0, 1), (10, 1), (20, 1), (30, 2), (40, 2), (100, 3), (130, 3), (180, 3), (260, 4), (270, 4), (310, 4),
+    (320, 1), (350, 1),
+    # 90: the streets at 45 and 135 degrees tie; the lower slot wins (slots are
+    # ordered by direction, so the one at 45)
+    (90, 2),
+])
+def test_heading_picks_closest_street(heading_deg, expected_node):
+    env, params = star_env()
+    slot = env.choose_street(params, jnp.int32(0), jnp.int32(heading_deg // 10))
+    assert int(params.neighbours[0, slot]) == expected_node
+    slot_jit = jax.jit(env.choose_street)(params, jnp.int32(0), jnp.int32(heading_deg // 10))
+    assert int(slot_jit) == int(slot)
+
+
+def test_single_street_node_always_moves():
+    xy, nb, mask = line_graph(3)
+    env = StreetGraph(StreetGraphSpec(num_nodes=3, max_degree=2, view="node"))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=2)
+    for a in range(36):
+        _, state = env.reset(jax.random.key(0), params)
+        _, state, *_ = env.step(jax.random.key(0), state, jnp.int32(a), params)
+        assert int(state.node) == 1
+
+
+# -------------------------------------------------------- rewards and states
+def test_reward_signs_and_termination():
+    env, params = star_env(goal=2)
+    _, state = env.reset(jax.random.key(0), params)
+    # east to node 1 (1, 0): distance to goal (1, 1) drops from sqrt 2 to 1
+    _, _, r, term, trunc, info = env.step(jax.random.key(0), state, jnp.int32(0), params)
+    assert float(r) == 1.0 and not bool(term) and not bool(trunc) and not bool(info.collision)
+    # south to node 4 (0, -1): sqrt(5) > sqrt(2)
+    _, _, r, *_ = env.step(jax.random.key(0), state, jnp.int32(27), params)
+    assert float(r) == -1.0
+    # north-east into the goal
+    _, _, r, term, _, info = env.step(jax.random.key(0), state, jnp.int32(4), params)
+    assert float(r) == 1.0 and bool(term) and bool(info.success)
+    # goal 3 (-1, 1), with an equal-distance reward and a goal bonus
+    env, params = star_env(goal=3, reward_equal=0.25, reward_goal=5.0)
+    _, state = env.reset(jax.random.key(0), params)
+    # 0 (0,0) -> 2 (1,1): distance to (-1,1) from sqrt 2 to 2: farther
+    _, _, r, *_ = env.step(jax.random.key(0), state, jnp.int32(4), params)
+    assert float(r) == -1.0
+    _, _, r, term, *_ = env.step(jax.random.key(0), state, jnp.int32(13), params)  # 130 deg -> node 3
+    assert float(r) == 6.0 and bool(term)
+
+
+def test_reward_equal_distance():
+    # goal at (0, 2); the move from (-1, 1) to (1, 1) keeps the distance sqrt 2
+    xy = [(-1.0, 1.0), (1.0, 1.0), (0.0, 2.0)]
+    g = graph_from_edges(xy, [(0, 1), (1, 2), (2, 0)], max_degree=2)
+    env = StreetGraph(StreetGraphSpec(num_nodes=3, max_degree=2))
+    params = env.make_params(xy=g[0], neighbours=g[1], mask=g[2], start=0, goal=2, reward_equal=0.5)
+    _, state = env.reset(jax.random.key(0), params)
+    _, state, r, *_ = env.step(jax.random.key(0), state, jnp.int32(0), params)  # east to node 1
+    assert int(state.node) == 1 and float(r) == 0.5 and not bool(state.nearer)
+    assert np.asarray(street_rewards(params))[0, 0] == 0.5
+
+
+@pytest.mark.parametrize("goal_xy, quadrant", [((2.0, 3.0), 0), ((-2.0, 3.0), 1), ((-2.0, -3.0), 2),
+                                               ((2.0, -3.0), 3), ((0.0, 3.0), 0), ((-2.0, 0.0), 1),
+                                               ((0.0, -3.0), 3)])
+def test_eight_state_encoding(goal_xy, quadrant):
+    xy = [(0.0, 0.0), goal_xy, (5.0, 5.0)]
+    g = graph_from_edges(xy, [(0, 1), (1, 2), (0, 2)], max_degree=2)
+    env = StreetGraph(StreetGraphSpec(num_nodes=3, max_degree=2))
+    params = env.make_params(xy=g[0], neighbours=g[1], mask=g[2], start=0, goal=1)
+    obs, state = env.reset(jax.random.key(0), params)
+    assert int(obs) == 2 * quadrant  # nearer = 0 at the start
+    assert int(env.observation(params, state.replace(nearer=jnp.bool_(True)))) == 2 * quadrant + 1
+
+
+def test_nearer_bit_after_moves():
+    env, params = star_env(goal=2)
+    _, state = env.reset(jax.random.key(0), params)
+    obs, state, *_ = env.step(jax.random.key(0), state, jnp.int32(27), params)  # south: farther
+    # at (0,-1) the goal (1,1) is in quadrant I, last move farther -> state 0
+    assert int(obs) == 0
+    obs, state, *_ = env.step(jax.random.key(0), state, jnp.int32(0), params)  # east to (1,0): nearer
+    assert int(state.node) == 1 and int(obs) == 1
+
+
+def test_goal_schedule_through_autoreset():
+    env, params = star_env(goal=2, next_goals=[3, 4], goal_period=2)
+    assert [int(goal_of_episode(params, e)) for e in range(8)] == [2, 2, 3, 3, 4, 4, 4, 4]
+    _, state = env.reset(jax.random.key(0), params)
+    assert int(state.goal) == 2
+    goals = []
+    for _ in range(5):  # head north-east into node 2, then truncate elsewhere
+        _, _, state, _, _, _ = env.step_autoreset(jax.random.key(0), jax.random.key(1), state, jnp.int32(4),
+                                                     params, jnp.bool_(True))
+        goals.append(int(state.goal))
+        assert int(state.node) == 0
+    assert goals == [2, 3, 3, 4, 4]
+
+
+# ------------------------------------------------------------------ planners
+def test_value_iteration_matches_bfs_on_tiny_graph():
+    xy, nb, mask = random_street_graph(7, 3, 4)
+    for goal in (0, 5, 11):
+        ref = bfs_reference(nb, mask, goal)
+        assert np.array_equal(graph_bfs_hops(nb, mask, goal), ref)
+        v, slot, _ = graph_value_iteration(nb, mask, -np.ones(nb.shape, np.float32), goal, 1.0)
+        assert np.array_equal(-np.asarray(v), ref)
+        # the greedy slot steps one hop closer
+        for i in range(len(nb)):
+            if i != goal:
+                assert ref[nb[i, int(slot[i])]] == ref[i] - 1
+        lengths = np.where(mask, np.hypot(*(xy[nb] - xy[:, None]).transpose(2, 0, 1)), 0.0)
+        v_len, _, _ = graph_value_iteration(nb, mask, -lengths.astype(np.float32), goal, 1.0)
+        np.testing.assert_allclose(-np.asarray(v_len), graph_dijkstra(xy, nb, mask, goal), rtol=1e-5, atol=1e-5)
+
+
+def test_value_iteration_vmaps_over_goals():
+    _, nb, mask = random_street_graph(3, 3, 3)
+    goals = jnp.arange(9)
+    v, _, _ = jax.vmap(lambda g: graph_value_iteration(nb, mask, -jnp.ones(nb.shape), g, 1.0))(goals)
+    for g in range(9):
+        assert np.array_equal(-np.asarray(v[g]), bfs_reference(nb, mask, g))
+
+
+def test_dijkstra_on_line():
+    xy, nb, mask = line_graph(4)
+    np.testing.assert_allclose(graph_dijkstra(xy, nb, mask, 3), [3, 2, 1, 0])
+
+
+def test_value_iteration_robot_converges_to_shortest_path():
+    xy, nb, mask = random_street_graph(11, 3, 4)
+    env = StreetGraph(StreetGraphSpec(num_nodes=12, max_degree=8, view="node"))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=11)
+    steps, success, _ = jax.jit(run_value_iteration_agent, static_argnums=(2, 3))(
+        jax.random.key(0), params, 30, 200, reinit_on_goal_move=False)
+    hops = bfs_reference(nb, mask, 11)
+    assert np.asarray(success).all()
+    assert int(steps[-1]) == hops[0] and int(steps[0]) >= hops[0]
+    # moving goal with re-initialisation: each segment starts from scratch
+    moving = params.replace(next_goals=jnp.array([5], jnp.int32), goal_period=jnp.int32(15))
+    steps_r, success_r, _ = run_value_iteration_agent(jax.random.key(0), moving, 30, 200, reinit_on_goal_move=True)
+    assert np.asarray(success_r).all() and int(steps_r[-1]) == bfs_reference(nb, mask, 5)[0]
+
+
+# ------------------------------------------------------------------ training
+def test_train_learns_to_reach_goal_on_small_graph():
+    xy, nb, mask = random_street_graph(2, 4, 4, removal=0.5)
+    env = StreetGraph(StreetGraphSpec(num_nodes=16, max_degree=8, view="node"))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=15)
+    hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.1, max_steps=100)
+    out = jq.train(env, params, hp, jax.random.key(0), 60)
+    length = np.asarray(out.metrics["length"])
+    hops = bfs_reference(nb, mask, 15)
+    assert np.asarray(out.metrics["success"])[-20:].all()
+    assert length[-20:].mean() < 0.5 * length[:5].mean()
+    assert length.min() >= hops[0]
+    # the greedy policy of the learned table follows a shortest path
+    q = np.asarray(out.q)
+    _, state = env.reset(jax.random.key(0), params)
+    for t in range(30):
+        _, state, _, term, *_ = env.step(jax.random.key(0), state, jnp.int32(q[int(state.node)].argmax()), params)
+        if bool(term):
+            break
+    assert bool(term) and t + 1 == hops[0]
+
+
+def test_train_heading_view_reaches_goal():
+    env, params = jq.make("StreetGraph-Irregular")
+    hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.1, max_steps=200, q_init_low=0.0, q_init_high=1.0)
+    out = jq.train(env, params, hp, jax.random.key(1), 20)
+    assert np.asarray(out.metrics["success"]).mean() >= 0.8
+    assert out.q.shape == (8, 36)
+
+
+# ---------------------------------------------------------------- bad inputs
+def _star_arrays():
+    return graph_from_edges(STAR_XY, STAR_EDGES, max_degree=4)
+
+
+def test_bad_graphs_raise():
+    xy, nb, mask = _star_arrays()
+    env = StreetGraph(StreetGraphSpec(num_nodes=5, max_degree=4))
+    # disconnected: drop every street of node 4
+    m = mask.copy()
+    for i in range(5):
+        m[i] &= nb[i] != 4
+    m[4] = False
+    m[4, 0] = True
+    nb2 = nb.copy()
+    nb2[4, 0] = 4  # now only a self-loop
+    with pytest.raises(ValueError, match="neighbours: node 4 lists itself"):
+        validate_graph(xy, nb2, m)
+    two = [(0.0, 0.0), (1.0, 0.0), (5.0, 5.0), (6.0, 5.0)]
+    with pytest.raises(ValueError, match="neighbours: the graph is disconnected .*node 2"):
+        graph_from_edges(two, [(0, 1), (2, 3)], max_degree=2)
+    # a node with no streets
+    with pytest.raises(ValueError, match="mask: node 3 has no streets"):
+        validate_graph(two, [[1, 0], [0, 1], [3, 2], [3, 3]], [[1, 0], [1, 0], [1, 0], [0, 0]])
+    # degree above the padding D
+    with pytest.raises(ValueError, match="mask: node 0 has degree 4, above the padding max_degree D=3"):
+        env3 = StreetGraph(StreetGraphSpec(num_nodes=5, max_degree=3))
+        env3.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=2)
+    with pytest.raises(ValueError, match="max_degree: node 0 has degree 4, above the padding D=2"):
+        graph_from_edges(STAR_XY, STAR_EDGES, max_degree=2)
+    # non-symmetric: 0 -> 1 without 1 -> 0
+    m = mask.copy()
+    m[1] &= nb[1] != 0
+    with pytest.raises(ValueError, match=r"neighbours: street 0->1 has no reverse 1->0"):
+        env.make_params(xy=xy, neighbours=nb, mask=m, start=0, goal=2)
+    # neighbour index out of range
+    nb3 = nb.copy()
+    nb3[0, 0] = 9
+    with pytest.raises(ValueError, match=r"neighbours: node 0 lists 9, not a node \(allowed range \[0, 4\]\)"):
+        env.make_params(xy=xy, neighbours=nb3, mask=mask, start=0, goal=2)
+    with pytest.raises(ValueError, match=r"xy: expected shape \(5, 2\)"):
+        env.make_params(xy=xy[:4], neighbours=nb, mask=mask, start=0, goal=2)
+    with pytest.raises(ValueError, match="xy: nodes 0 and 1 of a street are at the same point"):
+        validate_graph([(0, 0), (0, 0)], [[1], [0]], [[True], [True]])
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"goal": 5}, r"goal: 5 is not a node \(allowed range \[0, 4\]\)"),
+    ({"goal": -1}, r"goal: -1 is not a node"),
+    ({"goal": 0}, "goal: must differ from start"),
+    ({"start": 7}, r"start: 7 is not a node"),
+    ({"goal": 2.5}, "goal: must be a node index"),
+    ({"next_goals": [3, 9], "goal_period": 2}, r"next_goals\[1\]: 9 is not a node"),
+    ({"next_goals": [0], "goal_period": 2}, r"next_goals\[0\]: must differ from start"),
+    ({"next_goals": [3]}, "goal_period: must be >= 1 when next_goals is given"),
+    ({"goal_period": -1}, "goal_period: must be an integer >= 0"),
+    ({"reward_nearer": float("nan")}, "reward_nearer: must be finite"),
+    ({"reward_farther": "x"}, "reward_farther: must be a number"),
+    ({"bogus": 1}, "unknown street-graph parameter"),
+])
+def test_bad_params_raise(overrides, message):
+    xy, nb, mask = _star_arrays()
+    env = StreetGraph(StreetGraphSpec(num_nodes=5, max_degree=4))
+    values = {"xy": xy, "neighbours": nb, "mask": mask, "start": 0, "goal": 2}
+    values.update(overrides)
+    with pytest.raises(ValueError, match=message):
+        env.make_params(**values)
+
+
+def test_validate_params_after_replace():
+    env, params = star_env(goal=2)
+    env.validate_params(params)
+    with pytest.raises(ValueError, match="goal: 7 is not a node"):
+        env.validate_params(params.replace(goal=jnp.int32(7)))
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("num_nodes", 1, "num_nodes: must be an integer >= 2"),
+    ("max_degree", 0, "max_degree: must be an integer >= 1"),
+    ("view", "cell", "view: must be one of"),
+    ("n_headings", 0, "n_headings: must be an integer >= 1"),
+])
+def test_bad_spec_raises(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        StreetGraphSpec(**{field: value})
+
+
+def test_generator_bad_inputs():
+    with pytest.raises(ValueError, match="jitter: must be in"):
+        random_street_graph(0, 3, 3, jitter=0.3)
+    with pytest.raises(ValueError, match="removal: must be in"):
+        random_street_graph(0, 3, 3, removal=1.5)
+    with pytest.raises(ValueError, match="rows: must be an integer"):
+        random_street_graph(0, 0, 3)
+
+
+def _numpy_step(xy, nb, mask, node, goal, action, n_headings=36):
+    """Reference dynamics in plain NumPy/Python: closest street by angle
+    (ties to the lowest slot), reward by the change of distance, 8-state obs."""
+    heading = action * 360.0 / n_headings
+    best, best_slot = None, None
+    for d in range(nb.shape[1]):
+        if not mask[node, d]:
+            continue
+        dx, dy = xy[nb[node, d]] - xy[node]
+        diff = abs((np.degrees(np.arctan2(dy, dx)) - heading + 180.0) % 360.0 - 180.0)
+        diff = round(diff / 1e-3)
+        if best is None or diff < best:
+            best, best_slot = diff, d
+    new = int(nb[node, best_slot])
+    d_old, d_new = np.hypot(*(xy[node] - xy[goal])), np.hypot(*(xy[new] - xy[goal]))
+    reward = 1.0 if d_new < d_old else (-1.0 if d_new > d_old else 0.0)
+    dx, dy = xy[goal] - xy[new]
+    quadrant = (0 if dx >= 0 else 1) if dy >= 0 else (2 if dx < 0 else 3)
+    return new, reward, 2 * quadrant + int(d_new < d_old), new == goal
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), actions=st.lists(st.integers(0, 35), min_size=1, max_size=30))
+def test_env_matches_numpy_reference(seed, actions):
+    xy, nb, mask = random_street_graph(seed, 3, 4)
+    env = StreetGraph(StreetGraphSpec(num_nodes=12, max_degree=8))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=11)
+    step = jax.jit(env.step)
+    _, state = env.reset(jax.random.key(0), params)
+    node = 0
+    xy64 = np.asarray(params.xy, np.float64)
+    for a in actions:
+        obs, state, reward, term, _, _ = step(jax.random.key(0), state, jnp.int32(a), params)
+        node, ref_reward, ref_obs, ref_term = _numpy_step(xy64, nb, mask, node, 11, a)
+        assert int(state.node) == node and float(reward) == ref_reward
+        assert int(obs) == ref_obs and bool(term) == ref_term
+        if ref_term:
+            break
+
+
+def test_street_directions_of_hand_intersection():
+    xy, nb, _ = _star_arrays()
+    np.testing.assert_allclose(np.asarray(street_directions(xy, nb))[0], [0.0, 45.0, 135.0, 270.0], atol=1e-4)
+
+
+def test_batch_of_graphs_vmaps():
+    env = StreetGraph(StreetGraphSpec(num_nodes=9, max_degree=8))
+    singles = [env.make_params(xy=g[0], neighbours=g[1], mask=g[2], start=0, goal=goal)
+               for g, goal in ((random_street_graph(s, 3, 3), goal) for s, goal in ((0, 8), (1, 6)))]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *singles)
+
+    def run(params, actions):
+        _, state = env.reset(jax.random.key(0), params)
+        rewards = []
+        for a in actions:
+            _, state, r, *_ = env.step(jax.random.key(0), state, a, params)
+            rewards.append(r)
+        return state.node, jnp.stack(rewards)
+
+    actions = jnp.array([[0, 9, 18], [27, 4, 13]], jnp.int32)
+    nodes, rewards = jax.vmap(run)(batch, actions)
+    for i, params in enumerate(singles):
+        node, reward = run(params, actions[i])
+        assert int(nodes[i]) == int(node) and np.array_equal(np.asarray(rewards[i]), np.asarray(reward))
