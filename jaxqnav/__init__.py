@@ -17,6 +17,8 @@ from .train import TrainOutput, train  # noqa: E402
 from .sweep import run_batch, seed_key, sweep  # noqa: E402
 from .evaluate import EvalResult, evaluate, rollout  # noqa: E402
 from .heatmap import success_heatmap  # noqa: E402
+from .results import load  # noqa: E402
+from .summary import summarize  # noqa: E402
 from . import planning  # noqa: E402
 
 __version__ = "0.1.0"
@@ -31,12 +33,14 @@ __all__ = [
     "TrainOutput",
     "make",
     "evaluate",
+    "load",
     "registered",
     "planning",
     "rollout",
     "run_batch",
     "seed_key",
     "success_heatmap",
+    "summarize",
     "sweep",
     "train",
 ]

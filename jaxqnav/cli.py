@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 import time
 
 __all__ = ["main", "PRESETS"]
@@ -74,6 +73,19 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _bytes(text: str) -> int:
+    units = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+    raw = text.strip().upper().removesuffix("B").removesuffix("I")
+    number, unit = (raw[:-1], raw[-1]) if raw and raw[-1] in units else (raw, "")
+    try:
+        value = float(number) * units[unit]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a size such as 512M or 2G, got {text!r}") from None
+    if not value >= 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1 byte, got {text!r}")
+    return int(value)
+
+
 def _parser() -> _Parser:
     parser = _Parser(prog="jaxqnav", description="Tabular Q-learning navigation agents in JAX batches.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -95,8 +107,21 @@ def _parser() -> _Parser:
     sw.add_argument("--episodes", type=_positive_int, help="episodes per agent")
     sw.add_argument("--root-seed", dest="root_seed", type=int, default=0,
                     help="root key jax.random.key(ROOT_SEED); seed s runs with fold_in(root, s) (default 0)")
-    sw.add_argument("--out", default="results", help="output folder (default: %(default)s)")
-    sw.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    sw.add_argument("--out", default="results",
+                    help="output folder (default: %(default)s); a folder holding the same sweep is resumed, "
+                         "one holding a different sweep is refused")
+    sw.add_argument("--overwrite", action="store_true",
+                    help="replace the sweep held in --out (deletes its manifest, chunks/, sweep.nc, sweep.png)")
+    sw.add_argument("--memory-budget", dest="memory_budget", type=_bytes,
+                    help="working memory per chunk, e.g. 512M or 2G (default: an eighth of the free RAM, "
+                         "at most 1G)")
+    sw.add_argument("--chunk-agents", dest="chunk_agents", type=_positive_int,
+                    help="agents per chunk file (default: from the memory budget)")
+    sw.add_argument("--process-index", dest="process_index", type=int,
+                    help="run only the chunks i with i %% COUNT == INDEX (default: jax.process_index())")
+    sw.add_argument("--process-count", dest="process_count", type=_positive_int,
+                    help="number of processes sharing --out (default: jax.process_count())")
+    sw.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
     hm = sub.add_parser("heatmap", help="success probability for every goal cell: random, learned, optimal",
                         description="For every goal cell and horizon T: the success probability of seed 003's "
@@ -125,18 +150,9 @@ def _parser() -> _Parser:
 
 
 def _write_atomic(path: str, write) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    from .results import write_atomic
+
+    write_atomic(path, write)
 
 
 def _sweep(args) -> int:
@@ -155,13 +171,22 @@ def _sweep(args) -> int:
     episodes = args.episodes or preset["episodes"]
     try:
         env, params = jq.make(env_id)
-        os.makedirs(args.out, exist_ok=True)
-        if not os.access(args.out, os.W_OK):
+        try:
+            os.makedirs(args.out, exist_ok=True)
+        except OSError as err:
+            raise ValueError(f"--out: cannot create {args.out!r}: {err.strerror or err}") from None
+        if not os.access(args.out, os.W_OK | os.X_OK):
             raise ValueError(f"--out: {args.out!r} is not writable")
         # Validate the whole grid before anything is compiled.
         from .sweep import sweep_configs
 
-        sweep_configs(grid, None, params)
+        sweep_configs(grid, None, params, env)
+        if args.process_index is not None and args.process_index < 0:
+            raise ValueError(f"--process-index: must be >= 0, got {args.process_index}")
+        count = args.process_count if args.process_count is not None else jax.process_count()
+        index = args.process_index if args.process_index is not None else jax.process_index()
+        if index >= count:
+            raise ValueError(f"--process-index: must be < --process-count = {count}, got {index}")
     except (ValueError, OSError) as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         return 2
@@ -170,27 +195,46 @@ def _sweep(args) -> int:
     for v in grid.values():
         n_configs *= len(v)
     if not args.quiet:
+        share = f", process {index} of {count}" if count > 1 else ""
         print(f"jaxqnav sweep: {env_id}, {n_configs} configurations x {seeds} seeds x {episodes} episodes "
-              f"on {len(jax.devices())} {jax.default_backend()} device(s)")
+              f"on {len(jax.local_devices())} {jax.default_backend()} device(s){share}")
     t0 = time.perf_counter()
-    ds = jq.sweep(env, params, grid=grid, num_seeds=seeds, num_episodes=episodes,
-                  key=jax.random.key(args.root_seed))
+    try:
+        ds = jq.sweep(env, params, grid=grid, num_seeds=seeds, num_episodes=episodes,
+                      key=jax.random.key(args.root_seed), out=args.out, overwrite=args.overwrite,
+                      memory_budget=args.memory_budget, chunk_agents=args.chunk_agents,
+                      progress=False if args.quiet else None, process_index=index, process_count=count)
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
+        return 2
+    except OSError as err:
+        sys.stderr.write(f"jaxqnav sweep: error: {err.strerror or err}\n")
+        return 1
     elapsed = time.perf_counter() - t0
-    steps = int(ds["length"].sum())
+    if ds is None:
+        if not args.quiet:
+            print(f"finished this process's chunks in {elapsed:.1f} s; other chunks are still missing: "
+                  f"when every process is done, jaxqnav.load({args.out!r}) merges them")
+        return 0
+    steps = int(ds["length"].sum(dtype="int64"))
     ds.attrs["command"] = " ".join(["jaxqnav"] + sys.argv[1:]) if sys.argv else "jaxqnav sweep"
-    ds.attrs["wall_seconds"] = round(elapsed, 3)
 
     nc_path = os.path.join(args.out, "sweep.nc")
     png_path = os.path.join(args.out, "sweep.png")
     encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars}
-    _write_atomic(nc_path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
-    _write_atomic(png_path, lambda p: _figure(ds, grid).savefig(p, dpi=110, bbox_inches="tight", format="png"))
+    try:
+        _write_atomic(nc_path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
+        _write_atomic(png_path, lambda p: _figure(ds, grid).savefig(p, dpi=110, bbox_inches="tight", format="png"))
+    except OSError as err:
+        sys.stderr.write(f"jaxqnav sweep: error: could not write {args.out}: {err.strerror or err} "
+                         "(the chunk files are complete: jaxqnav.load(out) reads them)\n")
+        return 1
 
     if not args.quiet:
         print(f"trained {ds['length'].size // episodes} agents, {steps:,} agent-steps in {elapsed:.1f} s "
-              f"({steps / elapsed / 1e6:.1f} M agent-steps/s, compile included)")
+              f"({steps / elapsed / 1e6:.1f} M agent-steps/s, compile and any resumed chunks included)")
         _summary(ds, grid, env, params)
-        print(f"wrote {nc_path} and {png_path}")
+        print(f"wrote {nc_path} and {png_path} (chunks in {os.path.join(args.out, 'chunks')})")
     return 0
 
 

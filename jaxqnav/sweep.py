@@ -29,6 +29,7 @@ import itertools
 import json
 import math
 import os
+import time
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -41,12 +42,27 @@ from . import rng
 from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, hparams_as_arrays, validate_hparams, variant_of
 from .train import DEFAULT_BLOCK_STEPS, METRIC_FIELDS, MIN_BATCH, run_agents, validate_run_args
 
-__all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "DEFAULT_TILE"]
+__all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE"]
 
 DEFAULT_TILE = 512
-# Scalar environment params that may be swept beside the hyperparameters.
+# Scalar grid-world params that may be swept beside the hyperparameters when
+# no params are given to check against (any scalar field of the env's params
+# may be swept: see :func:`sweepable_params`).
 SWEEPABLE_PARAMS = ("reward_goal", "reward_collision", "reward_step", "reward_diagonal_step",
                     "move_probability")
+
+
+def sweepable_params(params) -> tuple[str, ...]:
+    """The env-param fields a grid may name: every scalar (0-d) numeric field
+    of ``params`` (``SWEEPABLE_PARAMS`` when ``params`` is None)."""
+    if params is None:
+        return SWEEPABLE_PARAMS
+    names = []
+    for f in dataclasses.fields(params):
+        value = np.asarray(getattr(params, f.name))
+        if value.ndim == 0 and (np.issubdtype(value.dtype, np.number)):
+            names.append(f.name)
+    return tuple(names)
 
 
 def seed_key(key: jax.Array, seed) -> jax.Array:
@@ -86,8 +102,16 @@ def _grid_values(name: str, values) -> list:
     return values
 
 
-def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, params=None):
+def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, params=None, env=None):
     """Validate ``grid`` and list its configurations.
+
+    Args:
+      grid: dict of HParams field or scalar env-param field -> list of values.
+      base: HParams for the fields not in the grid.
+      params: the env's params (names the sweepable env fields; without it
+        only ``SWEEPABLE_PARAMS``).
+      env: when given with ``params``, every swept env value is checked by
+        ``env.validate_params`` (one field at a time) before anything runs.
 
     Returns:
       ``(names, values, hp_list, param_updates)``: grid keys in order, their
@@ -98,12 +122,13 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
     if not isinstance(grid, Mapping):
         raise ValueError(f"grid: must be a dict of name -> list of values, got {type(grid).__name__}")
     names = list(grid)
-    valid = set(HPARAM_FIELDS) | set(SWEEPABLE_PARAMS)
+    env_fields = sweepable_params(params)
+    valid = set(HPARAM_FIELDS) | set(env_fields)
     for name in names:
         if name not in valid:
             raise ValueError(
                 f"grid: unknown key {name!r}; valid keys: HParams fields {list(HPARAM_FIELDS)} "
-                f"and env params {list(SWEEPABLE_PARAMS)}"
+                f"and scalar env params {list(env_fields)}"
             )
     values = [_grid_values(n, grid[n]) for n in names]
     hps, updates = [], []
@@ -111,7 +136,7 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
         hp_changes = {n: v for n, v in zip(names, combo) if n in HPARAM_FIELDS}
         hp = dataclasses.replace(base, **hp_changes)
         hps.append(hp)
-        updates.append({n: v for n, v in zip(names, combo) if n in SWEEPABLE_PARAMS})
+        updates.append({n: v for n, v in zip(names, combo) if n not in HPARAM_FIELDS})
     # One validation of everything, as arrays, before anything is compiled.
     stacked = HParams(**{f: np.array([getattr(h, f) for h in hps]) for f in HPARAM_FIELDS})
     for name, vals in zip(names, values):
@@ -122,13 +147,21 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
             except ValueError as err:
                 raise ValueError(f"grid[{name!r}]: {err}") from None
     validate_hparams(stacked)
-    if params is not None:
-        for name, vals in zip(names, values):
-            if name in SWEEPABLE_PARAMS:
-                if name == "move_probability" and not all(0.0 <= float(v) <= 1.0 for v in vals):
-                    raise ValueError(f"grid['move_probability']: values must be in [0, 1], got {vals}")
-                if not all(math.isfinite(float(v)) for v in vals):
-                    raise ValueError(f"grid[{name!r}]: values must be finite, got {vals}")
+    for name, vals in zip(names, values):
+        if name in HPARAM_FIELDS:
+            continue
+        if not all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool) and math.isfinite(float(v))
+                   for v in vals):
+            raise ValueError(f"grid[{name!r}]: values must be finite numbers, got {vals}")
+        if name == "move_probability" and not all(0.0 <= float(v) <= 1.0 for v in vals):
+            raise ValueError(f"grid['move_probability']: values must be in [0, 1], got {vals}")
+        if env is not None and params is not None and hasattr(env, "validate_params"):
+            dtype = np.asarray(getattr(params, name)).dtype
+            for v in vals:
+                try:
+                    env.validate_params(params.replace(**{name: np.asarray(v, dtype)}))
+                except ValueError as err:
+                    raise ValueError(f"grid[{name!r}] = {v}: {err}") from None
     return names, values, hps, updates
 
 
@@ -155,7 +188,7 @@ def _device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_epi
 
 @functools.lru_cache(maxsize=32)
 def _compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices):
-    devices = jax.devices()[:n_devices]
+    devices = jax.local_devices()[:n_devices]
     mesh = Mesh(np.array(devices), ("agents",))
 
     def per_device(shared, swept, hp, key_words, limits):
@@ -324,8 +357,8 @@ def _run_local(env, params, stacked, key_words, swept, limits, num_episodes, kee
     variant = variant_of(HParams(**stacked))._replace(q_mean=keep_q)
     # Order by horizon so that tiles are homogeneous in cost.
     order = np.argsort(stacked["max_steps"], kind="stable")
-    n_dev = len(jax.devices()) if devices is None else int(devices)
-    n_dev = max(1, min(n_dev, len(jax.devices())))
+    n_dev = len(jax.local_devices()) if devices is None else int(devices)
+    n_dev = max(1, min(n_dev, len(jax.local_devices())))
     tile = max(MIN_BATCH, min(tile, math.ceil(n_agents / n_dev)))
     per_agent = _bytes_per_agent(env, num_episodes, keep_q)
     group = n_dev * tile
@@ -363,11 +396,30 @@ def _run_local(env, params, stacked, key_words, swept, limits, num_episodes, kee
     return results
 
 
+def _chunk_agents(n_agents: int, budget: int, per_agent: int) -> int:
+    """Agents per chunk: what the memory budget holds, and at most a
+    sixteenth of the sweep (but >= 4,096 agents), so that a long sweep saves
+    its work and reports progress often."""
+    cap = max(4096, math.ceil(n_agents / 16))
+    return int(max(1, min(budget // per_agent, cap, n_agents)))
+
+
+def _progress_bar(total: int, initial: int, progress):
+    from tqdm.auto import tqdm
+
+    # progress None: a bar only on a terminal (tqdm's disable=None rule).
+    disable = None if progress is None else not progress
+    return tqdm(total=total, initial=initial, disable=disable, unit="chunk", desc="jaxqnav sweep",
+                dynamic_ncols=True, leave=False)
+
+
 def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episodes: int, *,
           hp: HParams | None = None, key: jax.Array | None = None, keep_q: bool = False,
           memory_budget: int | None = None, tile: int = DEFAULT_TILE,
           block_steps: int = DEFAULT_BLOCK_STEPS, devices: int | None = None,
-          workers: int | str | None = "auto"):
+          workers: int | str | None = "auto", out: str | os.PathLike | None = None, overwrite: bool = False,
+          progress: bool | None = None, chunk_agents: int | None = None,
+          process_index: int | None = None, process_count: int | None = None):
     """Train every configuration of ``grid`` x ``num_seeds`` seeds in one batch.
 
     Args:
@@ -382,47 +434,61 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
       key: root key (default ``jax.random.key(0)``); seed ``s`` runs with
         ``seed_key(key, s)``.
       keep_q: also return the final and mean Q-tables (``q``, ``q_mean``).
-      memory_budget: bytes of working memory for one chunk (default a quarter
-        of the available RAM).
+      memory_budget: bytes of working memory for one chunk of agents
+        (default an eighth of the available RAM, at most 1 GiB).
       tile, block_steps, devices, workers: batch layout and worker
         processes (speed only; results do not depend on them), see
         :func:`run_batch`.
+      out: a folder to persist the sweep in (see :mod:`jaxqnav.results`):
+        each chunk is written as it finishes; calling again with the same
+        folder and config resumes (finished chunks are skipped, the result
+        is bit-identical); a folder of a different sweep raises
+        ``ValueError`` unless ``overwrite``.
+      overwrite: replace whatever jaxqnav sweep ``out`` holds.
+      progress: a progress bar over chunks (None: only on a terminal).
+      chunk_agents: agents per chunk (default from ``memory_budget``; a
+        resumed folder keeps the plan it was started with).
+      process_index, process_count: run only the chunks ``i`` with
+        ``i % process_count == process_index`` (default
+        ``jax.process_index()`` / ``jax.process_count()``, i.e. the hosts of
+        ``jax.distributed.initialize()``); needs ``out`` when
+        ``process_count > 1``.
 
     Returns:
       ``xarray.Dataset`` with dims ``(*grid, "seed", "episode")`` and variables
       ``return``, ``length``, ``success``, ``collisions`` (and ``q``, ``q_mean``
-      with dims ``(*grid, "seed", "state", "action")`` when ``keep_q``).
+      with dims ``(*grid, "seed", "state", "action")`` when ``keep_q``). With
+      several processes, the process that finds every chunk on disk at its
+      end returns the merged Dataset and the others return ``None``
+      (``jaxqnav.load(out)`` merges them at any time).
     """
-    import xarray as xr
+    from . import results as store_lib
 
     validate_run_args(env, num_episodes)
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ValueError(f"num_seeds: must be an integer >= 1, got {num_seeds!r}")
-    names, values, hps, updates = sweep_configs(grid, hp, params)
+    names, values, hps, updates = sweep_configs(grid, hp, params, env)
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
+    n_agents = n_configs * num_seeds
+    process_index = jax.process_index() if process_index is None else process_index
+    process_count = jax.process_count() if process_count is None else process_count
+    for name, v, low in (("process_count", process_count, 1), ("process_index", process_index, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+            raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+    if process_index >= process_count:
+        raise ValueError(f"process_index: must be < process_count = {process_count}, got {process_index}")
+    if process_count > 1 and out is None:
+        raise ValueError("out: a sweep split over several processes needs an output folder (out=...)")
+    budget = _default_budget() if memory_budget is None else int(memory_budget)
+    per_agent = _bytes_per_agent(env, num_episodes, keep_q)
+    if budget < per_agent:
+        raise ValueError(f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)")
+    if chunk_agents is not None and (isinstance(chunk_agents, bool) or not isinstance(chunk_agents, (int, np.integer))
+                                     or chunk_agents < 1):
+        raise ValueError(f"chunk_agents: must be an integer >= 1, got {chunk_agents!r}")
+    chunk = int(chunk_agents) if chunk_agents is not None else _chunk_agents(n_agents, budget, per_agent)
 
-    # Flat agent arrays in (config, seed) order.
-    stacked = HParams(**{f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds)
-                         for f in HPARAM_FIELDS})
-    swept = {n: np.repeat(np.array([u[n] for u in updates], np.float32), num_seeds)
-             for n in names if n in SWEEPABLE_PARAMS}
-    keys = seed_words(key, num_seeds)[np.tile(np.arange(num_seeds), n_configs)]
-    results = run_batch(env, params, stacked, keys, num_episodes, swept_params=swept, keep_q=keep_q,
-                        memory_budget=memory_budget, tile=tile, block_steps=block_steps, devices=devices,
-                        workers=workers)
-
-    shape = tuple(len(v) for v in values) + (num_seeds,)
-    coords = {n: list(v) for n, v in zip(names, values)}
-    coords["seed"] = np.arange(num_seeds)
-    coords["episode"] = np.arange(num_episodes)
-    dims = tuple(names) + ("seed",)
-    data_vars = {k: (dims + ("episode",), results[k].reshape(shape + (num_episodes,))) for k in METRIC_FIELDS}
-    if keep_q:
-        coords["state"] = np.arange(env.num_states)
-        coords["action"] = list(getattr(env, "action_names", range(env.num_actions)))
-        for k in ("q", "q_mean"):
-            data_vars[k] = (dims + ("state", "action"), results[k].reshape(shape + results[k].shape[1:]))
     base = HParams() if hp is None else hp
     attrs = {
         "env": getattr(env, "name", type(env).__name__),
@@ -437,12 +503,59 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         "jaxqnav_version": _version(),
         "jax_version": jax.__version__,
     }
-    ds = xr.Dataset(data_vars=data_vars, coords=coords, attrs=attrs)
-    ds["return"].attrs["long_name"] = "undiscounted episode return"
-    ds["length"].attrs["long_name"] = "episode length (steps)"
-    ds["success"].attrs["long_name"] = "reached the goal"
-    ds["collisions"].attrs["long_name"] = "collisions in the episode"
-    return ds
+    manifest = json.loads(_json(dict(
+        attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,
+        keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk,
+        num_chunks=store_lib.chunk_plan(n_agents, chunk), num_states=env.num_states,
+        action_names=list(getattr(env, "action_names", range(env.num_actions))),
+    )))
+    store = None
+    if out is not None:
+        store = store_lib.SweepStore.open(os.fspath(out), manifest, overwrite=overwrite)
+        manifest = store.manifest
+        chunk = int(manifest["chunk_agents"])
+    num_chunks = int(manifest["num_chunks"])
+
+    # Flat agent arrays in (config, seed) order.
+    stacked = {f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds) for f in HPARAM_FIELDS}
+    swept = {n: np.repeat(np.array([u[n] for u in updates], np.asarray(getattr(params, n)).dtype), num_seeds)
+             for n in names if n not in HPARAM_FIELDS}
+    keys = seed_words(key, num_seeds)[np.tile(np.arange(num_seeds), n_configs)]
+    # One decision about worker processes for the whole sweep (not per chunk).
+    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+
+    mine = store_lib.my_chunks(num_chunks, process_index, process_count)
+    todo = [i for i in mine if store is None or not store.is_done(i, repair=True)]
+    collected = {}
+    bar = _progress_bar(len(mine), len(mine) - len(todo), progress)
+    steps, seconds = 0, 0.0
+    try:
+        for i in todo:
+            start, stop = i * chunk, min(n_agents, (i + 1) * chunk)
+            t0 = time.perf_counter()
+            part = run_batch(env, params, HParams(**{f: v[start:stop] for f, v in stacked.items()}),
+                             keys[start:stop], num_episodes,
+                             swept_params={n: v[start:stop] for n, v in swept.items()}, keep_q=keep_q,
+                             memory_budget=budget, tile=tile, block_steps=block_steps, devices=devices,
+                             workers=n_workers)
+            seconds += time.perf_counter() - t0
+            steps += int(part["length"].sum(dtype=np.int64))
+            if store is not None:
+                store.write_chunk(i, part)
+            else:
+                collected[i] = part
+            bar.set_postfix_str(f"{steps / max(seconds, 1e-9) / 1e6:.1f} M agent-steps/s")
+            bar.update(1)
+    finally:
+        bar.close()
+    if store is not None:
+        if process_count > 1 and store.missing():
+            return None
+        return store.load()
+    arrays = {k: np.concatenate([collected[i][k] for i in range(num_chunks)]) if num_chunks > 1
+              else collected[0][k] for k in collected[0]}
+    del collected
+    return store_lib.assemble_dataset(manifest, arrays)
 
 
 def _version() -> str:

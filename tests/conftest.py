@@ -18,3 +18,11 @@ def teleport():
 @pytest.fixture(scope="session")
 def static20():
     return jaxqnav.make("StaticGrid-20x20")
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    """Close the figures a test opened (plot tests return live figures)."""
+    yield
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close("all")

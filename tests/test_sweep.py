@@ -6,6 +6,7 @@ import importlib
 import chex
 import numpy as np
 import jax
+import jax.numpy as jnp
 import pytest
 
 import jaxqnav as jq
@@ -152,3 +153,20 @@ def test_bad_workers(teleport):
     for bad in (-1, "many", 1.5):
         with pytest.raises(ValueError, match="workers"):
             jq.sweep(env, params, grid={"alpha": [0.1]}, num_seeds=2, num_episodes=2, workers=bad)
+
+
+def test_any_scalar_env_param_can_be_swept_and_is_validated():
+    from jaxqnav.sweep import sweepable_params
+
+    env, params = jq.make("PointRobot-Goal-30")
+    assert {"r0", "step_length", "d_safe", "reward_collision"} <= set(sweepable_params(params))
+    assert "centers" not in sweepable_params(params)
+    hp = jq.HParams.preset("seed000", max_steps=40)
+    ds = jq.sweep(env, params, grid={"step_length": [0.5, 1.5]}, num_seeds=2, num_episodes=2, hp=hp)
+    alone = jq.sweep(env, params.replace(step_length=jnp.float32(1.5)), grid={"lam": [float(hp.lam)]},
+                     num_seeds=2, num_episodes=2, hp=hp)
+    assert np.array_equal(ds["return"].sel(step_length=1.5).values, alone["return"].isel(lam=0).values)
+    with pytest.raises(ValueError, match=r"grid\['step_length'\] = -1.0: .*step_length"):
+        jq.sweep(env, params, grid={"step_length": [1.0, -1.0]}, num_seeds=2, num_episodes=2, hp=hp)
+    with pytest.raises(ValueError, match=r"grid: unknown key 'centers'"):
+        jq.sweep(env, params, grid={"centers": [0.0]}, num_seeds=2, num_episodes=2, hp=hp)

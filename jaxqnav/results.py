@@ -1,0 +1,356 @@
+"""Sweep results on disk: a manifest, checksummed chunk files, resume and merge.
+
+A persisted sweep lives in one folder::
+
+    DIR/sweep.json                 manifest: the full config, the chunk plan
+    DIR/chunks/chunk-00003.nc      agents [start, stop) of chunk 3 (netCDF4)
+    DIR/chunks/chunk-00003.nc.sha256   its checksum; written last
+
+Agents are numbered in (configuration, seed) C-order; chunk ``i`` holds the
+contiguous agents ``[i * chunk_agents, (i + 1) * chunk_agents)``. Every file
+is written to a temporary name in its folder and renamed, and a chunk counts
+as finished only when its checksum file exists and matches the bytes of its
+data file, so an interrupted write (``kill -9``, a full disk, a power cut)
+leaves at worst a chunk that is computed again. A corrupt chunk (checksum
+mismatch) is reported and re-run on resume, and refused by :func:`load`.
+
+Why netCDF (not zarr): ``netCDF4`` is a single well-kept wheel, a chunk is
+one self-describing file that any netCDF tool reads, and xarray writes and
+reads it without extra dependencies; zarr's strength (many small objects,
+parallel writers into one array) is not needed when every chunk is its own
+file.
+
+Several processes (``jax.distributed`` hosts, or any job array) share one
+folder: process ``p`` of ``n`` runs the chunks ``i`` with ``i % n == p`` and
+writes only those files; the manifest is identical for all of them. One
+:func:`load` merges every chunk, from one folder or from several.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import warnings
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "load", "my_chunks", "write_atomic"]
+
+FORMAT = "jaxqnav-sweep/1"
+MANIFEST = "sweep.json"
+CHUNKS = "chunks"
+METRICS = ("return", "length", "success", "collisions")
+_LONG_NAMES = {
+    "return": "undiscounted episode return",
+    "length": "episode length (steps)",
+    "success": "reached the goal",
+    "collisions": "collisions in the episode",
+    "q": "final Q-table",
+    "q_mean": "running mean of the per-episode Q-tables",
+}
+# Manifest keys that must agree for a folder to be resumed (everything that
+# changes a result).
+CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
+               "num_episodes", "keep_q", "root_key_data", "root_key_impl", "jaxqnav_version", "jax_version")
+
+
+def write_atomic(path: str, write) -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it
+    to ``path``. On any error the temporary file is removed and the error
+    re-raised (``path`` is never left half-written)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _sha256(path: str) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _differences(stored: dict, wanted: dict) -> list[str]:
+    out = []
+    for k in CONFIG_KEYS:
+        if stored.get(k) != wanted.get(k):
+            a, b = json.dumps(stored.get(k)), json.dumps(wanted.get(k))
+            short = lambda s: s if len(s) <= 60 else s[:57] + "..."  # noqa: E731
+            out.append(f"{k}: {short(a)} on disk vs {short(b)} now")
+    return out
+
+
+class SweepStore:
+    """The folder of one persisted sweep (see the module docstring).
+
+    Use :meth:`open` (validates and creates), then :meth:`is_done`,
+    :meth:`write_chunk`, :meth:`missing` and :meth:`load`.
+    """
+
+    def __init__(self, folder: str, manifest: dict):
+        self.folder = folder
+        self.manifest = manifest
+
+    # ------------------------------------------------------------ creation
+    @classmethod
+    def open(cls, folder: str, manifest: dict, overwrite: bool = False) -> "SweepStore":
+        """Open ``folder`` for the sweep described by ``manifest``.
+
+        A new or empty folder is initialised; a folder holding the same
+        config is resumed (its stored chunk plan wins over the one in
+        ``manifest``, so a different memory budget cannot move chunk
+        boundaries); anything else raises ``ValueError`` unless
+        ``overwrite`` (which deletes only jaxqnav's own files: the
+        manifest, ``chunks/``, ``sweep.nc`` and ``sweep.png``).
+
+        Raises:
+          ValueError: a different sweep (naming what differs) or foreign
+            files in the folder.
+          OSError: the folder cannot be created or written.
+        """
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as err:
+            raise OSError(err.errno, f"out: cannot create {folder!r}: {err.strerror}") from None
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK | os.X_OK):
+            raise OSError(errno.EACCES, f"out: {folder!r} is not a writable folder")
+        path = os.path.join(folder, MANIFEST)
+        if overwrite:
+            for name in (MANIFEST, "sweep.nc", "sweep.png"):
+                if os.path.exists(os.path.join(folder, name)):
+                    os.remove(os.path.join(folder, name))
+            shutil.rmtree(os.path.join(folder, CHUNKS), ignore_errors=True)
+        if os.path.exists(path):
+            try:
+                with open(path) as f:
+                    stored = json.load(f)
+            except (OSError, ValueError) as err:
+                raise ValueError(f"out: {path} is not a readable jaxqnav manifest ({err}); "
+                                 "use overwrite (--overwrite) to start again") from None
+            diffs = _differences(stored, manifest)
+            if stored.get("format") != FORMAT or diffs:
+                raise ValueError(f"out: {folder!r} holds a different sweep ({'; '.join(diffs) or 'format'}); "
+                                 "use another folder or overwrite (--overwrite) to replace it")
+            store = cls(folder, stored)
+        else:
+            ours = {MANIFEST, CHUNKS, "sweep.nc", "sweep.png"}
+            foreign = [n for n in os.listdir(folder) if n in ("sweep.nc",) or
+                       (n.endswith(".nc") and n not in ours)]
+            if foreign:
+                raise ValueError(f"out: {folder!r} holds results without a jaxqnav manifest ({foreign[0]}); "
+                                 "use another folder or overwrite (--overwrite) to replace them")
+            write_atomic(path, lambda p: _write_json(p, manifest))
+            store = cls(folder, manifest)
+        os.makedirs(store.chunk_folder, exist_ok=True)
+        return store
+
+    # ----------------------------------------------------------- the plan
+    @property
+    def chunk_folder(self) -> str:
+        return os.path.join(self.folder, CHUNKS)
+
+    @property
+    def num_chunks(self) -> int:
+        return int(self.manifest["num_chunks"])
+
+    def bounds(self, i: int) -> tuple[int, int]:
+        """Agents ``[start, stop)`` of chunk ``i``."""
+        size, n = int(self.manifest["chunk_agents"]), int(self.manifest["num_agents"])
+        return i * size, min(n, (i + 1) * size)
+
+    def chunk_path(self, i: int) -> str:
+        return os.path.join(self.chunk_folder, f"chunk-{i:05d}.nc")
+
+    def is_done(self, i: int, repair: bool = False) -> bool:
+        """Chunk ``i`` is on disk with a matching checksum. With ``repair``,
+        a corrupt chunk is reported (warning) and deleted, to be re-run."""
+        path = self.chunk_path(i)
+        if not (os.path.exists(path) and os.path.exists(path + ".sha256")):
+            return False
+        with open(path + ".sha256") as f:
+            words = f.read().split()
+        expected = words[0] if words else ""
+        if _sha256(path) == expected:
+            return True
+        if repair:
+            warnings.warn(f"{path}: checksum mismatch (corrupt chunk); it will be computed again", stacklevel=2)
+            os.remove(path)
+            os.remove(path + ".sha256")
+        return False
+
+    def missing(self) -> list[int]:
+        return [i for i in range(self.num_chunks) if not self.is_done(i)]
+
+    # ------------------------------------------------------------ writing
+    def write_chunk(self, i: int, results: dict) -> None:
+        """Write chunk ``i`` (a dict of arrays with leading axis = its agents)
+        atomically, then its checksum.
+
+        Raises:
+          OSError: the write failed (e.g. disk full); nothing half-written is
+            left and every finished chunk is kept, so the same sweep resumes.
+        """
+        import xarray as xr
+
+        start, stop = self.bounds(i)
+        dims = {k: ("agent", "episode") if k in METRICS else ("agent", "state", "action") for k in results}
+        ds = xr.Dataset({k: (dims[k], np.asarray(v)) for k, v in results.items()},
+                        coords={"agent": np.arange(start, stop)},
+                        attrs={"format": FORMAT, "chunk": i, "start": start, "stop": stop})
+        encoding = {k: {"zlib": True, "complevel": 1} for k in ds.data_vars}
+        path = self.chunk_path(i)
+        try:
+            write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
+            digest = _sha256(path)
+            write_atomic(path + ".sha256", lambda p: _write_text(p, f"{digest}  {os.path.basename(path)}\n"))
+        except OSError as err:
+            raise OSError(err.errno, f"could not write chunk {i} to {self.chunk_folder}: "
+                                     f"{err.strerror or err}; the {self.num_chunks - len(self.missing())} "
+                                     "finished chunks are kept: fix the cause and run the same sweep again "
+                                     "to resume") from None
+
+    def read_chunk(self, i: int) -> dict:
+        import xarray as xr
+
+        if not self.is_done(i):
+            if os.path.exists(self.chunk_path(i)) and os.path.exists(self.chunk_path(i) + ".sha256"):
+                raise ValueError(f"{self.chunk_path(i)}: checksum mismatch (corrupt chunk); run the same "
+                                 "sweep again to compute it anew")
+            raise ValueError(f"{self.folder}: chunk {i} is missing")
+        with xr.open_dataset(self.chunk_path(i), engine="netcdf4") as ds:
+            return {k: ds[k].values for k in ds.data_vars}
+
+    # ------------------------------------------------------------ loading
+    def load(self, chunk_sources: dict | None = None):
+        """The merged ``xarray.Dataset`` (raises ``ValueError`` naming the
+        missing or corrupt chunks)."""
+        sources = chunk_sources or {i: self for i in range(self.num_chunks)}
+        absent = [i for i in range(self.num_chunks) if i not in sources or not sources[i].is_done(i)]
+        if absent:
+            listed = ", ".join(map(str, absent[:10])) + (" ..." if len(absent) > 10 else "")
+            raise ValueError(f"{self.folder}: {len(absent)} of {self.num_chunks} chunks missing or corrupt "
+                             f"({listed}); run the sweep (all its processes) to finish them")
+        m = self.manifest
+        n, e = int(m["num_agents"]), int(m["num_episodes"])
+        arrays = {k: np.empty((n, e), d) for k, d in
+                  (("return", np.float32), ("length", np.int32), ("success", bool), ("collisions", np.int32))}
+        if m["keep_q"]:
+            for k in ("q", "q_mean"):
+                arrays[k] = np.empty((n, int(m["num_states"]), len(m["action_names"])), np.float32)
+        for i in range(self.num_chunks):
+            start, stop = self.bounds(i)
+            part = sources[i].read_chunk(i)
+            for k in arrays:
+                arrays[k][start:stop] = part[k]
+        return assemble_dataset(m, arrays)
+
+
+def _write_json(path: str, obj) -> None:
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=1, sort_keys=True)
+        f.write("\n")
+
+
+def _write_text(path: str, text: str) -> None:
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def assemble_dataset(manifest: dict, arrays: dict):
+    """The labeled Dataset of a sweep from its manifest and flat agent arrays
+    (leading axis = agents in (configuration, seed) order). The in-memory and
+    the on-disk paths both build their result here, so they agree exactly."""
+    import xarray as xr
+
+    names = list(manifest["grid_names"])
+    values = manifest["grid_values"]
+    num_seeds, num_episodes = int(manifest["num_seeds"]), int(manifest["num_episodes"])
+    shape = tuple(len(v) for v in values) + (num_seeds,)
+    coords = {n: list(v) for n, v in zip(names, values)}
+    coords["seed"] = np.arange(num_seeds)
+    coords["episode"] = np.arange(num_episodes)
+    dims = tuple(names) + ("seed",)
+    data_vars = {k: (dims + ("episode",), arrays[k].reshape(shape + (num_episodes,))) for k in METRICS}
+    if "q" in arrays:
+        coords["state"] = np.arange(int(manifest["num_states"]))
+        coords["action"] = list(manifest["action_names"])
+        for k in ("q", "q_mean"):
+            data_vars[k] = (dims + ("state", "action"), arrays[k].reshape(shape + arrays[k].shape[1:]))
+    attrs = {k: manifest[k] for k in manifest["attrs_keys"]}
+    ds = xr.Dataset(data_vars=data_vars, coords=coords, attrs=attrs)
+    for k in ds.data_vars:
+        ds[k].attrs["long_name"] = _LONG_NAMES[k]
+    return ds
+
+
+def load(path: str | os.PathLike | Sequence[str | os.PathLike]):
+    """Load sweep results as an ``xarray.Dataset``.
+
+    Args:
+      path: a results file (``sweep.nc`` or any netCDF file jaxqnav wrote),
+        a sweep folder (``jaxqnav sweep --out DIR``: its chunk files are
+        merged and checked), or a list of folders of the same sweep (e.g.
+        one per host, each holding that host's chunks).
+
+    Raises:
+      ValueError: a folder without a manifest, folders of different sweeps,
+        or chunks missing or corrupt (named).
+      FileNotFoundError: nothing at ``path``.
+    """
+    import xarray as xr
+
+    paths = [os.fspath(p) for p in path] if isinstance(path, (list, tuple)) else [os.fspath(path)]
+    if not paths:
+        raise ValueError("load: no path given")
+    if len(paths) == 1 and os.path.isfile(paths[0]):
+        return xr.load_dataset(paths[0], engine="netcdf4")
+    stores = []
+    for p in paths:
+        if not os.path.exists(p):
+            raise FileNotFoundError(f"load: {p!r} does not exist")
+        manifest_path = os.path.join(p, MANIFEST)
+        if not os.path.isfile(manifest_path):
+            raise ValueError(f"load: {p!r} is neither a results file nor a sweep folder (no {MANIFEST})")
+        with open(manifest_path) as f:
+            stores.append(SweepStore(p, json.load(f)))
+    first = stores[0]
+    for other in stores[1:]:
+        diffs = _differences(other.manifest, first.manifest) + (
+            ["chunk plan"] if other.manifest["chunk_agents"] != first.manifest["chunk_agents"] else [])
+        if diffs:
+            raise ValueError(f"load: {other.folder!r} and {first.folder!r} hold different sweeps "
+                             f"({'; '.join(diffs)})")
+    sources = {}
+    for i in range(first.num_chunks):
+        for store in stores:
+            if store.is_done(i):
+                sources[i] = store
+                break
+    return first.load(sources)
+
+
+def chunk_plan(num_agents: int, chunk_agents: int) -> int:
+    """Number of chunks of ``chunk_agents`` agents covering ``num_agents``."""
+    return -(-num_agents // chunk_agents)
+
+
+def my_chunks(num_chunks: int, process_index: int, process_count: int) -> list[int]:
+    """The chunks process ``process_index`` of ``process_count`` runs:
+    ``i % process_count == process_index`` (interleaved, so processes get
+    equal shares of every part of the grid)."""
+    return [i for i in range(num_chunks) if i % process_count == process_index]

@@ -1,0 +1,265 @@
+"""Persisted sweeps: chunk files, resume (also after kill -9), refusal, corruption, disk full, processes."""
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+import xarray as xr
+
+import jaxqnav as jq
+from jaxqnav import results
+from jaxqnav.cli import main
+
+GRID = {"alpha": [0.1, 0.5], "gamma": [0.9, 0.95]}
+SEEDS, EPISODES = 24, 12
+
+
+@pytest.fixture(scope="module")
+def reference(teleport):
+    env, params = teleport
+    return jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=EPISODES, workers=0)
+
+
+def _sweep(teleport, out, **kw):
+    env, params = teleport
+    kw.setdefault("chunk_agents", 20)
+    return jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=EPISODES, out=out, workers=0, **kw)
+
+
+def test_persisted_equals_in_memory_and_resume_skips_work(teleport, reference, tmp_path):
+    out = tmp_path / "s"
+    ds = _sweep(teleport, out)
+    assert ds.identical(reference)
+    assert jq.load(out).identical(reference)
+    store_files = sorted(os.listdir(out / "chunks"))
+    assert len(store_files) == 2 * 5  # 96 agents in chunks of 20: 5 data files + 5 checksums
+    stamps = {n: os.stat(out / "chunks" / n).st_mtime_ns for n in store_files}
+    again = _sweep(teleport, out, chunk_agents=7)  # the stored plan wins over a new one
+    assert again.identical(reference)
+    assert {n: os.stat(out / "chunks" / n).st_mtime_ns for n in store_files} == stamps
+    assert not [n for n in os.listdir(out / "chunks") if n.startswith(".tmp-")]
+
+
+def test_result_file_records_how_to_reproduce(teleport, reference, tmp_path):
+    ds = _sweep(teleport, tmp_path / "s")
+    for k in ("env", "env_spec", "env_params", "base_hparams", "root_key_data", "jaxqnav_version",
+              "jax_version", "seed_key"):
+        assert ds.attrs[k] != ""
+    # re-run one cell alone from what the file says
+    env, params = teleport
+    hp = jq.HParams(alpha=0.5, gamma=0.9)
+    out = jq.train(env, params, hp, jq.seed_key(jax.random.key(0), 5), EPISODES)
+    np.testing.assert_array_equal(out.metrics["length"], ds["length"].sel(alpha=0.5, gamma=0.9, seed=5).values)
+
+
+def test_different_config_is_refused_and_overwrite_replaces(teleport, tmp_path):
+    env, params = teleport
+    out = tmp_path / "s"
+    _sweep(teleport, out)
+    with pytest.raises(ValueError, match=r"holds a different sweep \(num_episodes: 12 on disk vs 10 now"):
+        jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=10, out=out, workers=0)
+    with pytest.raises(ValueError, match="grid_values"):
+        jq.sweep(env, params, {"alpha": [0.1, 0.6], "gamma": [0.9, 0.95]}, num_seeds=SEEDS,
+                 num_episodes=EPISODES, out=out, workers=0)
+    ds = jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=10, out=out, workers=0, overwrite=True)
+    assert ds.sizes["episode"] == 10 and jq.load(out).sizes["episode"] == 10
+
+
+def test_foreign_results_without_manifest_are_refused(teleport, tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "sweep.nc").write_bytes(b"old")
+    with pytest.raises(ValueError, match="without a jaxqnav manifest"):
+        _sweep(teleport, out)
+
+
+def test_cli_refuses_other_config_with_exit_2(tmp_path, capsys):
+    out = str(tmp_path / "c")
+    assert main(["sweep", "--preset", "smoke", "--out", out, "--quiet"]) == 0
+    assert main(["sweep", "--preset", "smoke", "--out", out, "--quiet"]) == 0  # same config: resumes
+    assert main(["sweep", "--preset", "smoke", "--episodes", "7", "--out", out, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "holds a different sweep" in err and "--overwrite" in err and err.count("\n") == 1
+    assert main(["sweep", "--preset", "smoke", "--episodes", "7", "--out", out, "--quiet", "--overwrite"]) == 0
+    assert xr.load_dataset(os.path.join(out, "sweep.nc")).sizes["episode"] == 7
+
+
+def test_corrupt_chunk_is_detected_and_rerun(teleport, reference, tmp_path):
+    out = tmp_path / "s"
+    _sweep(teleport, out)
+    path = out / "chunks" / "chunk-00002.nc"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="chunk"):
+        jq.load(out)
+    with pytest.warns(UserWarning, match="checksum mismatch"):
+        ds = _sweep(teleport, out)
+    assert ds.identical(reference)
+    assert jq.load(out).identical(reference)
+
+
+def test_truncated_chunk_without_checksum_is_rerun(teleport, reference, tmp_path):
+    out = tmp_path / "s"
+    _sweep(teleport, out)
+    os.remove(out / "chunks" / "chunk-00001.nc.sha256")  # as if killed between the two renames
+    (out / "chunks" / "chunk-00001.nc").write_bytes(b"\x89HDF")
+    with pytest.raises(ValueError, match=r"1 of 5 chunks missing or corrupt \(1\)"):
+        jq.load(out)
+    assert _sweep(teleport, out).identical(reference)
+
+
+def test_disk_full_is_a_clear_error_and_resumable(teleport, reference, tmp_path, monkeypatch):
+    out = tmp_path / "s"
+    real = xr.Dataset.to_netcdf
+    calls = {"n": 0}
+
+    def full_disk(self, path, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            with open(path, "wb") as f:  # a partial file, then the disk is full
+                f.write(b"partial")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, path, *a, **k)
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", full_disk)
+    with pytest.raises(OSError, match=r"could not write chunk 2 .*No space left on device.*2 finished chunks "
+                                      r"are kept.*resume"):
+        _sweep(teleport, out)
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", real)
+    assert not [n for n in os.listdir(out / "chunks") if n.startswith(".tmp-")]
+    assert sorted(n for n in os.listdir(out / "chunks") if n.endswith(".nc")) == ["chunk-00000.nc", "chunk-00001.nc"]
+    assert _sweep(teleport, out).identical(reference)
+
+
+def test_unwritable_output_folder(teleport, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(OSError, match="cannot create"):
+        _sweep(teleport, blocker / "sub")
+
+
+def test_memory_budget_too_small_for_one_agent(teleport, tmp_path, capsys):
+    with pytest.raises(ValueError, match=r"memory_budget: 1000 bytes is less than one agent needs"):
+        _sweep(teleport, tmp_path / "s", memory_budget=1000)
+    assert not (tmp_path / "s").exists()  # refused before anything was written
+    rc = main(["sweep", "--preset", "smoke", "--out", str(tmp_path / "c"), "--memory-budget", "1K"])
+    assert rc == 2 and "memory_budget" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["sweep", "--memory-budget", "lots"])
+
+
+def test_memory_budget_sets_chunk_size(teleport, tmp_path):
+    env, params = teleport
+    from jaxqnav.sweep import _bytes_per_agent
+
+    per_agent = _bytes_per_agent(env, EPISODES, False)
+    _sweep(teleport, tmp_path / "s", chunk_agents=None, memory_budget=per_agent * 30)
+    manifest = jq.load(tmp_path / "s")  # loads fine
+    assert manifest.sizes["seed"] == SEEDS
+    files = [n for n in os.listdir(tmp_path / "s" / "chunks") if n.endswith(".nc")]
+    assert len(files) == 4  # 96 agents, 30 per chunk
+
+
+def test_chunk_assignment_interleaves():
+    assert results.my_chunks(7, 0, 2) == [0, 2, 4, 6]
+    assert results.my_chunks(7, 1, 2) == [1, 3, 5]
+    assert sorted(results.my_chunks(7, 0, 3) + results.my_chunks(7, 1, 3) + results.my_chunks(7, 2, 3)) == \
+        list(range(7))
+    assert results.chunk_plan(96, 20) == 5 and results.chunk_plan(100, 20) == 5
+
+
+def test_process_share_and_merge_from_several_folders(teleport, reference, tmp_path):
+    a = _sweep(teleport, tmp_path / "a", process_index=0, process_count=2)
+    assert a is None  # chunks 1 and 3 are another process's
+    b = _sweep(teleport, tmp_path / "b", process_index=1, process_count=2)
+    assert b is None
+    with pytest.raises(ValueError, match="missing"):
+        jq.load(tmp_path / "a")
+    assert jq.load([tmp_path / "a", tmp_path / "b"]).identical(reference)
+    with pytest.raises(ValueError, match="process_index: must be < process_count"):
+        _sweep(teleport, tmp_path / "c", process_index=2, process_count=2)
+    with pytest.raises(ValueError, match="needs an output folder"):
+        env, params = teleport
+        jq.sweep(env, params, GRID, num_seeds=2, num_episodes=2, process_index=0, process_count=2)
+
+
+def _cli(out, *extra):
+    code = "import sys; from jaxqnav.cli import main; sys.exit(main(sys.argv[1:]))"
+    return [sys.executable, "-c", code, "sweep", "--preset", "smoke", "--alpha", "0.1,0.5", "--gamma", "0.9,0.95",
+            "--seeds", str(SEEDS), "--episodes", str(EPISODES), "--max-steps", "100", "--out", str(out),
+            "--quiet", *extra]
+
+
+def _reference_cli(teleport):
+    env, params = teleport
+    grid = {"alpha": [0.1, 0.5], "gamma": [0.9, 0.95], "epsilon": [0.1], "max_steps": [100]}
+    return jq.sweep(env, params, grid, num_seeds=SEEDS, num_episodes=EPISODES, workers=0)
+
+
+def test_two_local_processes_share_one_folder(teleport, tmp_path):
+    out = tmp_path / "shared"
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1")
+    procs = [subprocess.Popen(_cli(out, "--chunk-agents", "20", "--process-index", str(i), "--process-count", "2"),
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    merged = jq.load(out)
+    expected = _reference_cli(teleport)
+    for k in ("return", "length", "success", "collisions"):
+        np.testing.assert_array_equal(merged[k].values, expected[k].values)
+
+
+def test_kill_9_mid_run_then_resume_is_bit_identical(teleport, tmp_path):
+    out = tmp_path / "killed"
+    # 96 agents in 24 chunks of 4: enough chunks that the kill lands mid-run.
+    proc = subprocess.Popen(_cli(out, "--chunk-agents", "4", "--episodes", "60"), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    chunks = out / "chunks"
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        done = [n for n in os.listdir(chunks) if n.endswith(".sha256")] if chunks.exists() else []
+        if len(done) >= 2 or proc.poll() is not None:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = [n for n in os.listdir(chunks) if n.endswith(".sha256")]
+    assert 1 <= len(finished) < 24, "the kill must land mid-run for this test to mean anything"
+    resumed = subprocess.run(_cli(out, "--chunk-agents", "4", "--episodes", "60"), capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    env, params = teleport
+    grid = {"alpha": [0.1, 0.5], "gamma": [0.9, 0.95], "epsilon": [0.1], "max_steps": [100]}
+    expected = jq.sweep(env, params, grid, num_seeds=SEEDS, num_episodes=60, workers=0)
+    loaded = jq.load(out)
+    assert loaded.identical(expected)
+
+
+def test_progress_bar_reports_chunks(teleport, tmp_path, capsys):
+    _sweep(teleport, tmp_path / "s", progress=True)
+    err = capsys.readouterr().err
+    assert "chunk" in err and "agent-steps/s" in err
+    _sweep(teleport, tmp_path / "t", progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_load_bad_paths(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        jq.load(tmp_path / "nothing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="neither a results file nor a sweep folder"):
+        jq.load(tmp_path / "empty")
+
+
+def test_load_single_file(reference, tmp_path):
+    path = tmp_path / "x.nc"
+    reference.to_netcdf(path)
+    assert jq.load(path).equals(reference)
