@@ -8,7 +8,21 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["learning_curves", "smooth", "mean_and_band", "success_heatmaps", "param_heatmap", "param_heatmaps"]
+__all__ = [
+    "final_window",
+    "grid_q_table",
+    "grid_rollout",
+    "grid_rollout_gif",
+    "learning_curves",
+    "mean_and_band",
+    "param_heatmap",
+    "param_heatmaps",
+    "point_robot_paths",
+    "q_table",
+    "sensitivity",
+    "smooth",
+    "success_heatmaps",
+]
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
@@ -40,10 +54,16 @@ def mean_and_band(values: np.ndarray, axis: int = 0, level: float = 0.95):
 
 
 def _pyplot():
-    import matplotlib  # noqa: PLC0415
+    import sys
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib
+
+    # Headless (Agg) by default, but never override a backend already in use:
+    # pyplot imported by the user, or a Jupyter kernel's inline backend (where
+    # switching to Agg would stop figures from being shown).
+    if "matplotlib.pyplot" not in sys.modules and "ipykernel" not in sys.modules:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
 
     return plt
 
@@ -68,11 +88,7 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
       reference: optional ``{value of by (or None): y}`` exact optima, drawn as
         dashed lines in the colour of their curve.
     """
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
+    plt = _pyplot()
     da = ds[variable] if hasattr(ds, "data_vars") else ds
     select = dict(select or {})
     grid_dims = [d for d in da.dims if d not in ("seed", "episode", by)]
@@ -209,4 +225,385 @@ def param_heatmaps(ds, fixed: dict | None = None, variable: str = "success", win
         keep = {k: v for k, v in fixed.items() if k not in (x, y)}
         param_heatmap(ds, x, y, keep, variable=variable, window=window, ax=ax)
     fig.tight_layout()
+    return fig
+
+
+def point_robot_paths(env, params, paths=(), labels=(), sensor_pose=None, ax=None, title: str | None = None):
+    """The arena, the circles, start and target, and robot paths.
+
+    Args:
+      env, params: a :class:`jaxqnav.envs.PointRobot` and its params.
+      paths: sequence of float ``[T, 2]`` arrays of positions.
+      labels: one label per path.
+      sensor_pose: optional ``(x, y, theta)``: draw the sensor fan (rays to
+        their measured distances) from that pose.
+    """
+    plt = _pyplot()
+    from matplotlib.patches import Circle, Rectangle  # noqa: PLC0415
+
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    else:
+        fig = ax.figure
+    w, h = (float(v) for v in np.asarray(params.arena))
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=1.5, color="k"))
+    for (cx, cy), r in zip(np.asarray(params.centers), np.asarray(params.radii)):
+        ax.add_patch(Circle((cx, cy), r, color="0.55"))
+    for path, label in zip(paths, list(labels) + [None] * len(paths)):
+        path = np.asarray(path)
+        ax.plot(path[:, 0], path[:, 1], "-", lw=1.2, label=label)
+    sx, sy = np.asarray(params.start)
+    ax.plot(sx, sy, marker="*", ms=14, color="tab:green", ls="", label="start")
+    if env.spec.task == "goal":
+        tx, ty = np.asarray(params.target)
+        ax.add_patch(Circle((tx, ty), float(params.target_radius), fill=False, color="tab:red", ls="--"))
+        ax.plot(tx, ty, marker="*", ms=14, color="tab:red", ls="", label="target")
+    if sensor_pose is not None:
+        import jax.numpy as jnp  # noqa: PLC0415
+
+        from .envs.point_robot import ray_distances  # noqa: PLC0415
+
+        x, y, th = sensor_pose
+        d = np.asarray(ray_distances(jnp.float32(x), jnp.float32(y), jnp.float32(th), env.ray_angles,
+                                     params.centers, params.radii, params.arena, params.sensor_range))
+        for a, dist in zip(env.ray_angles, d):
+            ax.plot([x, x + dist * np.cos(th + a)], [y, y + dist * np.sin(th + a)], color="tab:orange", lw=0.6,
+                    alpha=0.7)
+    ax.set_xlim(-0.02 * w, 1.02 * w)
+    ax.set_ylim(-0.02 * h, 1.02 * h)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
+    return fig
+
+
+def q_table(q, action_names=None, ax=None, title: str | None = None, state_label: str = "state"):
+    """A state x action picture of a Q-table (seed 001, Fig. 5), the greedy
+    action of each visited state marked.
+
+    Args:
+      q: float ``[S, A]``.
+      action_names: labels of the actions.
+    """
+    plt = _pyplot()
+    q = np.asarray(q, dtype=float)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(max(3.0, 0.9 * q.shape[1] + 2), 6))
+    else:
+        fig = ax.figure
+    visited = np.any(q != 0, axis=1)
+    vmax = np.max(np.abs(q)) or 1.0
+    image = ax.imshow(q, aspect="auto", cmap="RdBu_r", vmin=-vmax, vmax=vmax, interpolation="nearest")
+    best = np.argmax(q, axis=1)
+    rows = np.flatnonzero(visited)
+    ax.scatter(best[rows], rows, marker=".", s=6, color="k", label="greedy action")
+    names = list(action_names) if action_names is not None else [str(a) for a in range(q.shape[1])]
+    ax.set_xticks(range(q.shape[1]), names, rotation=30, ha="right", fontsize=8)
+    ax.set_xlabel("action")
+    ax.set_ylabel(state_label)
+    ax.set_title(title or f"Q-table ({visited.sum()} of {len(q)} states visited)", fontsize=9)
+    fig.colorbar(image, ax=ax, label="Q(s, a)")
+    ax.legend(fontsize=7, loc="upper right")
+    return fig
+
+
+# ------------------------------------------------------------------ sensitivity
+def final_window(da, window=0.1):
+    """Per-seed mean of ``da`` over the final episodes.
+
+    Args:
+      da: DataArray with an ``episode`` dim.
+      window: a float in (0, 1] is the fraction of the episodes (0.1 = the
+        last 10 %); an int >= 1 is a number of episodes.
+
+    Returns:
+      ``da`` averaged over its last episodes (the ``episode`` dim dropped).
+    """
+    n = da.sizes["episode"]
+    if isinstance(window, (int, np.integer)) and not isinstance(window, bool):
+        k = int(window)
+    else:
+        window = float(window)
+        if not 0.0 < window <= 1.0:
+            raise ValueError(f"window: a fraction must be in (0, 1], got {window}")
+        k = round(n * window)
+    k = min(max(1, k), n)
+    return da.isel(episode=slice(n - k, n)).astype(float).mean("episode")
+
+
+def _as_dataarray(data, variable):
+    if hasattr(data, "data_vars"):
+        return data[variable]
+    if hasattr(data, "dims"):
+        return data
+    raise TypeError(f"expected an xarray Dataset or DataArray, got {type(data).__name__}")
+
+
+def _fmt(v):
+    v = _plain(v)
+    return f"{v:g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+
+
+def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str | None = None,
+                select: dict | None = None, ax=None, reference=None, reference_label: str = "exact optimum",
+                logx: bool | None = None, even: bool = False, title: str | None = None):
+    """Final ``variable`` against one hyperparameter, mean and 95 % band over seeds.
+
+    Each seed's value is its mean over the final ``window`` of episodes
+    (:func:`final_window`); the curve is the mean over seeds and the band
+    its normal-approximation 95 % interval (seed 003's sensitivity to alpha,
+    gamma, epsilon and the horizon T).
+
+    Args:
+      ds: sweep Dataset (or DataArray) with dims ``(..., param, ..., "seed", "episode")``.
+      param: the grid dim on the x axis (``"alpha"``, ``"gamma"``, ``"epsilon"``,
+        ``"max_steps"``, ...).
+      variable: metric (``"success"``, ``"length"``, ``"return"``, ``"collisions"``).
+      window: final-episode window (fraction or number of episodes).
+      by: optional grid dim drawn as one line per value.
+      select: ``dim -> value`` for the other grid dims (default their first value).
+      ax: axes to draw into (a new figure otherwise).
+      reference: exact optima drawn dashed: a sequence aligned with
+        ``ds[param]`` (one black line), or ``{value of by: sequence}`` (one line
+        per curve, in its colour).
+      logx: log-scaled x axis (default: when the positive values span more
+        than a factor of 20).
+      even: place the values evenly, labelled by value (e.g. gamma 0.9, 0.95,
+        0.99, 1), instead of on a numeric axis.
+
+    Returns:
+      ``matplotlib.figure.Figure``.
+    """
+    plt = _pyplot()
+    da = _as_dataarray(ds, variable)
+    if param not in da.dims:
+        raise ValueError(f"param: {param!r} is not a dim of the data; dims: {list(da.dims)}")
+    if by is not None and by not in da.dims:
+        raise ValueError(f"by: {by!r} is not a dim of the data; dims: {list(da.dims)}")
+    select = dict(select or {})
+    for d in da.dims:
+        if d not in (param, by, "seed", "episode"):
+            select.setdefault(d, da[d].values[0])
+    da = da.sel({k: v for k, v in select.items() if k in da.dims})
+    per_seed = final_window(da, window)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+    else:
+        fig = ax.figure
+    x = np.arange(da.sizes[param], dtype=float) if even else np.asarray(da[param].values, dtype=float)
+    groups = [None] if by is None else list(da[by].values)
+    for g in groups:
+        sub = per_seed if g is None else per_seed.sel({by: g})
+        values = sub.transpose("seed", param).values
+        mean, lo, hi = mean_and_band(values, axis=0)
+        (line,) = ax.plot(x, mean, marker="o", ms=4, label=None if g is None else f"{by} = {_fmt(g)}")
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.25, linewidth=0)
+        if isinstance(reference, dict) and reference.get(_plain(g) if g is not None else None) is not None:
+            ax.plot(x, np.asarray(reference[_plain(g) if g is not None else None], float), ls="--", lw=1,
+                    color=line.get_color(), label=f"{reference_label}" + ("" if g is None else f" ({by} = {_fmt(g)})"))
+    if reference is not None and not isinstance(reference, dict):
+        ax.plot(x, np.asarray(reference, float), ls="--", lw=1, color="k", label=reference_label)
+    if even:
+        logx = False
+    if logx is None:
+        pos = x[x > 0]
+        logx = len(pos) == len(x) and len(x) > 1 and pos.max() / pos.min() > 20
+    if logx:
+        ax.set_xscale("log")
+    if len(x) <= 8 or even:
+        ax.set_xticks(x, [_fmt(v) for v in da[param].values])
+        ax.minorticks_off()
+    if variable == "success":
+        ax.set_ylim(-0.03, 1.03)
+    ylabels = {"success": "final success rate", "length": "final episode length (steps)",
+               "return": "final episode return", "collisions": "final collisions per episode"}
+    names = {"max_steps": "horizon T (max steps)"}
+    ax.set_xlabel(names.get(param, param))
+    ax.set_ylabel(ylabels.get(variable, f"final {variable}"))
+    n_seeds = da.sizes["seed"]
+    fixed = ", ".join(f"{k}={_fmt(v)}" for k, v in select.items())
+    what = f"last {window:.0%} of episodes" if isinstance(window, float) else f"last {window} episodes"
+    ax.set_title(title or f"{variable} ({what}), mean and 95% band over {n_seeds} seeds"
+                 + (f"\n{fixed}" if fixed else ""), fontsize=9)
+    if by is not None or reference is not None:
+        ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+# ------------------------------------------------------------------ grid pictures
+def _rollout_arrays(path):
+    def get(name):
+        return np.asarray(path[name] if isinstance(path, dict) else getattr(path, name))
+
+    cells = get("cells").astype(int)
+    obstacles = get("obstacles").astype(int)
+    length = int(get("length"))
+    success = bool(get("success"))
+    return cells, obstacles.reshape(len(cells), -1), length, success
+
+
+def _draw_grid_frame(ax, env, params, cells, obstacles, t, success_at_end=False, length=None):
+    """Draw frame ``t`` of an episode; returns ``update(t)`` that redraws only
+    what moves (obstacles, path, robot, title), for animations."""
+    spec = env.spec
+    h, w = spec.height, spec.width
+    walls = np.asarray(params.obstacle_map, bool)
+    ax.imshow(np.where(walls, 0.35, 1.0), cmap="gray", vmin=0.0, vmax=1.0, origin="upper",
+              extent=(-0.5, w - 0.5, h - 0.5, -0.5))
+    ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
+    ax.grid(which="minor", color="0.85", lw=0.5)
+    ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
+    marker_size = max(6.0, 900.0 / max(h, w) ** 1.3)
+    shown = ax.scatter([], [], marker="s", s=marker_size, color="tab:gray", label="obstacles")
+    sr, sc = (int(v) for v in np.asarray(params.start))
+    gr, gc = (int(v) for v in np.asarray(params.goal))
+    ax.text(sc, sr, "S", ha="center", va="center", fontsize=8, fontweight="bold", color="tab:green")
+    ax.plot(gc, gr, marker="*", ms=11, color="tab:red", ls="")
+    (trail,) = ax.plot([], [], "-", color="tab:blue", lw=1.2, alpha=0.8)
+    (robot,) = ax.plot([], [], "o", color="tab:blue", ms=6)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+
+    def update(t):
+        obs = np.unique(obstacles[t]) if obstacles.shape[1] else np.zeros(0, int)
+        shown.set_offsets(np.column_stack([obs % w, obs // w]).astype(float).reshape(-1, 2))
+        past = cells[:t + 1]
+        trail.set_data(past % w, past // w)
+        robot.set_data([cells[t] % w], [cells[t] // w])
+        done = length is not None and t >= length
+        ax.set_title(f"t = {t}" + (" (goal)" if done and success_at_end else ""), fontsize=8)
+        return shown, trail, robot
+
+    update(t)
+    return update
+
+
+def grid_rollout(env, params, path, frames=None, max_frames: int = 12, ncols: int = 6,
+                 title: str | None = None):
+    """A grid-world episode as small multiples: one panel per step shown, with
+    the obstacles of that step (grey squares), static walls, start "S", goal
+    (red star), the path so far and the robot (blue dot).
+
+    Args:
+      env, params: a :class:`jaxqnav.GridWorld` and its params.
+      path: :func:`jaxqnav.rollout` output (or a dict with ``cells``
+        int ``[T + 1]``, ``obstacles`` int ``[T + 1, K]``, ``length``, ``success``).
+      frames: step indices to draw (default: up to ``max_frames`` evenly spaced
+        steps from 0 to the episode's length, both included).
+      ncols: panels per row.
+
+    Returns:
+      ``matplotlib.figure.Figure`` with one image axes per frame.
+    """
+    plt = _pyplot()
+    cells, obstacles, length, success = _rollout_arrays(path)
+    if frames is None:
+        n = min(length + 1, max(1, int(max_frames)))
+        frames = np.unique(np.round(np.linspace(0, length, n)).astype(int))
+    frames = [int(t) for t in frames]
+    if any(t < 0 or t >= len(cells) for t in frames):
+        raise ValueError(f"frames: indices must be in [0, {len(cells) - 1}], got {frames}")
+    ncols = max(1, min(int(ncols), len(frames)))
+    nrows = -(-len(frames) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(1.9 * ncols, 2.0 * nrows + 0.4), squeeze=False)
+    for ax, t in zip(axes.flat, frames):
+        _draw_grid_frame(ax, env, params, cells, obstacles, t, success, length)
+    for ax in list(axes.flat)[len(frames):]:
+        ax.set_visible(False)
+    outcome = "reached the goal" if success else "did not reach the goal"
+    fig.suptitle(title or f"{getattr(env, 'name', 'grid')}: {outcome} in {length} steps", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def grid_rollout_gif(env, params, path, filename: str, fps: int = 4, dpi: int = 80, frames=None):
+    """Save an episode as an animated GIF (matplotlib.animation + PillowWriter).
+
+    Args:
+      env, params, path: as for :func:`grid_rollout`.
+      filename: where the GIF goes.
+      fps, dpi: frames per second and resolution.
+      frames: step indices to show (default every step from 0 to the
+        episode's length; about 35 ms of drawing each).
+
+    Returns:
+      ``filename``, or None (with a warning that says why) when matplotlib has
+      no Pillow writer.
+    """
+    import warnings
+
+    plt = _pyplot()
+    from matplotlib import animation
+
+    if not animation.writers.is_available("pillow"):
+        warnings.warn("grid_rollout_gif: matplotlib has no 'pillow' animation writer (install Pillow); "
+                      "no GIF written", RuntimeWarning, stacklevel=2)
+        return None
+    cells, obstacles, length, success = _rollout_arrays(path)
+    fig, ax = plt.subplots(figsize=(3.2, 3.4))
+    update = _draw_grid_frame(ax, env, params, cells, obstacles, 0, success, length)
+    frames = range(length + 1) if frames is None else [int(t) for t in frames]
+    anim = animation.FuncAnimation(fig, update, frames=frames, interval=1000 // max(1, fps))
+    anim.save(filename, writer=animation.PillowWriter(fps=fps), dpi=dpi)
+    plt.close(fig)
+    return filename
+
+
+def grid_q_table(env, params, q, ax=None, title: str | None = None, value_label: str = "V(s) = max_a Q(s, a)"):
+    """A grid world's Q-table over the map: V = max_a Q as colours and an arrow
+    for every greedy action (all tied maxima; none where every action ties,
+    e.g. unvisited cells); static obstacles masked grey, start "S", goal "G".
+
+    Args:
+      env, params: a :class:`jaxqnav.GridWorld` and its params.
+      q: float ``[num_states, num_actions]``. With the ``cell+neighbours``
+        observation the rows where no neighbour is occupied are drawn.
+
+    Returns:
+      ``matplotlib.figure.Figure`` (one image, one quiver, a colour bar).
+    """
+    plt = _pyplot()
+    spec = env.spec
+    h, w = spec.height, spec.width
+    q = np.asarray(q, dtype=float)
+    if q.shape != (env.num_states, env.num_actions):
+        raise ValueError(f"q: shape {q.shape} does not match the environment's "
+                         f"(num_states, num_actions) = {(env.num_states, env.num_actions)}")
+    per_cell = env.num_states // (h * w)
+    q_cell = q.reshape(h * w, per_cell, -1)[:, 0]
+    walls = np.asarray(params.obstacle_map, bool).reshape(-1)
+    goal = int(np.asarray(params.goal)[0]) * w + int(np.asarray(params.goal)[1])
+    v = q_cell.max(axis=1)
+    image_values = np.ma.masked_array(v.reshape(h, w), mask=walls.reshape(h, w))
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(0.45 * w + 1.8, 0.45 * h + 0.8))
+    else:
+        fig = ax.figure
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.55")
+    image = ax.imshow(image_values, cmap=cmap, origin="upper", interpolation="nearest")
+    ties = q_cell >= v[:, None] - 1e-12
+    draw = ties & ~np.all(ties, axis=1, keepdims=True)
+    draw[walls] = False
+    draw[goal] = False
+    cell_idx, action_idx = np.nonzero(draw)
+    deltas = np.asarray(env.action_deltas, float)[action_idx]
+    norm = np.linalg.norm(deltas, axis=1, keepdims=True)
+    deltas = 0.38 * deltas / np.maximum(norm, 1e-9)
+    ax.quiver(cell_idx % w, cell_idx // w, deltas[:, 1], deltas[:, 0], angles="xy", scale_units="xy", scale=1,
+              pivot="middle", color="white", width=0.006, headwidth=4, label="greedy action")
+    sr, sc = (int(x) for x in np.asarray(params.start))
+    ax.text(sc, sr, "S", ha="center", va="center", fontsize=9, fontweight="bold", color="tab:red")
+    ax.text(goal % w, goal // w, "G", ha="center", va="center", fontsize=9, fontweight="bold", color="tab:red")
+    ax.set_xticks(range(w))
+    ax.set_yticks(range(h))
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("column")
+    ax.set_ylabel("row")
+    ax.set_title(title or f"greedy actions and {value_label}", fontsize=9)
+    fig.colorbar(image, ax=ax, shrink=0.85, label=value_label)
     return fig

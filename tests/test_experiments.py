@@ -18,6 +18,13 @@ def test_benchmark_throughput_quick(capsys):
     assert _load("benchmark_throughput").main(["--quick"]) == 0
     out = capsys.readouterr().out
     assert "machine:" in out and "in-process M/s" in out and "horizon sweep" in out and "compile time" in out
+    assert "PointRobot-Lidar" in out
+
+
+def test_benchmark_sweep_scale_quick(capsys):
+    assert _load("benchmark_sweep_scale").main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "peak RSS of the process tree" in out and "resumed result bit-identical: True" in out
 
 
 def test_seed002_quick(tmp_path, capsys):
@@ -25,3 +32,57 @@ def test_seed002_quick(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "exact shortest path: 29.5563" in out
     assert (tmp_path / "seed002.nc").exists() and (tmp_path / "seed002_curves.png").exists()
+
+
+def test_seed000_quick(tmp_path, capsys):
+    import xarray as xr
+
+    assert _load("seed000_point_robot").main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "30 circles, fixed layout: collision-free path by cycle 237" in out
+    assert "30 circles, random per seed layout" in out
+    ds = xr.load_dataset(tmp_path / "seed000.nc")
+    assert ds["first_clean_cycle"].dims == ("obstacles", "layout", "seed")
+    for name in ("paths", "first_cycle", "curves"):
+        assert (tmp_path / f"seed000_{name}.png").exists()
+
+
+def test_seed001_quick(tmp_path, capsys):
+    assert _load("seed001_lidar_exploration").main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "boltzmann: last epochs" in out and "alpha=0.1" in out and "gamma=0.9" in out
+    for name in ("seed001.nc", "seed001_exploration.png", "seed001_alpha_gamma.png", "seed001_qtable.png"):
+        assert (tmp_path / name).exists()
+
+
+def test_seed003_quick(tmp_path, capsys):
+    import xarray as xr
+
+    assert _load("seed003_dynamic_obstacles").main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for t in (100, 200, 500, 1000):
+        assert f"heatmap T={t}: random" in out
+    assert "alpha: 0.01:" in out and "(opt " in out and "averaged" in out and "optimal P*_100 = " in out
+    hm = xr.load_dataset(tmp_path / "seed003_heatmap.nc")
+    assert list(hm["policy"].values) == ["random", "learned", "optimal"]
+    assert list(hm["max_steps"].values) == [100, 200, 500, 1000]
+    sw = xr.load_dataset(tmp_path / "seed003_sweep.nc")
+    assert sw["success"].dims == ("alpha", "gamma", "epsilon", "seed", "episode")
+    qt = xr.load_dataset(tmp_path / "seed003_qtables.nc")
+    assert {"exact_q", "exact_q_mean", "mc_q", "mc_q_mean"} <= set(qt.data_vars)
+    for name in ("heatmaps", "sensitivity", "param_heatmaps", "learning_curves", "qtables", "rollout"):
+        assert (tmp_path / f"seed003_{name}.png").exists()
+    assert not any(p.name.startswith(".tmp-") for p in tmp_path.iterdir())
+
+
+def test_seed004_quick(tmp_path, capsys):
+    import xarray as xr
+
+    assert _load("seed004_street_graph").main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "fixed goal 49: shortest path 11 streets" in out and "VI re-init" in out
+    ds = xr.load_dataset(tmp_path / "seed004.nc")
+    assert ds["steps"].dims == ("method", "task", "seed", "iteration")
+    assert (ds["steps"] >= ds["shortest_streets"]).all()
+    for name in ("fixed", "moving", "map"):
+        assert (tmp_path / f"seed004_{name}.png").exists()

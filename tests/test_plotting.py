@@ -63,3 +63,137 @@ def test_param_heatmaps(teleport):
     assert ax.images[0].get_array().shape == (2, 2) and len(ax.texts) == 4
     fig = param_heatmaps(sw, {"alpha": 0.1, "gamma": 0.9, "epsilon": 0.1})
     assert sum(1 for a in fig.axes if a.images) == 3
+
+
+def test_point_robot_paths_and_sensor_fan():
+    from jaxqnav.plotting import point_robot_paths
+
+    env, params = jq.make("PointRobot-Goal-30")
+    path = np.array([[10.0, 15.0], [11.0, 15.0], [12.0, 16.0]])
+    fig = point_robot_paths(env, params, [path], ["a path"], sensor_pose=(10.0, 15.0, 0.0), title="t")
+    ax = fig.axes[0]
+    circles = [p for p in ax.patches if type(p).__name__ == "Circle"]
+    assert len(circles) == 30 + 1  # the obstacles and the target zone
+    assert np.array_equal(ax.lines[0].get_xydata(), path)
+    assert sum(1 for line in ax.lines if line.get_color() == "tab:orange") == len(env.ray_angles)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["a path", "start", "target"]
+
+
+def test_q_table_marks_greedy_actions_of_visited_states():
+    from jaxqnav.plotting import q_table
+
+    q = np.zeros((5, 3))
+    q[1] = [0.0, 2.0, -1.0]
+    q[3] = [-3.0, -1.0, -2.0]
+    fig = q_table(q, ["f", "l", "r"])
+    ax = fig.axes[0]
+    assert ax.images[0].get_array().shape == (5, 3)
+    assert np.array_equal(ax.collections[0].get_offsets(), [[1, 1], [1, 3]])
+    assert "2 of 5 states visited" in ax.get_title()
+    assert ax.images[0].get_clim() == (-3.0, 3.0)
+
+
+def test_sensitivity_curves_one_line_per_value_with_bands(teleport):
+    from jaxqnav.plotting import final_window, sensitivity
+
+    env, params = teleport
+    sw = jq.sweep(env, params, grid={"alpha": [0.01, 0.1, 1.0], "epsilon": [0.1, 0.5]}, num_seeds=3,
+                  num_episodes=10, hp=jq.HParams(max_steps=20))
+    fig = sensitivity(sw, "alpha", by="epsilon", window=0.5, reference={0.1: [0.5, 0.6, 0.7]})
+    ax = fig.axes[0]
+    curves = [line for line in ax.lines if line.get_marker() == "o"]
+    assert len(curves) == 2 and len(ax.collections) == 2  # one band per curve
+    assert ax.get_xscale() == "log" and ax.get_xlabel() == "alpha" and "success" in ax.get_ylabel()
+    expected = final_window(sw["success"].sel(epsilon=0.1), 5).mean("seed").values
+    np.testing.assert_allclose(curves[0].get_ydata(), expected)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["epsilon = 0.1", "exact optimum (epsilon = 0.1)", "epsilon = 0.5"]
+    assert "3 seeds" in ax.get_title()
+    # other dims selected: one line, a shared reference
+    fig = sensitivity(sw, "epsilon", select={"alpha": 0.1}, reference=[0.9, 0.5], logx=False)
+    ax = fig.axes[0]
+    assert len(ax.lines) == 2 and len(ax.collections) == 1 and "alpha=0.1" in ax.get_title()
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), [0.9, 0.5])
+    fig = sensitivity(sw, "alpha", select={"epsilon": 0.1}, even=True)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "linear" and list(ax.lines[0].get_xdata()) == [0.0, 1.0, 2.0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0.01", "0.1", "1"]
+    with pytest.raises(ValueError, match="param"):
+        sensitivity(sw, "gamma")
+
+
+def _toy_grid():
+    from jaxqnav.envs import GridSpec, GridWorld
+
+    env = GridWorld(GridSpec(height=4, width=5, n_obstacles=3, motion="teleport"), name="T45")
+    return env, env.make_params(start=(0, 0), goal=(3, 4))
+
+
+def test_grid_rollout_frames_show_robot_and_obstacles_of_each_step():
+    import jax
+
+    from jaxqnav.plotting import grid_rollout
+
+    env, params = _toy_grid()
+    q = np.zeros((env.num_states, env.num_actions), np.float32)
+    path = jq.rollout(env, params, q, jax.random.key(3), max_steps=8)
+    fig = grid_rollout(env, params, path, frames=[0, 1, 2, 5], ncols=2)
+    panels = [ax for ax in fig.axes if ax.images]
+    assert len(panels) == 4 and [ax.get_title()[:5] for ax in panels] == ["t = 0", "t = 1", "t = 2", "t = 5"]
+    cells, obstacles = np.asarray(path.cells), np.asarray(path.obstacles)
+    for ax, t in zip(panels, [0, 1, 2, 5]):
+        robot = ax.lines[-1].get_xydata()[0]
+        assert tuple(robot) == (cells[t] % 5, cells[t] // 5)
+        shown = ax.collections[0].get_offsets()
+        assert len(shown) == len(np.unique(obstacles[t]))
+        assert {(int(x), int(y)) for x, y in shown} == {(c % 5, c // 5) for c in obstacles[t]}
+        assert any(t_.get_text() == "S" for t_ in ax.texts)
+    fig = grid_rollout(env, params, path, max_frames=3)
+    assert sum(1 for ax in fig.axes if ax.images) == min(3, int(path.length) + 1)
+
+
+def test_grid_rollout_gif_written_or_skipped(tmp_path, monkeypatch):
+    import jax
+    from matplotlib import animation
+
+    from jaxqnav.plotting import grid_rollout_gif
+
+    env, params = _toy_grid()
+    q = np.zeros((env.num_states, env.num_actions), np.float32)
+    path = jq.rollout(env, params, q, jax.random.key(0), max_steps=4)
+    out = grid_rollout_gif(env, params, path, str(tmp_path / "ep.gif"), fps=2)
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.n_frames == int(path.length) + 1
+    monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
+    with pytest.warns(RuntimeWarning, match="pillow"):
+        assert grid_rollout_gif(env, params, path, str(tmp_path / "no.gif")) is None
+    assert not (tmp_path / "no.gif").exists()
+
+
+def test_grid_q_table_arrows_and_values():
+    from jaxqnav.envs import GridSpec, GridWorld
+    from jaxqnav.plotting import grid_q_table
+
+    env = GridWorld(GridSpec(height=3, width=3, n_obstacles=0, motion="static"), name="S3")
+    params = env.make_params(start=(0, 0), goal=(2, 2), obstacle_map="...\n.#.\n...")
+    q = np.zeros((9, 4), np.float32)
+    q[0] = [0.0, 0.5, 0.1, 0.5]  # down and right tie
+    q[1] = [-1.0, -1.0, -1.0, 0.2]  # right
+    q[4] = [9.0, 0.0, 0.0, 0.0]  # a wall: masked, no arrow
+    fig = grid_q_table(env, params, q, title="toy")
+    ax = fig.axes[0]
+    image = ax.images[0].get_array()
+    assert image.shape == (3, 3) and image.mask[1, 1] and not image.mask[0, 0]
+    assert image[0, 0] == 0.5 and image[0, 1] == pytest.approx(0.2)
+    arrows = ax.collections[0]
+    xy = {tuple(p) for p in arrows.get_offsets()}
+    assert xy == {(0.0, 0.0), (1.0, 0.0)} and len(arrows.get_offsets()) == 3
+    u, v = np.asarray(arrows.U), np.asarray(arrows.V)
+    assert sorted(zip(u.round(2), v.round(2))) == [(0.0, 0.38), (0.38, 0.0), (0.38, 0.0)]  # down = +row
+    assert {t.get_text() for t in ax.texts} == {"S", "G"}
+    assert "max_a Q" in fig.axes[-1].get_ylabel()
+    with pytest.raises(ValueError, match="q: shape"):
+        grid_q_table(env, params, q[:4])

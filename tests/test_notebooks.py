@@ -1,0 +1,37 @@
+"""Every notebook runs at toy size (JAXQNAV_NOTEBOOK_QUICK=1) and is committed without outputs."""
+
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+pytest.importorskip("ipykernel")
+
+NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
+# Seconds per cell at toy size (a guard against a hang: each whole notebook
+# runs in well under a minute alone on two cores).
+TIMEOUT_S = {"01_quickstart.ipynb": 120, "02_sweep_analysis.ipynb": 120, "03_success_heatmaps.ipynb": 120}
+
+
+def test_notebooks_found():
+    assert {p.name for p in NOTEBOOKS} >= set(TIMEOUT_S)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_executes_at_toy_size(path, tmp_path, monkeypatch):
+    nb = nbformat.read(path, as_version=4)
+    code_cells = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(not c.get("outputs") and c.get("execution_count") is None for c in code_cells), \
+        f"{path.name} is committed with outputs; clear them"
+    assert "JAXQNAV_NOTEBOOK_QUICK" in code_cells[0].source, "the first code cell must hold the toy-size switch"
+    monkeypatch.setenv("JAXQNAV_NOTEBOOK_QUICK", "1")
+    monkeypatch.delenv("JAXQNAV_SWEEP", raising=False)
+    limit = TIMEOUT_S.get(path.name, 120)
+    client = nbclient.NotebookClient(nb, timeout=limit, kernel_name="python3",
+                                     resources={"metadata": {"path": str(tmp_path)}})
+    client.execute()  # the timeout is per cell: a guard against a hang, not a speed test
+    errors = [o for c in code_cells for o in c.outputs if o.output_type == "error"]
+    assert not errors, errors
+    images = sum("image/png" in o.get("data", {}) for c in code_cells for o in c.outputs)
+    assert images >= 2, f"{path.name} showed {images} figures"
