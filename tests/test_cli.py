@@ -42,7 +42,8 @@ def test_help_documents_every_flag(capsys):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     for flag in ("--preset", "--env", "--alpha", "--gamma", "--epsilon", "--max-steps", "--temperature",
-                 "--exploration", "--seeds", "--episodes", "--root-seed", "--out", "--quiet"):
+                 "--exploration", "--seeds", "--episodes", "--root-seed", "--out", "--quiet", "--overwrite",
+                 "--memory-budget", "--chunk-agents", "--process-index", "--process-count"):
         assert flag in text
 
 

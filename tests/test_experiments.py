@@ -86,3 +86,9 @@ def test_seed004_quick(tmp_path, capsys):
     assert (ds["steps"] >= ds["shortest_streets"]).all()
     for name in ("fixed", "moving", "map"):
         assert (tmp_path / f"seed004_{name}.png").exists()
+
+
+def test_make_docs_figures_quick(tmp_path, capsys):
+    assert _load("make_docs_figures").main(["--quick", "--out", str(tmp_path)]) == 0
+    for name in ("heatmap.png", "learning_curves.png", "grid_path.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
