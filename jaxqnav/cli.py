@@ -10,6 +10,7 @@ flags or bad values print one line and exit with status 2.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -81,6 +82,8 @@ def _bytes(text: str) -> int:
         value = float(number) * units[unit]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a size such as 512M or 2G, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite size such as 512M or 2G, got {text!r}")
     if not value >= 1:
         raise argparse.ArgumentTypeError(f"must be at least 1 byte, got {text!r}")
     return int(value)
@@ -183,6 +186,10 @@ def _sweep(args) -> int:
         sweep_configs(grid, None, params, env)
         if args.process_index is not None and args.process_index < 0:
             raise ValueError(f"--process-index: must be >= 0, got {args.process_index}")
+        if (args.process_index is None) != (args.process_count is None):
+            raise ValueError("--process-index and --process-count: give both or neither")
+        if not -2**63 <= args.root_seed < 2**64:
+            raise ValueError(f"--root-seed: must fit in 64 bits, got {args.root_seed}")
         count = args.process_count if args.process_count is not None else jax.process_count()
         index = args.process_index if args.process_index is not None else jax.process_index()
         if index >= count:
@@ -208,7 +215,7 @@ def _sweep(args) -> int:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         return 2
     except OSError as err:
-        sys.stderr.write(f"jaxqnav sweep: error: {err.strerror or err}\n")
+        sys.stderr.write(f"jaxqnav sweep: error: {err.strerror if err.filename is None and err.strerror else err}\n")
         return 1
     elapsed = time.perf_counter() - t0
     if ds is None:

@@ -56,7 +56,16 @@ _LONG_NAMES = {
 # Manifest keys that must agree for a folder to be resumed (everything that
 # changes a result).
 CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
-               "num_episodes", "keep_q", "root_key_data", "root_key_impl", "jaxqnav_version", "jax_version")
+               "num_episodes", "keep_q", "root_key_data", "root_key_impl", "jaxqnav_version", "jax_version",
+               "backend")
+
+
+def config_digest(manifest: dict) -> str:
+    """sha256 of everything that fixes a chunk's content: the config keys
+    and the chunk plan. Stored in the manifest and in every chunk's checksum
+    file, so a chunk of another sweep is never taken for one of this one."""
+    keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")}
+    return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()
 
 
 def write_atomic(path: str, write) -> None:
@@ -68,13 +77,62 @@ def write_atomic(path: str, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        _fsync(tmp)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+        _fsync(folder)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def _fsync(path: str) -> None:
+    """Flush a file's (or a folder's) data to disk, where the OS allows it."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _create_exclusive(path: str, write) -> bool:
+    """Write ``path`` atomically unless it exists; False if another process
+    created it first (a hard link never replaces an existing file)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        write(tmp)
+        _fsync(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        _fsync(folder)
+        return True
+    finally:
+        os.remove(tmp)
+
+
+def _read_manifest(path: str) -> dict:
+    try:
+        with open(path) as f:
+            stored = json.load(f)
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path} is not a readable jaxqnav manifest ({err})") from None
+    if not isinstance(stored, dict) or stored.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a jaxqnav sweep manifest (format {FORMAT!r})")
+    return stored
 
 
 def _sha256(path: str) -> str:
@@ -130,33 +188,37 @@ class SweepStore:
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK | os.X_OK):
             raise OSError(errno.EACCES, f"out: {folder!r} is not a writable folder")
         path = os.path.join(folder, MANIFEST)
-        if overwrite:
-            for name in (MANIFEST, "sweep.nc", "sweep.png"):
-                if os.path.exists(os.path.join(folder, name)):
-                    os.remove(os.path.join(folder, name))
-            shutil.rmtree(os.path.join(folder, CHUNKS), ignore_errors=True)
-        if os.path.exists(path):
+        chunks = os.path.join(folder, CHUNKS)
+        manifest = dict(manifest, config_digest=config_digest(manifest))
+        try:
+            if overwrite:
+                # chunks first: an interrupted overwrite must not leave old
+                # chunks beside no manifest
+                if os.path.isdir(chunks):
+                    shutil.rmtree(chunks)
+                for name in (MANIFEST, "sweep.nc", "sweep.png"):
+                    if os.path.exists(os.path.join(folder, name)):
+                        os.remove(os.path.join(folder, name))
+            if not os.path.exists(path):
+                if os.path.exists(os.path.join(folder, "sweep.nc")) or (
+                        os.path.isdir(chunks) and any(not n.startswith(".tmp-") for n in os.listdir(chunks))):
+                    raise ValueError(f"out: {folder!r} holds sweep results without a jaxqnav manifest; use another "
+                                     "folder or overwrite (--overwrite) to replace them")
+                _create_exclusive(path, lambda p: _write_json(p, manifest))
+            # Whoever created it (this process or another one sharing the
+            # folder), the manifest on disk is the plan every process follows.
             try:
-                with open(path) as f:
-                    stored = json.load(f)
-            except (OSError, ValueError) as err:
-                raise ValueError(f"out: {path} is not a readable jaxqnav manifest ({err}); "
-                                 "use overwrite (--overwrite) to start again") from None
+                stored = _read_manifest(path)
+            except ValueError as err:
+                raise ValueError(f"out: {err}; use overwrite (--overwrite) to start again") from None
             diffs = _differences(stored, manifest)
-            if stored.get("format") != FORMAT or diffs:
-                raise ValueError(f"out: {folder!r} holds a different sweep ({'; '.join(diffs) or 'format'}); "
+            if diffs or stored.get("config_digest") != config_digest(stored):
+                raise ValueError(f"out: {folder!r} holds a different sweep ({'; '.join(diffs) or 'digest'}); "
                                  "use another folder or overwrite (--overwrite) to replace it")
             store = cls(folder, stored)
-        else:
-            ours = {MANIFEST, CHUNKS, "sweep.nc", "sweep.png"}
-            foreign = [n for n in os.listdir(folder) if n in ("sweep.nc",) or
-                       (n.endswith(".nc") and n not in ours)]
-            if foreign:
-                raise ValueError(f"out: {folder!r} holds results without a jaxqnav manifest ({foreign[0]}); "
-                                 "use another folder or overwrite (--overwrite) to replace them")
-            write_atomic(path, lambda p: _write_json(p, manifest))
-            store = cls(folder, manifest)
-        os.makedirs(store.chunk_folder, exist_ok=True)
+            os.makedirs(store.chunk_folder, exist_ok=True)
+        except OSError as err:
+            raise OSError(err.errno, f"out: cannot prepare {folder!r}: {err.strerror or err}") from None
         return store
 
     # ----------------------------------------------------------- the plan
@@ -184,11 +246,14 @@ class SweepStore:
             return False
         with open(path + ".sha256") as f:
             words = f.read().split()
+        # "<sha256 of the file>  <file name>  <config digest>"
         expected = words[0] if words else ""
-        if _sha256(path) == expected:
+        digest = words[2] if len(words) > 2 else ""
+        if _sha256(path) == expected and digest == self.manifest["config_digest"]:
             return True
         if repair:
-            warnings.warn(f"{path}: checksum mismatch (corrupt chunk); it will be computed again", stacklevel=2)
+            why = "checksum mismatch (corrupt chunk)" if _sha256(path) != expected else "a chunk of another sweep"
+            warnings.warn(f"{path}: {why}; it will be computed again", stacklevel=2)
             os.remove(path)
             os.remove(path + ".sha256")
         return False
@@ -211,16 +276,18 @@ class SweepStore:
         dims = {k: ("agent", "episode") if k in METRICS else ("agent", "state", "action") for k in results}
         ds = xr.Dataset({k: (dims[k], np.asarray(v)) for k, v in results.items()},
                         coords={"agent": np.arange(start, stop)},
-                        attrs={"format": FORMAT, "chunk": i, "start": start, "stop": stop})
+                        attrs={"format": FORMAT, "chunk": i, "start": start, "stop": stop,
+                               "config_digest": self.manifest["config_digest"]})
         encoding = {k: {"zlib": True, "complevel": 1} for k in ds.data_vars}
         path = self.chunk_path(i)
         try:
             write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
-            digest = _sha256(path)
-            write_atomic(path + ".sha256", lambda p: _write_text(p, f"{digest}  {os.path.basename(path)}\n"))
-        except OSError as err:
-            raise OSError(err.errno, f"could not write chunk {i} to {self.chunk_folder}: "
-                                     f"{err.strerror or err}; the {self.num_chunks - len(self.missing())} "
+            line = f"{_sha256(path)}  {os.path.basename(path)}  {self.manifest['config_digest']}\n"
+            write_atomic(path + ".sha256", lambda p: _write_text(p, line))
+        except (OSError, RuntimeError) as err:  # netCDF4 reports failed writes as RuntimeError
+            code = getattr(err, "errno", None) or errno.EIO
+            raise OSError(code, f"could not write chunk {i} to {self.chunk_folder}: "
+                                f"{getattr(err, 'strerror', None) or err}; the {self.num_chunks - len(self.missing())} "
                                      "finished chunks are kept: fix the cause and run the same sweep again "
                                      "to resume") from None
 
@@ -229,8 +296,8 @@ class SweepStore:
 
         if not self.is_done(i):
             if os.path.exists(self.chunk_path(i)) and os.path.exists(self.chunk_path(i) + ".sha256"):
-                raise ValueError(f"{self.chunk_path(i)}: checksum mismatch (corrupt chunk); run the same "
-                                 "sweep again to compute it anew")
+                raise ValueError(f"{self.chunk_path(i)}: checksum mismatch (corrupt chunk, or a chunk of "
+                                 "another sweep); run the same sweep again to compute it anew")
             raise ValueError(f"{self.folder}: chunk {i} is missing")
         with xr.open_dataset(self.chunk_path(i), engine="netcdf4") as ds:
             return {k: ds[k].values for k in ds.data_vars}
@@ -325,9 +392,12 @@ def load(path: str | os.PathLike | Sequence[str | os.PathLike]):
             raise FileNotFoundError(f"load: {p!r} does not exist")
         manifest_path = os.path.join(p, MANIFEST)
         if not os.path.isfile(manifest_path):
-            raise ValueError(f"load: {p!r} is neither a results file nor a sweep folder (no {MANIFEST})")
-        with open(manifest_path) as f:
-            stores.append(SweepStore(p, json.load(f)))
+            raise ValueError(f"load: {p!r} is not a sweep folder (no {MANIFEST}); a results file is loaded on "
+                             "its own")
+        try:
+            stores.append(SweepStore(p, _read_manifest(manifest_path)))
+        except ValueError as err:
+            raise ValueError(f"load: {err}") from None
     first = stores[0]
     for other in stores[1:]:
         diffs = _differences(other.manifest, first.manifest) + (

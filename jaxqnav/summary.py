@@ -25,8 +25,8 @@ import numpy as np
 
 __all__ = ["iqm", "stratified_bootstrap", "summarize", "final_scores"]
 
-# Bootstrap replicates are evaluated this many elements at a time (bounds
-# the working memory whatever the size of the sweep).
+# Bootstrap replicates are evaluated this many elements at a time, or one
+# configuration at a time when a single configuration needs more.
 _BLOCK_ELEMENTS = 2**24
 
 
@@ -121,8 +121,13 @@ def summarize(ds, metric: str = "success", window: int | None = None, strata: Se
         from the result. Other dims stay as configurations.
       statistics: any of ``"mean"``, ``"iqm"``.
       confidence: interval coverage (default 0.95).
-      reps: bootstrap replicates (default 2000).
+      reps: bootstrap replicates (default 2000; rliable uses 50,000).
       seed: seed of the resampling (results are deterministic).
+
+    Note: in a sweep, seed ``s`` uses the same key in every configuration
+    (so a cell re-runs alone); runs of different strata with the same seed
+    index are therefore paired, not independent as rliable assumes, which
+    can make stratified intervals somewhat narrow.
 
     Returns:
       ``xarray.Dataset`` over the configuration dims with, per statistic
@@ -136,7 +141,12 @@ def summarize(ds, metric: str = "success", window: int | None = None, strata: Se
 
     if "seed" not in ds.dims:
         raise ValueError(f"ds: expected a 'seed' dim to summarize over, got dims {tuple(ds.dims)}")
-    if not 0.0 < float(confidence) < 1.0:
+    if isinstance(strata, str):
+        strata = (strata,)
+    if isinstance(statistics, str):
+        statistics = (statistics,)
+    if isinstance(confidence, bool) or not isinstance(confidence, (int, float, np.floating)) or \
+            not 0.0 < float(confidence) < 1.0:
         raise ValueError(f"confidence: must be in (0, 1), got {confidence!r}")
     if isinstance(reps, bool) or not isinstance(reps, (int, np.integer)) or reps < 1:
         raise ValueError(f"reps: must be an integer >= 1, got {reps!r}")

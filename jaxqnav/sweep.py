@@ -291,7 +291,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     if limits.shape != (n_agents,) or limits.min() < 0 or limits.max() > num_episodes:
         raise ValueError(f"episode_limits: expected {n_agents} integers in [0, {num_episodes}]")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = _bytes_per_agent(env, num_episodes)
+    per_agent = _bytes_per_agent(env, num_episodes, keep_q)
     if budget < per_agent:
         raise ValueError(
             f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)"
@@ -397,9 +397,9 @@ def _run_local(env, params, stacked, key_words, swept, limits, num_episodes, kee
 
 
 def _chunk_agents(n_agents: int, budget: int, per_agent: int) -> int:
-    """Agents per chunk: what the memory budget holds, and at most a
-    sixteenth of the sweep (but >= 4,096 agents), so that a long sweep saves
-    its work and reports progress often."""
+    """Agents per chunk: what the memory budget holds, and no more than a
+    sixteenth of the sweep (that cap is never below 4,096 agents), so that a
+    long sweep saves its work and reports progress often."""
     cap = max(4096, math.ceil(n_agents / 16))
     return int(max(1, min(budget // per_agent, cap, n_agents)))
 
@@ -502,6 +502,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         "seed_key": "jax.random.fold_in(root_key, seed)",
         "jaxqnav_version": _version(),
         "jax_version": jax.__version__,
+        "backend": jax.default_backend() + (" x64" if jax.config.jax_enable_x64 else ""),
     }
     manifest = json.loads(_json(dict(
         attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,

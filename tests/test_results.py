@@ -255,7 +255,7 @@ def test_load_bad_paths(tmp_path):
     with pytest.raises(FileNotFoundError):
         jq.load(tmp_path / "nothing")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(ValueError, match="neither a results file nor a sweep folder"):
+    with pytest.raises(ValueError, match="is not a sweep folder"):
         jq.load(tmp_path / "empty")
 
 
@@ -263,3 +263,92 @@ def test_load_single_file(reference, tmp_path):
     path = tmp_path / "x.nc"
     reference.to_netcdf(path)
     assert jq.load(path).equals(reference)
+
+
+def test_chunks_of_another_sweep_are_never_taken(teleport, tmp_path):
+    env, params = teleport
+    out = tmp_path / "s"
+    _sweep(teleport, out)
+    os.remove(out / "sweep.json")  # as if an overwrite was interrupted
+    with pytest.raises(ValueError, match="without a jaxqnav manifest"):
+        jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=7, out=out, workers=0, chunk_agents=20)
+    # a chunk file copied in from another sweep is recomputed, not used
+    other = tmp_path / "o"
+    jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=7, out=other, workers=0, chunk_agents=20)
+    ds = jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=EPISODES, out=out, workers=0, chunk_agents=20,
+                  overwrite=True)
+    for suffix in ("", ".sha256"):
+        name = "chunk-00001.nc" + suffix
+        (out / "chunks" / name).write_bytes((other / "chunks" / name).read_bytes())
+    with pytest.raises(ValueError, match=r"1 of 5 chunks missing or corrupt \(1\)"):
+        jq.load(out)
+    with pytest.warns(UserWarning, match="a chunk of another sweep"):
+        again = _sweep(teleport, out)
+    assert again.identical(ds)
+
+
+def test_overwrite_keeps_other_results_in_the_folder(teleport, tmp_path):
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "heatmap.nc").write_bytes(b"a heatmap")  # jaxqnav heatmap shares the default folder
+    _sweep(teleport, out)
+    ds = _sweep(teleport, out, overwrite=True)
+    assert ds.sizes["seed"] == SEEDS and (out / "heatmap.nc").read_bytes() == b"a heatmap"
+
+
+def test_malformed_manifest_is_a_clear_error(teleport, tmp_path):
+    out = tmp_path / "s"
+    _sweep(teleport, out)
+    (out / "sweep.json").write_text("[]")
+    with pytest.raises(ValueError, match="not a jaxqnav sweep manifest"):
+        _sweep(teleport, out)
+    with pytest.raises(ValueError, match="load: .*sweep.json"):
+        jq.load(out)
+    (out / "sweep.json").write_text("")
+    with pytest.raises(ValueError, match="not a readable jaxqnav manifest"):
+        jq.load(out)
+
+
+def test_netcdf_runtime_error_is_a_resumable_oserror(teleport, reference, tmp_path, monkeypatch):
+    out = tmp_path / "s"
+    real = xr.Dataset.to_netcdf
+
+    def hdf_error(self, path, *a, **k):
+        raise RuntimeError("NetCDF: HDF error")
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", hdf_error)
+    with pytest.raises(OSError, match="could not write chunk 0 .*HDF error.*resume"):
+        _sweep(teleport, out)
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", real)
+    assert _sweep(teleport, out).identical(reference)
+
+
+def test_keep_q_and_kinds_and_env_params_persist(teleport, tmp_path):
+    env, params = teleport
+    grid = {"exploration": ["epsilon_greedy", "boltzmann"], "max_steps": [30, 60], "reward_step": [-0.01, -0.05]}
+    memory = jq.sweep(env, params, grid, num_seeds=3, num_episodes=4, keep_q=True, workers=0)
+    disk = jq.sweep(env, params, grid, num_seeds=3, num_episodes=4, keep_q=True, workers=0, out=tmp_path / "s",
+                    chunk_agents=5)
+    assert disk.identical(memory) and jq.load(tmp_path / "s").identical(memory)
+    assert list(disk["exploration"].values) == ["epsilon_greedy", "boltzmann"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--process-count", "2"], "give both or neither"),
+        (["--process-index", "1"], "give both or neither"),
+        (["--process-index", "2", "--process-count", "2"], "must be < --process-count"),
+        (["--root-seed", str(2**70)], "--root-seed: must fit in 64 bits"),
+    ],
+)
+def test_cli_share_and_seed_errors(tmp_path, argv, message, capsys):
+    assert main(["sweep", "--preset", "smoke", "--out", str(tmp_path / "x")] + argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_cli_memory_budget_must_be_finite(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", "--memory-budget", "inf"])
+    assert exc.value.code == 2 and "finite" in capsys.readouterr().err
