@@ -174,13 +174,7 @@ def _sweep(args) -> int:
     episodes = args.episodes or preset["episodes"]
     try:
         env, params = jq.make(env_id)
-        try:
-            os.makedirs(args.out, exist_ok=True)
-        except OSError as err:
-            raise ValueError(f"--out: cannot create {args.out!r}: {err.strerror or err}") from None
-        if not os.access(args.out, os.W_OK | os.X_OK):
-            raise ValueError(f"--out: {args.out!r} is not writable")
-        # Validate the whole grid before anything is compiled.
+        # Validate the whole grid before anything is compiled or written.
         from .sweep import sweep_configs
 
         sweep_configs(grid, None, params, env)
@@ -194,6 +188,12 @@ def _sweep(args) -> int:
         index = args.process_index if args.process_index is not None else jax.process_index()
         if index >= count:
             raise ValueError(f"--process-index: must be < --process-count = {count}, got {index}")
+        try:
+            os.makedirs(args.out, exist_ok=True)
+        except OSError as err:
+            raise ValueError(f"--out: cannot create {args.out!r}: {err.strerror or err}") from None
+        if not os.access(args.out, os.W_OK | os.X_OK):
+            raise ValueError(f"--out: {args.out!r} is not writable")
     except (ValueError, OSError) as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         return 2

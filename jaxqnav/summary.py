@@ -170,8 +170,9 @@ def summarize(ds, metric: str = "success", window: int | None = None, strata: Se
                 f"{s} of {metric} over seeds" + ("" if not suffix else f", {confidence:.0%} bootstrap "
                                                  f"{'lower' if suffix == '_low' else 'upper'} bound"))
     out["num_runs"] = int(arr.shape[-1] * arr.shape[-2])
-    out.attrs.update(metric=metric, window=int(window if window is not None else
-                                                 max(1, ds.sizes.get("episode", 10) // 10)),
+    n_episodes = ds[metric].sizes.get("episode")
+    used = 0 if n_episodes is None else int(window if window is not None else max(1, n_episodes // 10))
+    out.attrs.update(metric=metric, window=used,
                      strata=",".join(strata), confidence=float(confidence), reps=int(reps), bootstrap_seed=int(seed),
                      method="percentile interval of a stratified bootstrap over seeds (rliable's method)")
     return out

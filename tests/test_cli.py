@@ -80,7 +80,7 @@ def test_bad_values_are_one_line_exit_2(tmp_path, argv, message, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
-    assert not (tmp_path / "x" / "sweep.nc").exists()
+    assert not (tmp_path / "x").exists()  # refused before anything was written
 
 
 def test_unwritable_output(tmp_path, capsys):
