@@ -25,8 +25,11 @@ many seeds run side by side:
 The moving goal is the environment's goal schedule (``next_goals``,
 ``goal_period``): the environment counts episodes across the trainer's
 automatic resets, so one training run carries its Q-table from goal to goal.
-Each curve is beside the exact optimum: the fewest streets from the start to
-the current goal (BFS; value iteration on the node graph gives the same).
+Each curve is beside the fewest streets from the start to the current goal
+(BFS; value iteration on the node graph with -1 per street gives the same):
+the exact optimum of the value-iteration robot's task and a lower bound for
+every learner (with seed 004's +-1 reward and gamma 0.9 the node-graph
+optimum never reaches the goal, which the script prints).
 
 Outputs (in --out): ``seed004.nc`` (steps and success per method, task, seed
 and iteration, plus the shortest paths), ``seed004_fixed.png`` (Tests 1-2),
@@ -212,7 +215,7 @@ def main(argv=None) -> int:
             mean, lo, hi = mean_band(steps[m, task])
             ax.plot(x, mean, label=METHODS[m])
             ax.fill_between(x, lo, hi, alpha=0.2)
-        ax.step(x, shortest[task], where="mid", color="k", ls="--", label="shortest path (streets)")
+        ax.step(x, shortest[task], where="mid", color="k", ls="--", label="shortest path (lower bound)")
         if task == 1:
             for e in range(args.period, episodes, args.period):
                 ax.axvline(e + 0.5, color="grey", lw=0.8, ls=":")

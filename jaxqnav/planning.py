@@ -365,12 +365,26 @@ def graph_value_iteration(neighbours, mask, rewards, goal, gamma, *, tol: float 
       rewards: float32 ``[N, D]`` reward of each street (e.g.
         :func:`jaxqnav.envs.street_graph.street_rewards`).
       goal: int32 goal node; gamma: discount in [0, 1] (all may be traced
-        and vmapped; with gamma = 1 every node must reach the goal).
+        and vmapped). With gamma = 1 the iteration converges only if every
+        node reaches the goal and no cycle has a return >= 0 (true for
+        ``rewards = -1``; not for seed 004's +-1 rewards).
 
     Returns:
       ``(v, slot, iterations)``: float32 ``[N]`` values, int32 ``[N]`` a greedy
-      street slot per node (the lowest of the best), int32 sweeps done.
+      street slot per node (the lowest of the best), int32 sweeps done;
+      ``iterations == max_iterations`` means it did not converge and ``v``
+      is not the fixed point.
+
+    Raises:
+      ValueError: a concrete ``gamma`` outside [0, 1] or ``goal`` outside
+        ``[0, N)``.
     """
+    n_nodes = np.shape(neighbours)[0]
+    for name, value, ok in (("gamma", gamma, lambda x: 0.0 <= float(x) <= 1.0),
+                            ("goal", goal, lambda x: 0 <= int(x) < n_nodes)):
+        if not isinstance(value, jax.core.Tracer) and np.ndim(value) == 0 and not ok(value):
+            raise ValueError(f"{name}: {value!r} is outside the allowed range "
+                             f"{'[0, 1]' if name == 'gamma' else f'[0, {n_nodes})'}")
     neighbours = jnp.asarray(neighbours, jnp.int32)
     mask = jnp.asarray(mask, bool)
     rewards = jnp.asarray(rewards, jnp.float32)

@@ -562,7 +562,9 @@ def grid_q_table(env, params, q, ax=None, title: str | None = None, value_label:
     Args:
       env, params: a :class:`jaxqnav.GridWorld` and its params.
       q: float ``[num_states, num_actions]``. With the ``cell+neighbours``
-        observation the rows where no neighbour is occupied are drawn.
+        observation each cell shows the row the robot sees there when no
+        moving obstacle is next to it (the bits of off-grid and wall
+        neighbours set, the others clear).
 
     Returns:
       ``matplotlib.figure.Figure`` (one image, one quiver, a colour bar).
@@ -575,8 +577,15 @@ def grid_q_table(env, params, q, ax=None, title: str | None = None, value_label:
         raise ValueError(f"q: shape {q.shape} does not match the environment's "
                          f"(num_states, num_actions) = {(env.num_states, env.num_actions)}")
     per_cell = env.num_states // (h * w)
-    q_cell = q.reshape(h * w, per_cell, -1)[:, 0]
-    walls = np.asarray(params.obstacle_map, bool).reshape(-1)
+    wall_map = np.asarray(params.obstacle_map, bool)
+    walls = wall_map.reshape(-1)
+    if per_cell == 1:
+        q_cell = q
+    else:
+        # bit i (up, down, left, right = 1, 2, 4, 8): that neighbour is off the grid or occupied
+        padded = np.pad(wall_map, 1, constant_values=True)
+        bits = (padded[:-2, 1:-1] * 1 | padded[2:, 1:-1] * 2 | padded[1:-1, :-2] * 4 | padded[1:-1, 2:] * 8)
+        q_cell = q.reshape(h * w, per_cell, -1)[np.arange(h * w), bits.reshape(-1)]
     goal = int(np.asarray(params.goal)[0]) * w + int(np.asarray(params.goal)[1])
     v = q_cell.max(axis=1)
     image_values = np.ma.masked_array(v.reshape(h, w), mask=walls.reshape(h, w))

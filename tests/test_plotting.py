@@ -197,3 +197,16 @@ def test_grid_q_table_arrows_and_values():
     assert "max_a Q" in fig.axes[-1].get_ylabel()
     with pytest.raises(ValueError, match="q: shape"):
         grid_q_table(env, params, q[:4])
+
+
+def test_grid_q_table_cell_neighbours_draws_the_row_seen_without_moving_obstacles():
+    from jaxqnav.plotting import grid_q_table
+
+    env, params = jq.make("TeleportGrid-10x10", observation="cell+neighbours")
+    q = np.zeros((env.num_states, env.num_actions))
+    q[0 * 16 + (1 | 4), 0] = 3.0  # corner (0, 0): up and left are off the grid
+    q[0 * 16 + 0, 0] = -9.0       # a row the robot can never see there
+    q[55 * 16 + 0, 0] = 2.0       # interior cell (5, 5): no neighbour bit
+    fig = grid_q_table(env, params, q)
+    image = fig.axes[0].images[0].get_array()
+    assert image[0, 0] == 3.0 and image[5, 5] == 2.0

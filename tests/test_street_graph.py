@@ -430,3 +430,17 @@ def test_batch_of_graphs_vmaps():
     for i, params in enumerate(singles):
         node, reward = run(params, actions[i])
         assert int(nodes[i]) == int(node) and np.array_equal(np.asarray(rewards[i]), np.asarray(reward))
+
+
+def test_review_fixes_schedule_default_degree_and_planner_ranges():
+    env, params = jq.make("StreetGraph-Irregular")
+    bare = params.replace(next_goals=None)
+    obs, state = env.reset(jax.random.key(0), bare)  # no schedule: the goal never moves
+    assert 0 <= int(obs) < env.num_states
+    with pytest.raises(ValueError, match="max_degree: StreetGraph-Irregular has intersections with 6 streets"):
+        jq.make("StreetGraph-Irregular", max_degree=5)
+    rewards = -np.ones(params.mask.shape, np.float32)
+    with pytest.raises(ValueError, match="gamma: 1.5 is outside"):
+        graph_value_iteration(params.neighbours, params.mask, rewards, 49, 1.5)
+    with pytest.raises(ValueError, match=r"goal: 50 is outside the allowed range \[0, 50\)"):
+        graph_value_iteration(params.neighbours, params.mask, rewards, 50, 0.9)

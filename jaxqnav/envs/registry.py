@@ -176,9 +176,16 @@ def _street_params(spec):
     xy, neighbours, mask = _irregular_map()
     if spec.num_nodes != len(xy):
         raise ValueError(f"num_nodes: StreetGraph-Irregular has {len(xy)} nodes, got {spec.num_nodes}")
+    degree = int(np.asarray(mask).sum(axis=1).max())
+    if spec.max_degree < degree:
+        raise ValueError(f"max_degree: StreetGraph-Irregular has intersections with {degree} streets, "
+                         f"got max_degree={spec.max_degree}")
     nb, mk = np.asarray(neighbours), np.asarray(mask)
-    return {"xy": xy, "neighbours": nb[:, :spec.max_degree], "mask": mk[:, :spec.max_degree], "start": 0,
-            "goal": len(xy) - 1}
+    width = min(spec.max_degree, nb.shape[1])
+    pad = spec.max_degree - width
+    nb = np.concatenate([nb[:, :width], np.repeat(np.arange(len(xy))[:, None], pad, axis=1)], axis=1)
+    mk = np.concatenate([mk[:, :width], np.zeros((len(xy), pad), bool)], axis=1)
+    return {"xy": xy, "neighbours": nb, "mask": mk, "start": 0, "goal": len(xy) - 1}
 
 
 register(

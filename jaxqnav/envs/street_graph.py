@@ -158,6 +158,8 @@ def goal_of_episode(params: StreetGraphParams, episode) -> jax.Array:
     Returns:
       int32 goal node.
     """
+    if params.next_goals is None:  # no schedule given
+        return jnp.asarray(params.goal, jnp.int32)
     goals = jnp.concatenate([jnp.reshape(params.goal, (1,)).astype(jnp.int32),
                              jnp.asarray(params.next_goals, jnp.int32).reshape(-1)])
     if goals.shape[0] == 1:  # static: no schedule
