@@ -409,8 +409,24 @@ def _progress_bar(total: int, initial: int, progress):
 
     # progress None: a bar only on a terminal (tqdm's disable=None rule).
     disable = None if progress is None else not progress
-    return tqdm(total=total, initial=initial, disable=disable, unit="chunk", desc="jaxqnav sweep",
-                dynamic_ncols=True, leave=False)
+    return tqdm(total=total, initial=initial, disable=disable, unit=" agents", unit_scale=True,
+                desc="jaxqnav sweep", dynamic_ncols=True, leave=False)
+
+
+# A chunk bigger than this many agents runs in up to this many blocks of
+# agents, so that the progress bar moves inside a long chunk (a block is
+# never smaller than PROGRESS_MIN_AGENTS, which keeps the calls efficient).
+PROGRESS_BLOCKS = 8
+PROGRESS_MIN_AGENTS = 8192
+
+
+def _agent_blocks(start: int, stop: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` cut into at most ``PROGRESS_BLOCKS`` near-equal
+    blocks of at least ``PROGRESS_MIN_AGENTS`` agents (one block if smaller)."""
+    n = stop - start
+    count = max(1, min(PROGRESS_BLOCKS, n // PROGRESS_MIN_AGENTS))
+    edges = start + (np.arange(count + 1) * n) // count
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
 def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episodes: int, *,
@@ -445,7 +461,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         is bit-identical); a folder of a different sweep raises
         ``ValueError`` unless ``overwrite``.
       overwrite: replace whatever jaxqnav sweep ``out`` holds.
-      progress: a progress bar over chunks (None: only on a terminal).
+      progress: a progress bar over agents, with agent-steps/s and ETA,
+        moving after every block of a chunk (None: only on a terminal).
       chunk_agents: agents per chunk (default from ``memory_budget``; a
         resumed folder keeps the plan it was started with).
       process_index, process_count: run only the chunks ``i`` with
@@ -528,25 +545,32 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     mine = store_lib.my_chunks(num_chunks, process_index, process_count)
     todo = [i for i in mine if store is None or not store.is_done(i, repair=True)]
     collected = {}
-    bar = _progress_bar(len(mine), len(mine) - len(todo), progress)
+    def size(i):
+        return min(n_agents, (i + 1) * chunk) - i * chunk
+
+    bar = _progress_bar(sum(size(i) for i in mine), sum(size(i) for i in mine if i not in todo), progress)
     steps, seconds = 0, 0.0
     try:
         for i in todo:
-            start, stop = i * chunk, min(n_agents, (i + 1) * chunk)
-            t0 = time.perf_counter()
-            part = run_batch(env, params, HParams(**{f: v[start:stop] for f, v in stacked.items()}),
-                             keys[start:stop], num_episodes,
-                             swept_params={n: v[start:stop] for n, v in swept.items()}, keep_q=keep_q,
-                             memory_budget=budget, tile=tile, block_steps=block_steps, devices=devices,
-                             workers=n_workers)
-            seconds += time.perf_counter() - t0
-            steps += int(part["length"].sum(dtype=np.int64))
+            blocks = []
+            for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)):
+                t0 = time.perf_counter()
+                blocks.append(run_batch(env, params, HParams(**{f: v[start:stop] for f, v in stacked.items()}),
+                                        keys[start:stop], num_episodes,
+                                        swept_params={n: v[start:stop] for n, v in swept.items()}, keep_q=keep_q,
+                                        memory_budget=budget, tile=tile, block_steps=block_steps, devices=devices,
+                                        workers=n_workers))
+                seconds += time.perf_counter() - t0
+                steps += int(blocks[-1]["length"].sum(dtype=np.int64))
+                bar.set_postfix_str(f"chunk {i + 1}/{num_chunks}, {steps / max(seconds, 1e-9) / 1e6:.1f} M "
+                                    "agent-steps/s", refresh=False)
+                bar.update(stop - start)
+            part = blocks[0] if len(blocks) == 1 else {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+            del blocks
             if store is not None:
                 store.write_chunk(i, part)
             else:
                 collected[i] = part
-            bar.set_postfix_str(f"{steps / max(seconds, 1e-9) / 1e6:.1f} M agent-steps/s")
-            bar.update(1)
     finally:
         bar.close()
     if store is not None:

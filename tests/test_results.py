@@ -246,7 +246,7 @@ def test_kill_9_mid_run_then_resume_is_bit_identical(teleport, tmp_path):
 def test_progress_bar_reports_chunks(teleport, tmp_path, capsys):
     _sweep(teleport, tmp_path / "s", progress=True)
     err = capsys.readouterr().err
-    assert "chunk" in err and "agent-steps/s" in err
+    assert "agents" in err and "chunk 5/5" in err and "agent-steps/s" in err
     _sweep(teleport, tmp_path / "t", progress=False)
     assert capsys.readouterr().err == ""
 
@@ -352,3 +352,19 @@ def test_cli_memory_budget_must_be_finite(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["sweep", "--memory-budget", "inf"])
     assert exc.value.code == 2 and "finite" in capsys.readouterr().err
+
+
+def test_agent_blocks_cover_a_chunk():
+    from jaxqnav.sweep import PROGRESS_MIN_AGENTS, _agent_blocks
+
+    assert _agent_blocks(0, 100) == [(0, 100)]
+    blocks = _agent_blocks(10, 10 + 3 * PROGRESS_MIN_AGENTS + 5)
+    assert len(blocks) == 3 and blocks[0][0] == 10 and blocks[-1][1] == 10 + 3 * PROGRESS_MIN_AGENTS + 5
+    assert all(a[1] == b[0] for a, b in zip(blocks, blocks[1:]))
+    assert len(_agent_blocks(0, 10**6)) == 8
+
+
+def test_blocks_inside_a_chunk_do_not_change_results(teleport, reference, tmp_path, monkeypatch):
+    sweep_module = sys.modules["jaxqnav.sweep"]  # the module (jaxqnav.sweep the attribute is the function)
+    monkeypatch.setattr(sweep_module, "PROGRESS_MIN_AGENTS", 7)  # chunks of 20 run as blocks of 10
+    assert _sweep(teleport, tmp_path / "s").identical(reference)
