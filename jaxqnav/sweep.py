@@ -410,7 +410,8 @@ def _progress_bar(total: int, initial: int, progress):
     # progress None: a bar only on a terminal (tqdm's disable=None rule).
     disable = None if progress is None else not progress
     return tqdm(total=total, initial=initial, disable=disable, unit=" agents", unit_scale=True,
-                desc="jaxqnav sweep", dynamic_ncols=True, leave=False)
+                desc="jaxqnav sweep", dynamic_ncols=True, leave=False,
+                mininterval=0.0, miniters=1)  # updates come once per block of agents: draw each one
 
 
 # A chunk bigger than this many agents runs in up to this many blocks of
