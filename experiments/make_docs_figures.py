@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 import time
 
 MAX_BYTES = 150_000
@@ -25,25 +24,22 @@ MAX_BYTES = 150_000
 def _save_small(fig, path, dpi=80):
     """Save ``fig`` as PNG (write-then-rename), lowering the resolution until
     the file is under ``MAX_BYTES``. Returns ``(bytes, dpi)``."""
+    import io
+    import pathlib
+
     import matplotlib.pyplot as plt
 
-    folder = os.path.dirname(os.path.abspath(path))
+    from jaxqnav.results import write_atomic
+
     while True:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".png")
-        os.close(fd)
-        try:
-            fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
-            size = os.path.getsize(tmp)
-            if size < MAX_BYTES or dpi <= 40:
-                os.chmod(tmp, 0o644)
-                os.replace(tmp, path)
-                break
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, dpi=dpi, bbox_inches="tight", format="png")
+        if buffer.tell() < MAX_BYTES or dpi <= 40:
+            break
         dpi = int(dpi * 0.85)
+    write_atomic(path, lambda p: pathlib.Path(p).write_bytes(buffer.getvalue()))
     plt.close(fig)
-    return size, dpi
+    return buffer.tell(), dpi
 
 
 def main(argv=None) -> int:

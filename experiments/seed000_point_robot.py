@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     import xarray as xr
 
     import jaxqnav as jq
+    from jaxqnav.plotting import save_figure
+    from jaxqnav.results import save_netcdf
     from jaxqnav.envs import feasible_layouts
     from jaxqnav.hparams import HPARAM_FIELDS
     from jaxqnav.plotting import _pyplot, learning_curves, point_robot_paths
@@ -102,7 +104,7 @@ def main(argv=None) -> int:
                               title=f"{name}, seed 0, learning cycle {cycle + 1}")
     elapsed = time.perf_counter() - t0
     fig_paths.tight_layout()
-    _save_png(fig_paths, os.path.join(args.out, "seed000_paths.png"), dpi=110)
+    save_figure(fig_paths, os.path.join(args.out, "seed000_paths.png"))
 
     merged = xr.concat([xr.concat([results[k, lay][0].assign_coords(layout=lay) for lay in LAYOUTS], "layout")
                         .assign_coords(obstacles=k) for k in counts], dim="obstacles")
@@ -124,7 +126,7 @@ def main(argv=None) -> int:
     ax_hist.set_ylabel(f"seeds (of {args.seeds})")
     ax_hist.legend(fontsize=7)
     fig_hist.tight_layout()
-    _save_png(fig_hist, os.path.join(args.out, "seed000_first_cycle.png"), dpi=110)
+    save_figure(fig_hist, os.path.join(args.out, "seed000_first_cycle.png"))
 
     fig_c, axes_c = plt.subplots(2, len(counts), figsize=(6 * len(counts), 7.5), squeeze=False)
     for col, k in enumerate(counts):
@@ -134,8 +136,8 @@ def main(argv=None) -> int:
         learning_curves(sub, "length", by="layout", smoothing=5, ax=axes_c[1, col],
                         title=f"{k} circles: steps per cycle (at most {horizon})")
     fig_c.tight_layout()
-    _save_png(fig_c, os.path.join(args.out, "seed000_curves.png"), dpi=110)
-    _atomic_netcdf(merged, os.path.join(args.out, "seed000.nc"))
+    save_figure(fig_c, os.path.join(args.out, "seed000_curves.png"))
+    save_netcdf(merged, os.path.join(args.out, "seed000.nc"), compress=False)
 
     print(f"seed 000: {args.seeds} seeds x {args.cycles} cycles per condition (<= {horizon} steps each); "
           f"{elapsed:.1f} s")
@@ -148,19 +150,6 @@ def main(argv=None) -> int:
               f"success {float(last['success'].mean()):.3f}, {float(last['length'].mean()):.1f} steps, "
               f"{float(last['collisions'].mean()):.2f} collisions")
     return 0
-
-
-def _atomic_netcdf(ds, path):
-    from jaxqnav.results import write_atomic
-
-    write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4"))
-
-
-def _save_png(fig, path, **kwargs):
-    """Write a figure atomically (a temporary file, then a rename)."""
-    from jaxqnav.results import write_atomic
-
-    write_atomic(path, lambda p: fig.savefig(p, format="png", **kwargs))
 
 
 if __name__ == "__main__":

@@ -42,6 +42,8 @@ def main(argv=None) -> int:
     import xarray as xr
 
     import jaxqnav as jq
+    from jaxqnav.plotting import save_figure
+    from jaxqnav.results import save_netcdf
     from jaxqnav.learning.schedules import exponential_schedule
     from jaxqnav.plotting import _pyplot, learning_curves, q_table
 
@@ -73,7 +75,7 @@ def main(argv=None) -> int:
     fig.suptitle(f"seed 001 on PointRobot-Lidar: {args.seeds} seeds per strategy (max 300 steps per epoch)",
                  fontsize=10)
     fig.tight_layout()
-    _save_png(fig, os.path.join(args.out, "seed001_exploration.png"), dpi=110)
+    save_figure(fig, os.path.join(args.out, "seed001_exploration.png"))
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
     for col, (ds, dim) in enumerate(((alpha, "alpha"), (gamma, "gamma"))):
@@ -82,21 +84,19 @@ def main(argv=None) -> int:
         learning_curves(ds, "return", by=dim, smoothing=10, ax=axes[1, col],
                         title=f"accumulated reward per epoch, {dim} study")
     fig.tight_layout()
-    _save_png(fig, os.path.join(args.out, "seed001_alpha_gamma.png"), dpi=110)
+    save_figure(fig, os.path.join(args.out, "seed001_alpha_gamma.png"))
 
     q = explore["q"].sel(exploration="boltzmann", seed=0).values
     fig = q_table(q, env.action_names, title="final Q-table, softmax, seed 0 (144 LIDAR states)",
                   state_label="state (x1, x2, x3, x4)")
-    _save_png(fig, os.path.join(args.out, "seed001_qtable.png"), dpi=110, bbox_inches="tight")
+    save_figure(fig, os.path.join(args.out, "seed001_qtable.png"), bbox_inches="tight")
 
     out = xr.Dataset({
         "explore_length": explore["length"], "explore_return": explore["return"],
         "alpha_length": alpha["length"].rename(seed="seed_a"), "gamma_length": gamma["length"].rename(seed="seed_g"),
     })
     out.attrs.update({"env": "PointRobot-Lidar", "hparams": "seed001_softmax preset; epsilon-greedy 0.1"})
-    from jaxqnav.results import write_atomic
-
-    write_atomic(os.path.join(args.out, "seed001.nc"), lambda p: out.to_netcdf(p, engine="netcdf4"))
+    save_netcdf(out, os.path.join(args.out, "seed001.nc"), compress=False)
 
     window = slice(-max(1, args.epochs // 10), None)
     print(f"seed 001: {args.seeds} seeds x {args.epochs} epochs per configuration, 8 configurations; {elapsed:.1f} s")
@@ -110,13 +110,6 @@ def main(argv=None) -> int:
                  for v in ds[dim].values]
         print("  softmax, last epochs, steps: " + ", ".join(parts))
     return 0
-
-
-def _save_png(fig, path, **kwargs):
-    """Write a figure atomically (a temporary file, then a rename)."""
-    from jaxqnav.results import write_atomic
-
-    write_atomic(path, lambda p: fig.savefig(p, format="png", **kwargs))
 
 
 if __name__ == "__main__":

@@ -74,6 +74,8 @@ def main(argv=None) -> int:
     import xarray as xr
 
     import jaxqnav as jq
+    from jaxqnav.plotting import save_figure
+    from jaxqnav.results import save_netcdf
     from jaxqnav.envs.maps import STATIC_20X20, parse_ascii_map
     from jaxqnav.planning import shortest_path
     from jaxqnav.plotting import _pyplot
@@ -112,9 +114,7 @@ def main(argv=None) -> int:
                "hparams": f"alpha={args.alpha}, gamma=1, epsilon={args.epsilon}, T={horizon}",
                "rewards": "step -1 (straight) / -sqrt(2) (diagonal), collision -1, goal +10"},
     )
-    from jaxqnav.results import write_atomic
-
-    write_atomic(os.path.join(args.out, "seed002.nc"), lambda p: ds.to_netcdf(p, engine="netcdf4"))
+    save_netcdf(ds, os.path.join(args.out, "seed002.nc"), compress=False)
 
     frac = settled.mean(axis=0)
     budget = next((int(checkpoints[k]) for k, f in enumerate(frac) if f >= 0.99), None)
@@ -145,7 +145,7 @@ def main(argv=None) -> int:
     axes[1].legend(fontsize=8)
     fig.suptitle(f"seed 002 on StaticGrid-20x20 (alpha {args.alpha}, gamma 1, epsilon {args.epsilon})", fontsize=10)
     fig.tight_layout()
-    write_atomic(os.path.join(args.out, "seed002_curves.png"), lambda p: fig.savefig(p, dpi=110, format="png"))
+    save_figure(fig, os.path.join(args.out, "seed002_curves.png"))
 
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.imshow(omap, cmap="Greys", origin="upper")
@@ -158,8 +158,7 @@ def main(argv=None) -> int:
     ax.plot(19, 18, "r*", ms=12)
     ax.legend(loc="lower left", fontsize=8)
     ax.set_title("greedy path after the last episode")
-    write_atomic(os.path.join(args.out, "seed002_path.png"),
-                 lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", format="png"))
+    save_figure(fig, os.path.join(args.out, "seed002_path.png"), bbox_inches="tight")
 
     steps = int(out["length"][e_idx == episodes].sum())
     print(f"seed 002: {seeds} seeds x {episodes} episodes, greedy path measured every {args.every} "

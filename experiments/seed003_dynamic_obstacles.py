@@ -49,25 +49,6 @@ QUICK_GRID = {"alpha": [0.01, 0.1, 1.0], "gamma": [0.5, 0.95], "epsilon": [0.1, 
 Q_ALPHAS = (0.1, 0.5, 1.0)
 
 
-def _write_atomic(path, write):
-    """``write(tmp)`` then rename over ``path``: never a half-written file."""
-    from jaxqnav.results import write_atomic
-
-    write_atomic(path, write)
-
-
-def _save_netcdf(ds, path):
-    encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars}
-    _write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
-
-
-def _save_png(fig, path):
-    import matplotlib.pyplot as plt
-
-    _write_atomic(path, lambda p: fig.savefig(p, dpi=100, bbox_inches="tight", format="png"))
-    plt.close(fig)
-
-
 def _band(values):
     from jaxqnav.plotting import mean_and_band
 
@@ -96,6 +77,8 @@ def main(argv=None) -> int:
     import xarray as xr
 
     import jaxqnav as jq
+    from jaxqnav.plotting import save_figure
+    from jaxqnav.results import save_netcdf
     from jaxqnav import planning
     from jaxqnav.plotting import (
         _pyplot,
@@ -129,8 +112,8 @@ def main(argv=None) -> int:
     hm = jq.success_heatmap(env, params, base_hp, jax.random.key(0), max_steps=HORIZONS,
                             num_seeds=args.heatmap_seeds, num_episodes=args.heatmap_episodes, num_trials=args.trials)
     timings["heatmaps"] = time.perf_counter() - t0
-    _save_netcdf(hm, out_path("seed003_heatmap.nc"))
-    _save_png(success_heatmaps(hm), out_path("seed003_heatmaps.png"))
+    save_netcdf(hm, out_path("seed003_heatmap.nc"))
+    save_figure(success_heatmaps(hm), out_path("seed003_heatmaps.png"), dpi=100, bbox_inches="tight", close=True)
     lines.append(f"success heatmaps ({args.heatmap_seeds} learned seeds x {args.heatmap_episodes} episodes per goal cell "
                  f"and T; exact DP; mean over the {int(np.isfinite(hm['success'][0, 0]).sum())} goal cells):")
     for t in HORIZONS:
@@ -177,8 +160,8 @@ def main(argv=None) -> int:
     sweep["epsilon_greedy_optimum_gamma"] = ("gamma", np.asarray(refs["gamma"], np.float32))
     sweep["epsilon_greedy_optimum_epsilon"] = ("epsilon", np.asarray(refs["epsilon"], np.float32))
     horizon["epsilon_greedy_optimum"] = ("max_steps", np.asarray(refs["max_steps"], np.float32))
-    _save_netcdf(sweep, out_path("seed003_sweep.nc"))
-    _save_netcdf(horizon, out_path("seed003_horizon.nc"))
+    save_netcdf(sweep, out_path("seed003_sweep.nc"))
+    save_netcdf(horizon, out_path("seed003_horizon.nc"))
 
     fig, axes = plt.subplots(1, 4, figsize=(19, 4))
     for ax, dim in zip(axes, ("alpha", "gamma", "epsilon")):
@@ -190,11 +173,11 @@ def main(argv=None) -> int:
     fig.suptitle(f"seed 003: final training success vs each hyperparameter ({args.seeds} seeds, "
                  f"{args.episodes} episodes)", fontsize=10)
     fig.tight_layout()
-    _save_png(fig, out_path("seed003_sensitivity.png"))
-    _save_png(param_heatmaps(sweep, fixed=BASE), out_path("seed003_param_heatmaps.png"))
+    save_figure(fig, out_path("seed003_sensitivity.png"), dpi=100, bbox_inches="tight", close=True)
+    save_figure(param_heatmaps(sweep, fixed=BASE), out_path("seed003_param_heatmaps.png"), dpi=100, bbox_inches="tight", close=True)
     fig = learning_curves(horizon, "success", by="max_steps", smoothing=max(1, args.episodes // 50),
                           reference=dict(zip(HORIZONS, refs["max_steps"])))
-    _save_png(fig, out_path("seed003_learning_curves.png"))
+    save_figure(fig, out_path("seed003_learning_curves.png"), dpi=100, bbox_inches="tight", close=True)
 
     from jaxqnav.plotting import final_window
 
@@ -256,7 +239,7 @@ def main(argv=None) -> int:
                "q_mean": "mean of the per-episode Q-tables (seed 003's final table)",
                "num_episodes": args.episodes, "hparams": str(BASE)},
     )
-    _save_netcdf(qres, out_path("seed003_qtables.nc"))
+    save_netcdf(qres, out_path("seed003_qtables.nc"))
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     ax = axes[0]
@@ -279,7 +262,7 @@ def main(argv=None) -> int:
     grid_q_table(env, params, tables["q_mean"][i0, 0], ax=axes[2],
                  title=f"averaged table (alpha {BASE['alpha']}, seed 0)")
     fig.tight_layout()
-    _save_png(fig, out_path("seed003_qtables.png"))
+    save_figure(fig, out_path("seed003_qtables.png"), dpi=100, bbox_inches="tight", close=True)
     lines.append(f"final vs averaged Q-table (greedy, T=100, {args.seeds} seeds x {args.episodes} episodes; "
                  f"exact DP, Monte Carlo {trials} trials; optimal P*_100 = {optimum[100]:.3f}):")
     for i, a in enumerate(Q_ALPHAS):
@@ -291,10 +274,10 @@ def main(argv=None) -> int:
 
     # ---------------------------------------------------------------- 4. one episode
     path = jq.rollout(env, params, jnp.asarray(tables["q"][i0, 0]), jax.random.key(2), max_steps=100)
-    _save_png(grid_rollout(env, params, path, max_frames=12,
+    save_figure(grid_rollout(env, params, path, max_frames=12,
                            title=f"greedy episode of the final table (seed 0): "
                                  f"{'goal' if bool(path.success) else 'no goal'} in {int(path.length)} steps"),
-              out_path("seed003_rollout.png"))
+              out_path("seed003_rollout.png"), dpi=100, bbox_inches="tight", close=True)
     every = 5 if args.quick else 1
     gif = grid_rollout_gif(env, params, path, os.path.join(args.out, ".seed003_rollout.tmp.gif"), fps=4, dpi=60,
                            frames=range(0, int(path.length) + 1, every))

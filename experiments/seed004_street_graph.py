@@ -52,13 +52,6 @@ TASKS = ("fixed goal", "moving goal")
 MOVING_GOALS = (49, 40, 9, 25)  # top right, top left, bottom right, centre
 
 
-def write_atomic(path: str, write) -> None:
-    """``write(tmp)`` into a temporary file beside ``path``, then rename it over ``path``."""
-    from jaxqnav.results import write_atomic as _write
-
-    _write(path, write)
-
-
 def mean_band(x):
     """Mean over axis 0 and its 95 % confidence band (normal, 1.96 standard errors)."""
     x = np.asarray(x, np.float64)
@@ -108,6 +101,8 @@ def main(argv=None) -> int:
     import xarray as xr
 
     import jaxqnav as jq
+    from jaxqnav.plotting import save_figure
+    from jaxqnav.results import save_netcdf
     from jaxqnav.envs.street_graph import (
         goal_of_episode,
         run_value_iteration_agent,
@@ -205,7 +200,7 @@ def main(argv=None) -> int:
                "greedy_steps_fixed": "streets of the greedy policy of the final fixed-goal Q-table (VI: -1)",
                "pm1_value_iteration_reaches_goal": int(pm1_steps is not None)},
     )
-    write_atomic(os.path.join(args.out, "seed004.nc"), lambda p: ds.to_netcdf(p, engine="netcdf4"))
+    save_netcdf(ds, os.path.join(args.out, "seed004.nc"), compress=False)
 
     plt = _pyplot()
     x = np.arange(1, episodes + 1)
@@ -226,8 +221,7 @@ def main(argv=None) -> int:
                      fontsize=10)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        write_atomic(os.path.join(args.out, f"seed004_{name}.png"),
-                     lambda p, fig=fig: fig.savefig(p, dpi=110, format="png"))
+        save_figure(fig, os.path.join(args.out, f"seed004_{name}.png"))
 
     fig, ax = plt.subplots(figsize=(9, 5))
     for i in range(len(xy)):
@@ -249,7 +243,7 @@ def main(argv=None) -> int:
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.05), ncol=2)
     ax.set_title("StreetGraph-Irregular (random_street_graph(seed=4))", fontsize=10)
     fig.tight_layout()
-    write_atomic(os.path.join(args.out, "seed004_map.png"), lambda p: fig.savefig(p, dpi=110, format="png"))
+    save_figure(fig, os.path.join(args.out, "seed004_map.png"))
 
     def seg(m, task, lo, hi):
         return steps[m, task, :, lo:hi].mean()

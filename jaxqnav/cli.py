@@ -152,12 +152,6 @@ def _parser() -> _Parser:
     return parser
 
 
-def _write_atomic(path: str, write) -> None:
-    from .results import write_atomic
-
-    write_atomic(path, write)
-
-
 def _sweep(args) -> int:
     import jax
 
@@ -228,10 +222,12 @@ def _sweep(args) -> int:
 
     nc_path = os.path.join(args.out, "sweep.nc")
     png_path = os.path.join(args.out, "sweep.png")
-    encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars}
+    from .plotting import save_figure
+    from .results import save_netcdf
+
     try:
-        _write_atomic(nc_path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
-        _write_atomic(png_path, lambda p: _figure(ds, grid).savefig(p, dpi=110, bbox_inches="tight", format="png"))
+        save_netcdf(ds, nc_path)
+        save_figure(_figure(ds, grid), png_path, bbox_inches="tight")
     except OSError as err:
         sys.stderr.write(f"jaxqnav sweep: error: could not write {args.out}: {err.strerror or err} "
                          "(the chunk files are complete: jaxqnav.load(out) reads them)\n")
@@ -245,18 +241,13 @@ def _sweep(args) -> int:
     return 0
 
 
-def _final_window(ds):
-    n = ds.sizes["episode"]
-    return ds.isel(episode=slice(n - max(1, n // 10), n))
-
-
 def _summary(ds, grid, env=None, params=None) -> None:
     """Print the best configurations by final success rate, each beside its exact optimum."""
     from .hparams import HParams
+    from .summary import final_window
 
-    final = _final_window(ds)
-    success = final["success"].mean(("seed", "episode"))
-    length = final["length"].mean(("seed", "episode"))
+    final = final_window(ds[["success", "length"]]).mean("seed")
+    success, length = final["success"], final["length"]
     flat_s = success.stack(config=list(grid)).to_series()
     flat_l = length.stack(config=list(grid)).to_series()
     # rank by success, then by shorter episodes
@@ -314,8 +305,9 @@ def _figure(ds, grid, optima=True):
 
     from .plotting import learning_curves
 
-    final = _final_window(ds)
-    best = final["success"].mean(("seed", "episode"))
+    from .summary import final_window
+
+    best = final_window(ds["success"]).mean("seed")
     flat = int(np.argmax(best.values))
     best_idx = {d: best[d].values[i] for d, i in zip(best.dims, np.unravel_index(flat, best.shape))}
     by = max(grid, key=lambda k: len(grid[k]))
@@ -373,14 +365,11 @@ def _heatmap(args) -> int:
     ds.attrs["wall_seconds"] = round(elapsed, 3)
     nc_path = os.path.join(args.out, "heatmap.nc")
     png_path = os.path.join(args.out, "heatmap.png")
-    _write_atomic(nc_path, lambda p: ds.to_netcdf(p, engine="netcdf4"))
+    from .plotting import save_figure, success_heatmaps
+    from .results import save_netcdf
 
-    def figure(p):
-        from .plotting import success_heatmaps
-
-        success_heatmaps(ds).savefig(p, dpi=110, bbox_inches="tight", format="png")
-
-    _write_atomic(png_path, figure)
+    save_netcdf(ds, nc_path, compress=False)
+    save_figure(success_heatmaps(ds), png_path, bbox_inches="tight")
     if not args.quiet:
         n_goals = int(np.isfinite(ds["success"].isel(policy=0, max_steps=0).values).sum())
         print(f"jaxqnav heatmap: {args.env}, {n_goals} goal cells x {len(args.max_steps)} horizons; "

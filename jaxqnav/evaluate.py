@@ -63,6 +63,20 @@ def epsilon_greedy_policy(epsilon: float) -> Callable:
     return policy
 
 
+def _policy_step(env, params, q, policy, reset_key, t, obs, state, done):
+    """Step ``t`` of an evaluation episode keyed by ``reset_key``; a finished
+    episode (``done``) stays frozen. Returns ``(obs, state, done, action,
+    reward, live, info)`` with ``live = ~done`` before the step."""
+    env_key = rng.words_key(*rng.fold_words(*reset_key, 2 * t))
+    words = rng.stream_words(*rng.fold_words(*reset_key, 2 * t + 1), 2)
+    action = policy(words, q[obs])
+    new_obs, new_state, reward, terminated, _, info = env.step(env_key, state, action, params)
+    live = ~done
+    obs = jnp.where(live, new_obs, obs)
+    state = jax.tree.map(lambda a, b: jnp.where(live, a, b), new_state, state)
+    return obs, state, done | terminated, action, reward, live, info
+
+
 def _trial(env, params, q, key_words, max_steps, policy):
     """One evaluation episode: ``(success, steps, collisions)``."""
     reset_key = rng.fold_words(*key_words, 0)
@@ -70,17 +84,11 @@ def _trial(env, params, q, key_words, max_steps, policy):
 
     def body(carry):
         t, obs, state, done, success, steps, collisions = carry
-        env_key = rng.words_key(*rng.fold_words(*reset_key, 2 * t))
-        words = rng.stream_words(*rng.fold_words(*reset_key, 2 * t + 1), 2)
-        action = policy(words, q[obs])
-        new_obs, new_state, _, terminated, _, info = env.step(env_key, state, action, params)
-        live = ~done
-        obs = jnp.where(live, new_obs, obs)
-        state = jax.tree.map(lambda a, b: jnp.where(live, a, b), new_state, state)
+        obs, state, done, _, _, live, info = _policy_step(env, params, q, policy, reset_key, t, obs, state, done)
         success = success | (live & info.success)
         steps = steps + live.astype(jnp.int32)
         collisions = collisions + (live & info.collision).astype(jnp.int32)
-        return t + 1, obs, state, done | terminated, success, steps, collisions
+        return t + 1, obs, state, done, success, steps, collisions
 
     init = (jnp.int32(0), obs, state, jnp.bool_(False), jnp.bool_(False), jnp.int32(0), jnp.int32(0))
     carry = jax.lax.while_loop(lambda c: (c[0] < max_steps) & ~c[3], body, init)
@@ -180,16 +188,11 @@ def _rollout_impl(env, params, q, key, *, max_steps, policy):
 
     def body(carry, t):
         obs, state, done = carry
-        env_key = rng.words_key(*rng.fold_words(*reset_key, 2 * t))
-        words = rng.stream_words(*rng.fold_words(*reset_key, 2 * t + 1), 2)
-        action = policy(words, q[obs])
-        new_obs, new_state, reward, terminated, _, info = env.step(env_key, state, action, params)
-        live = ~done
-        obs = jnp.where(live, new_obs, obs)
-        state = jax.tree.map(lambda a, b: jnp.where(live, a, b), new_state, state)
+        obs, state, done, action, reward, live, info = _policy_step(env, params, q, policy, reset_key, t, obs,
+                                                                    state, done)
         out = (state.cell, env.obstacle_cells(state, params), action, jnp.where(live, reward, 0.0),
                live & info.collision, live, live & info.success)
-        return (obs, state, done | terminated), out
+        return (obs, state, done), out
 
     (_, _, _), (cells, obstacles, actions, rewards, collisions, live, success) = jax.lax.scan(
         body, (obs, state, jnp.bool_(False)), jnp.arange(max_steps))

@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .summary import final_window
+
 __all__ = [
     "final_window",
+    "save_figure",
     "grid_q_table",
     "grid_rollout",
     "grid_rollout_gif",
@@ -51,6 +54,17 @@ def mean_and_band(values: np.ndarray, axis: int = 0, level: float = 0.95):
     se = values.std(axis=axis, ddof=1) / np.sqrt(n)
     z = stats.norm.ppf(0.5 + level / 2)
     return mean, mean - z * se, mean + z * se
+
+
+def save_figure(fig, path: str, dpi: int = 110, close: bool = False, **savefig_kwargs) -> None:
+    """Save ``fig`` as a PNG at ``path`` atomically (a temporary file, then a
+    rename); extra keywords go to ``fig.savefig`` (e.g. ``bbox_inches="tight"``).
+    ``close`` also closes the figure."""
+    from .results import write_atomic
+
+    write_atomic(path, lambda p: fig.savefig(p, dpi=dpi, format="png", **savefig_kwargs))
+    if close:
+        _pyplot().close(fig)
 
 
 def _pyplot():
@@ -311,29 +325,6 @@ def q_table(q, action_names=None, ax=None, title: str | None = None, state_label
 
 
 # ------------------------------------------------------------------ sensitivity
-def final_window(da, window=0.1):
-    """Per-seed mean of ``da`` over the final episodes.
-
-    Args:
-      da: DataArray with an ``episode`` dim.
-      window: a float in (0, 1] is the fraction of the episodes (0.1 = the
-        last 10 %); an int >= 1 is a number of episodes.
-
-    Returns:
-      ``da`` averaged over its last episodes (the ``episode`` dim dropped).
-    """
-    n = da.sizes["episode"]
-    if isinstance(window, (int, np.integer)) and not isinstance(window, bool):
-        k = int(window)
-    else:
-        window = float(window)
-        if not 0.0 < window <= 1.0:
-            raise ValueError(f"window: a fraction must be in (0, 1], got {window}")
-        k = round(n * window)
-    k = min(max(1, k), n)
-    return da.isel(episode=slice(n - k, n)).astype(float).mean("episode")
-
-
 def _as_dataarray(data, variable):
     if hasattr(data, "data_vars"):
         return data[variable]

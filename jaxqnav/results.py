@@ -39,7 +39,8 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "load", "my_chunks", "write_atomic"]
+__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "load", "my_chunks", "save_netcdf",
+           "write_atomic"]
 
 FORMAT = "jaxqnav-sweep/1"
 MANIFEST = "sweep.json"
@@ -68,10 +69,9 @@ def config_digest(manifest: dict) -> str:
     return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()
 
 
-def write_atomic(path: str, write) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it
-    to ``path``. On any error the temporary file is removed and the error
-    re-raised (``path`` is never left half-written)."""
+def _written_temp(path: str, write) -> str:
+    """``write(tmp)`` on a new temporary file beside ``path``, flushed to disk
+    and given the usual permissions; returns its name (removed on error)."""
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
     os.close(fd)
@@ -81,11 +81,30 @@ def write_atomic(path: str, write) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
+    except BaseException:
+        os.remove(tmp)
+        raise
+    return tmp
+
+
+def write_atomic(path: str, write) -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it
+    to ``path``. On any error the temporary file is removed and the error
+    re-raised (``path`` is never left half-written)."""
+    tmp = _written_temp(path, write)
+    try:
         os.replace(tmp, path)
-        _fsync(folder)
+        _fsync(os.path.dirname(os.path.abspath(path)))
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def save_netcdf(ds, path: str, compress: bool = True) -> None:
+    """Write an ``xarray.Dataset`` to ``path`` (netCDF4, zlib level 4 when
+    ``compress``) atomically."""
+    encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars} if compress else None
+    write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
 
 
 def _fsync(path: str) -> None:
@@ -105,20 +124,13 @@ def _fsync(path: str) -> None:
 def _create_exclusive(path: str, write) -> bool:
     """Write ``path`` atomically unless it exists; False if another process
     created it first (a hard link never replaces an existing file)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(fd)
+    tmp = _written_temp(path, write)
     try:
-        write(tmp)
-        _fsync(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
         try:
             os.link(tmp, path)
         except FileExistsError:
             return False
-        _fsync(folder)
+        _fsync(os.path.dirname(os.path.abspath(path)))
         return True
     finally:
         os.remove(tmp)
@@ -292,22 +304,31 @@ class SweepStore:
                                      "to resume") from None
 
     def read_chunk(self, i: int) -> dict:
-        import xarray as xr
-
+        """The arrays of chunk ``i``, after checking it (``ValueError`` if
+        missing or corrupt)."""
         if not self.is_done(i):
             if os.path.exists(self.chunk_path(i)) and os.path.exists(self.chunk_path(i) + ".sha256"):
                 raise ValueError(f"{self.chunk_path(i)}: checksum mismatch (corrupt chunk, or a chunk of "
                                  "another sweep); run the same sweep again to compute it anew")
             raise ValueError(f"{self.folder}: chunk {i} is missing")
+        return self._read(i)
+
+    def _read(self, i: int) -> dict:
+        import xarray as xr
+
         with xr.open_dataset(self.chunk_path(i), engine="netcdf4") as ds:
             return {k: ds[k].values for k in ds.data_vars}
 
     # ------------------------------------------------------------ loading
     def load(self, chunk_sources: dict | None = None):
         """The merged ``xarray.Dataset`` (raises ``ValueError`` naming the
-        missing or corrupt chunks)."""
-        sources = chunk_sources or {i: self for i in range(self.num_chunks)}
-        absent = [i for i in range(self.num_chunks) if i not in sources or not sources[i].is_done(i)]
+        missing or corrupt chunks). ``chunk_sources``: chunk index -> the
+        store holding a checked copy of it (default: this store's chunks
+        that pass :meth:`is_done`)."""
+        if chunk_sources is None:
+            chunk_sources = {i: self for i in range(self.num_chunks) if self.is_done(i)}
+        sources = chunk_sources
+        absent = [i for i in range(self.num_chunks) if i not in sources]
         if absent:
             listed = ", ".join(map(str, absent[:10])) + (" ..." if len(absent) > 10 else "")
             raise ValueError(f"{self.folder}: {len(absent)} of {self.num_chunks} chunks missing or corrupt "
@@ -321,7 +342,7 @@ class SweepStore:
                 arrays[k] = np.empty((n, int(m["num_states"]), len(m["action_names"])), np.float32)
         for i in range(self.num_chunks):
             start, stop = self.bounds(i)
-            part = sources[i].read_chunk(i)
+            part = sources[i]._read(i)  # checked above
             for k in arrays:
                 arrays[k][start:stop] = part[k]
         return assemble_dataset(m, arrays)

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["iqm", "stratified_bootstrap", "summarize", "final_scores"]
+__all__ = ["final_scores", "final_window", "iqm", "stratified_bootstrap", "summarize", "window_episodes"]
 
 # Bootstrap replicates are evaluated this many elements at a time, or one
 # configuration at a time when a single configuration needs more.
@@ -88,20 +88,44 @@ def stratified_bootstrap(scores: np.ndarray, statistic: str = "mean", reps: int 
     return estimate.reshape(lead), low.reshape(lead), high.reshape(lead)
 
 
-def final_scores(ds, metric: str = "success", window: int | None = None):
-    """Per-run scores: ``ds[metric]`` averaged over the last ``window``
-    episodes (default the last tenth, at least one), as a float DataArray
-    without the ``episode`` dim."""
+def final_window(data, window: int | float | None = None):
+    """``data`` (a DataArray or Dataset with an ``episode`` dim) averaged
+    over its final episodes, as float64 without the ``episode`` dim.
+
+    Args:
+      window: None = the last tenth (at least one episode); an int = that
+        many episodes, in ``[1, num_episodes]``; a float in (0, 1] = that
+        fraction of the episodes (rounded, at least one).
+    """
+    n = data.sizes["episode"]
+    k = window_episodes(n, window)
+    return data.isel(episode=slice(n - k, n)).astype(np.float64).mean("episode")
+
+
+def window_episodes(num_episodes: int, window: int | float | None = None) -> int:
+    """How many final episodes ``window`` means (see :func:`final_window`)."""
+    n = num_episodes
+    if window is None:
+        return max(1, n // 10)
+    if isinstance(window, (int, np.integer)) and not isinstance(window, bool):
+        if not 1 <= window <= n:
+            raise ValueError(f"window: must be an integer in [1, {n}] (episodes), got {window!r}")
+        return int(window)
+    if isinstance(window, (float, np.floating)) and 0.0 < window <= 1.0:
+        return max(1, round(n * float(window)))
+    raise ValueError(f"window: must be an integer in [1, {n}] (episodes) or a fraction in (0, 1], got {window!r}")
+
+
+def final_scores(ds, metric: str = "success", window: int | float | None = None):
+    """Per-run scores: ``ds[metric]`` averaged over the final ``window``
+    episodes (see :func:`final_window`), as a float DataArray without the
+    ``episode`` dim."""
     if metric not in ds:
         raise ValueError(f"metric: {metric!r} is not a variable of the Dataset; have {sorted(ds.data_vars)}")
     values = ds[metric]
     if "episode" not in values.dims:
         return values.astype(np.float64)
-    n = values.sizes["episode"]
-    window = max(1, n // 10) if window is None else window
-    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 1 <= window <= n:
-        raise ValueError(f"window: must be an integer in [1, {n}] (episodes), got {window!r}")
-    return values.isel(episode=slice(n - window, n)).astype(np.float64).mean("episode")
+    return final_window(values, window)
 
 
 def summarize(ds, metric: str = "success", window: int | None = None, strata: Sequence[str] = (),
@@ -171,7 +195,7 @@ def summarize(ds, metric: str = "success", window: int | None = None, strata: Se
                                                  f"{'lower' if suffix == '_low' else 'upper'} bound"))
     out["num_runs"] = int(arr.shape[-1] * arr.shape[-2])
     n_episodes = ds[metric].sizes.get("episode")
-    used = 0 if n_episodes is None else int(window if window is not None else max(1, n_episodes // 10))
+    used = 0 if n_episodes is None else window_episodes(n_episodes, window)
     out.attrs.update(metric=metric, window=used,
                      strata=",".join(strata), confidence=float(confidence), reps=int(reps), bootstrap_seed=int(seed),
                      method="percentile interval of a stratified bootstrap over seeds (rliable's method)")
