@@ -11,8 +11,16 @@ Design (all arithmetic on ``uint32``, wrapping):
 * ``mix32`` is the "lowbias32" integer finaliser found by C. Wellons' hash
   prospector (two multiplies, three xor-shifts; a bijection on 32-bit words).
 * A key is two words ``(k0, k1)``.  ``random_bits(key, n)`` returns
-  ``mix32(k0 + i * W) ^ k1`` for ``i = 0..n-1`` (a Weyl sequence pushed through
-  the finaliser, as in SplitMix), so one output word costs one finaliser.
+  ``keyed_mix32(k0 + i * W, k1)`` for ``i = 0..n-1``: a Weyl sequence pushed
+  through a three-round finaliser (as in SplitMix), with the second key word
+  XORed in after the first multiply round. One output word costs three
+  multiplies, and every bit of the 64-bit key reaches every bit of every
+  word (flipping any key bit flips each output bit with probability 1/2,
+  measured in the tests), so no two keys give streams that differ by a
+  constant or coincide through a fixed relation of their words. (An earlier
+  version returned ``mix32(k0 + i * W) ^ k1``: keys sharing ``k0`` gave
+  streams that differed by the constant ``k1 ^ k1'``, so a stream held 32
+  bits of entropy; ``tests/test_rng.py`` shows that construction failing.)
 * ``fold_in(key, d)`` returns ``(a, b)`` with ``t = mix32(k1 ^ (d * M + C1))``,
   ``a = mix32(k0 + t)``, ``b = mix32(t ^ a ^ C2)``: three finalisers, every
   child word depends on both parent words and on ``d``; distinct ``d`` give
@@ -40,6 +48,7 @@ from jax.extend import random as jex_random
 __all__ = [
     "HASH32",
     "mix32",
+    "keyed_mix32",
     "hash32_key",
     "key_words",
     "words_key",
@@ -77,6 +86,29 @@ def mix32(x: jax.Array) -> jax.Array:
     return x
 
 
+def keyed_mix32(x: jax.Array, k: jax.Array) -> jax.Array:
+    """The "triple32" finaliser (C. Wellons' hash prospector: three multiply
+    rounds) with the word ``k`` XORed in after its first multiply.
+
+    For fixed ``k`` a bijection of ``x``; for fixed ``x`` a bijection of ``k``.
+    Both inputs pass at least two full multiply/xor-shift rounds, so flipping
+    any bit of ``x`` or ``k`` flips each output bit with probability 1/2
+    (measured in the tests).
+
+    Args:
+      x, k: uint32 arrays (broadcastable; may be traced).
+    """
+    x = x ^ (x >> 17)
+    x = x * _U32(0xED5AD4BB)
+    x = x ^ k
+    x = x ^ (x >> 11)
+    x = x * _U32(0xAC4C1B51)
+    x = x ^ (x >> 15)
+    x = x * _U32(0x31848BAB)
+    x = x ^ (x >> 14)
+    return x
+
+
 def fold_words(k0: jax.Array, k1: jax.Array, data) -> tuple[jax.Array, jax.Array]:
     """``fold_in`` on a key held as its two words (elementwise; see module docstring)."""
     d = _U32(data & 0xFFFFFFFF) if isinstance(data, int) else jnp.asarray(data).astype(_U32)
@@ -94,7 +126,7 @@ def stream_words(k0: jax.Array, k1: jax.Array, n: int, start: int = 0) -> tuple[
     array) keeps every use an elementwise expression, which XLA vectorises
     across a batch of agents.
     """
-    return tuple(mix32(k0 + _U32((_WEYL * i) & 0xFFFFFFFF)) ^ k1 for i in range(start, start + n))
+    return tuple(keyed_mix32(k0 + _U32((_WEYL * i) & 0xFFFFFFFF), k1) for i in range(start, start + n))
 
 
 def _fold_in(key: jax.Array, data) -> jax.Array:
@@ -123,7 +155,7 @@ def _random_bits(key: jax.Array, bit_width: int, shape) -> jax.Array:
         raise ValueError(f"hash32 generates 8, 16 or 32-bit words, not {bit_width}")
     n = int(np.prod(shape)) if len(shape) else 1
     idx = jnp.arange(n, dtype=_U32)
-    words = mix32(key[0] + idx * _U32(_WEYL)) ^ key[1]  # = stream_words, as one array
+    words = keyed_mix32(key[0] + idx * _U32(_WEYL), key[1])  # = stream_words, as one array
     words = words.reshape(shape)
     if bit_width == 32:
         return words

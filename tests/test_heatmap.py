@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 import jaxqnav as jq
 from jaxqnav.envs import GridSpec, GridWorld
@@ -39,12 +40,16 @@ def test_probabilities_ordered_and_exact_matches_monte_carlo(small):
     assert np.all((opt[ok] >= 0) & (opt[ok] <= 1))
     # longer horizons never lower a success probability
     assert np.all(opt[1][ok[1]] >= opt[0][ok[0]] - 1e-6)
+    # Monte Carlo successes are binomial (learned: a sum of per-seed binomials,
+    # whose tails are no heavier than one binomial with the mean probability);
+    # an exact two-sided tail test, so probabilities near 0 or 1 are judged right.
     for policy, n in (("random", 600), ("learned", 600 * 6)):
-        exact = ds["success"].sel(policy=policy).values[ok]
-        mc = ds["success_mc"].sel(policy=policy).values[ok]
-        se = np.sqrt(np.maximum(exact * (1 - exact), 1e-4) / n)
-        z = (mc - exact) / se
-        assert np.abs(z).max() < 4.5, (policy, np.abs(z).max())
+        exact = np.clip(ds["success"].sel(policy=policy).values[ok].astype(np.float64), 0, 1)
+        successes = np.round(ds["success_mc"].sel(policy=policy).values[ok].astype(np.float64) * n)
+        low = stats.binom.cdf(successes, n, exact)
+        high = stats.binom.sf(successes - 1, n, exact)
+        tail = np.minimum(low, high)
+        assert tail.min() > 1e-6, (policy, tail.min())
 
 
 def test_learned_interval_contains_the_mean(small):

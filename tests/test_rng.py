@@ -123,3 +123,75 @@ def test_no_two_lanes_share_a_stream():
 def test_uniform_unit_range():
     u = np.asarray(rng.uniform_unit(jnp.array([0, 0xFFFFFFFF, 1 << 31], jnp.uint32)))
     assert u[0] == 0.0 and u[1] < 1.0 and u[2] == 0.5
+
+
+# ------------------------------------------------- related keys (the stream's construction)
+def _np_mix32_keyed(x, k):
+    """NumPy transcription of the documented construction: Wellons' triple32
+    with ``k`` XORed in after the first multiply (uint64 arithmetic, masked)."""
+    m = np.uint64(0xFFFFFFFF)
+    x = x.astype(np.uint64) & m
+    for shift, mult in ((17, 0xED5AD4BB), (11, 0xAC4C1B51), (15, 0x31848BAB)):
+        x ^= x >> np.uint64(shift)
+        x = (x * np.uint64(mult)) & m
+        if mult == 0xED5AD4BB:
+            x ^= np.asarray(k, np.uint64)
+    x ^= x >> np.uint64(14)
+    return x.astype(np.uint32)
+
+
+def _np_stream(k0, k1, n):
+    i = np.arange(n, dtype=np.uint64)
+    return _np_mix32_keyed((np.uint64(k0) + i * np.uint64(0x9E3779B9)) & np.uint64(0xFFFFFFFF), k1)
+
+
+def _stream(k0, k1, n=64):
+    return np.asarray(jax.random.bits(rng.words_key(jnp.uint32(k0), jnp.uint32(k1)), (n,)))
+
+
+def test_stream_equals_an_independent_numpy_transcription():
+    for k0, k1 in ((0, 0), (1, 2), (0xDEADBEEF, 0x12345678), (0xFFFFFFFF, 0x80000000)):
+        assert np.array_equal(_stream(k0, k1), _np_stream(k0, k1, 64))
+
+
+def test_keys_sharing_a_word_do_not_give_related_streams():
+    # The old construction mix32(k0 + i*W) ^ k1 fails the first assertion:
+    # its two streams differ by the constant k1 ^ k1'.
+    rs = np.random.default_rng(1)
+    for _ in range(20):
+        k0, k1, k1b, k0b = (int(v) for v in rs.integers(0, 2**32, 4))
+        same_first = _stream(k0, k1) ^ _stream(k0, k1b)
+        assert len(np.unique(same_first)) > 60
+        same_second = _stream(k0, k1) ^ _stream(k0b, k1)
+        assert len(np.unique(same_second)) > 60
+        # flipping the top bit of both words is a fixed relation that a plain
+        # XOR of k1 before the finaliser would cancel
+        top = _stream(k0, k1) ^ _stream(k0 ^ 0x80000000, k1 ^ 0x80000000)
+        assert len(np.unique(top)) > 60
+
+
+def test_old_construction_fails_the_related_key_check():
+    """The check above can fail: on the old construction it does."""
+    def old(k0, k1, n=64):
+        i = np.arange(n, dtype=np.uint64)
+        x = (np.uint64(k0) + i * np.uint64(0x9E3779B9)) & np.uint64(0xFFFFFFFF)
+        return np.asarray(rng.mix32(jnp.asarray(x, jnp.uint32))) ^ np.uint32(k1)
+
+    assert len(np.unique(old(5, 7) ^ old(5, 123456))) == 1
+
+
+def test_every_key_bit_changes_every_word():
+    """Flip each of the 64 key bits: every word changes, and each of its bits
+    flips with probability 1/2 (strict avalanche, within sampling noise)."""
+    rs = np.random.default_rng(2)
+    keys = rs.integers(0, 2**32, size=(256, 2), dtype=np.uint64).astype(np.uint32)
+    n = 8
+    base = np.stack([_np_stream(k0, k1, n) for k0, k1 in keys])
+    for bit in range(64):
+        flipped = keys.copy()
+        flipped[:, bit // 32] ^= np.uint32(1 << (bit % 32))
+        other = np.stack([_np_stream(k0, k1, n) for k0, k1 in flipped])
+        diff = base ^ other
+        assert np.all(diff != 0), bit
+        per_output_bit = np.unpackbits(diff.view(np.uint8).reshape(-1, 4), axis=1).mean(axis=0)  # 2048 draws
+        assert np.all(np.abs(per_output_bit - 0.5) < 0.06), (bit, per_output_bit)
