@@ -124,6 +124,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="toy sizes (for the test suite)")
     parser.add_argument("--out", default=None, help="scratch folder (default: a temporary one, removed)")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.quick:
         args.seeds, args.episodes, args.resume_seeds = 2, 5, 2
     scratch = args.out or tempfile.mkdtemp(prefix="jaxqnav-scale-")

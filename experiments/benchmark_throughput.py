@@ -315,6 +315,9 @@ def main(argv=None) -> int:
     parser.add_argument("--robots", default="PointRobot-Lidar,PointRobot-Goal-30",
                         help="point-robot envs to measure at B = 1,024 and 8,192 ('' for none)")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.one is not None:  # a subprocess measurement
         print(json.dumps(run_one(args.one, args.episodes, args.mode, args.workers, args.env, args.lam)))
         return 0

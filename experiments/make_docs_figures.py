@@ -47,6 +47,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="docs", help="output folder (default: %(default)s)")
     parser.add_argument("--quick", action="store_true", help="toy sizes")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     seeds, episodes, hm_seeds, hm_episodes, trials = (3, 20, 2, 10, 20) if args.quick else (200, 300, 20, 150, 500)
 
     import jax

@@ -51,6 +51,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=200)
     parser.add_argument("--cycles", type=int, default=300, help="learning cycles (episodes)")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     counts = (30, 40)
     if args.quick:
         args.seeds, args.cycles, counts = 4, 6, (30,)
@@ -64,8 +67,8 @@ def main(argv=None) -> int:
     from jaxqnav.envs import feasible_layouts
     from jaxqnav.hparams import HPARAM_FIELDS
     from jaxqnav.plotting import _pyplot, learning_curves, point_robot_paths
-    from jaxqnav.sweep import run_batch, seed_words
-    from jaxqnav.train import record_episode
+    from jaxqnav.sweeping import run_batch, seed_words
+    from jaxqnav.training import record_episode
 
     os.makedirs(args.out, exist_ok=True)
     hp = jq.HParams.preset("seed000", **({"max_steps": 300} if args.quick else {}))

@@ -36,6 +36,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--epochs", type=int, default=200)
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.quick:
         args.seeds, args.epochs = 4, 12
 

@@ -37,7 +37,7 @@ def greedy_path_lengths(env, params, tables, key, horizon):
     import jax
     import jax.numpy as jnp
 
-    from jaxqnav.evaluate import _rollout_impl, greedy_policy
+    from jaxqnav.evaluation import _rollout_impl, greedy_policy
 
     diag = jnp.asarray(np.abs(env.action_deltas).sum(axis=1) == 2)
 
@@ -67,6 +67,9 @@ def main(argv=None) -> int:
     parser.add_argument("--alpha", type=float, default=0.9, help="learning rate (seed 002: 0.9)")
     parser.add_argument("--epsilon", type=float, default=0.3, help="epsilon-greedy exploration")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.quick:
         args.seeds, args.episodes, args.every = 8, 40, 10
 

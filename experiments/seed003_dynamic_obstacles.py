@@ -67,6 +67,9 @@ def main(argv=None) -> int:
     parser.add_argument("--heatmap-episodes", type=int, default=500, help="training episodes of the heatmap agents")
     parser.add_argument("--trials", type=int, default=1000, help="Monte Carlo episodes per estimate")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     grid = FULL_GRID
     if args.quick:
         args.seeds, args.episodes, args.heatmap_seeds, args.heatmap_episodes, args.trials = 3, 30, 2, 10, 20

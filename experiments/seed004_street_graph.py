@@ -92,6 +92,9 @@ def main(argv=None) -> int:
     parser.add_argument("--epsilon", type=float, default=0.1)
     parser.add_argument("--horizon", type=int, default=200, help="streets per iteration at most")
     args = parser.parse_args(argv)
+    from jaxqnav import use_cpu_cores
+
+    use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.quick:
         args.seeds, args.period, args.horizon = 6, 3, 100
     episodes = args.period * len(MOVING_GOALS)
@@ -111,7 +114,7 @@ def main(argv=None) -> int:
     from jaxqnav.hparams import HPARAM_FIELDS
     from jaxqnav.planning import graph_bfs_hops, graph_dijkstra, graph_value_iteration
     from jaxqnav.plotting import _pyplot
-    from jaxqnav.sweep import seed_words
+    from jaxqnav.sweeping import seed_words
 
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()

@@ -2,24 +2,22 @@
 
 Public API (see the README for a tour)::
 
+    jq.use_cpu_cores()                    # optional: one JAX CPU device per core (before any JAX work)
     env, params = jq.make("TeleportGrid-10x10")
     out = jq.train(env, params, jq.HParams(alpha=0.1), jax.random.key(0), num_episodes=2000)
     ds = jq.sweep(env, params, grid={"alpha": [0.1, 0.5]}, num_seeds=100, num_episodes=500)
 """
 
-from ._devices import configure_host_devices as _configure_host_devices
-
-_configure_host_devices()
-
-from .envs import GridParams, GridSpec, GridState, GridWorld, make, registered  # noqa: E402
-from .hparams import HParams  # noqa: E402
-from .train import TrainOutput, train  # noqa: E402
-from .sweep import run_batch, seed_key, sweep  # noqa: E402
-from .evaluate import EvalResult, evaluate, rollout  # noqa: E402
-from .heatmap import success_heatmap  # noqa: E402
-from .results import load  # noqa: E402
-from .summary import summarize  # noqa: E402
-from . import planning  # noqa: E402
+from ._devices import use_cpu_cores
+from .envs import GridParams, GridSpec, GridState, GridWorld, make, registered
+from .hparams import HParams
+from .training import TrainOutput, train
+from .sweeping import run_batch, seed_key, sweep
+from .evaluation import EvalResult, evaluate, rollout
+from .heatmap import success_heatmap
+from .results import load
+from .summary import summarize
+from . import planning
 
 __version__ = "0.1.0"
 
@@ -43,4 +41,5 @@ __all__ = [
     "summarize",
     "sweep",
     "train",
+    "use_cpu_cores",
 ]

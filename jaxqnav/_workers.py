@@ -66,9 +66,9 @@ class WorkerPool:
         # One device per worker, on the CPU; the user's other XLA flags are kept.
         flags = " ".join(f for f in env.get("XLA_FLAGS", "").split()
                          if not f.startswith("--xla_force_host_platform_device_count"))
-        env["XLA_FLAGS"] = (flags + " --xla_force_host_platform_device_count=1").strip()
+        env["XLA_FLAGS"] = flags
+        env["JAX_NUM_CPU_DEVICES"] = "1"
         env["JAX_PLATFORMS"] = "cpu"
-        env["JAXQNAV_NO_DEVICE_FLAG"] = "1"
         for i in range(n):
             env_i = dict(env, JAXQNAV_WORKER_CORE=str(cores[i % len(cores)]))
             proc = subprocess.Popen([sys.executable, "-m", "jaxqnav._workers"], stdin=subprocess.PIPE,
@@ -84,7 +84,7 @@ class WorkerPool:
         return len(self.procs)
 
     def map(self, tasks: list) -> list:
-        """Run ``tasks[i]`` (a picklable ``(function_name, kwargs)``) on worker
+        """Run ``tasks[i]`` (a picklable ``("module:function", kwargs)``) on worker
         ``i % size``; returns results in order (raises the first error)."""
         results = [None] * len(tasks)
         errors = []
@@ -157,6 +157,14 @@ def shutdown() -> None:
 atexit.register(shutdown)
 
 
+def _resolve(name: str):
+    """The function named ``"package.module:function"``."""
+    import importlib
+
+    module, _, function = name.partition(":")
+    return getattr(importlib.import_module(module), function)
+
+
 def _serve() -> None:
     core = os.environ.get("JAXQNAV_WORKER_CORE")
     if core is not None and hasattr(os, "sched_setaffinity"):
@@ -168,10 +176,7 @@ def _serve() -> None:
     # Anything the library prints must not corrupt the protocol stream.
     sys.stdout = sys.stderr
     try:
-        import importlib  # noqa: PLC0415
-
-        # (jaxqnav.sweep the attribute is the function; the module is in sys.modules)
-        sweep_module = importlib.import_module("jaxqnav.sweep")  # after the environment is set
+        import jax  # noqa: F401  (the environment is set: start JAX now, not on the first task)
     except Exception:  # noqa: BLE001
         _send(stdout, traceback.format_exc())
         return
@@ -186,7 +191,7 @@ def _serve() -> None:
         name, kwargs = task
         try:
             t0 = __import__("time").perf_counter()
-            value = getattr(sweep_module, name)(**kwargs)
+            value = _resolve(name)(**kwargs)
             if os.environ.get("JAXQNAV_WORKER_DEBUG"):
                 print(f"worker {core}: {name} {__import__('time').perf_counter() - t0:.3f} s", file=sys.stderr)
             _send(stdout, ("ok", value))

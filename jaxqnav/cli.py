@@ -169,7 +169,7 @@ def _sweep(args) -> int:
     try:
         env, params = jq.make(env_id)
         # Validate the whole grid before anything is compiled or written.
-        from .sweep import sweep_configs
+        from .sweeping import sweep_configs
 
         sweep_configs(grid, None, params, env)
         if args.process_index is not None and args.process_index < 0:
@@ -390,6 +390,11 @@ def _heatmap(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    from ._devices import use_cpu_cores
+
+    # One JAX CPU device per core unless the user chose a count
+    # (JAX_NUM_CPU_DEVICES or XLA_FLAGS); a no-op once JAX has started.
+    use_cpu_cores()
     if args.command == "sweep":
         return _sweep(args)
     if args.command == "heatmap":

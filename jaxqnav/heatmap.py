@@ -35,9 +35,9 @@ import jax.numpy as jnp
 from ._devices import compiler_options
 from . import planning
 from .envs.maps import reachable_cells
-from .evaluate import _evaluate_impl, greedy_policy
+from .evaluation import _evaluate_impl, greedy_policy
 from .hparams import HPARAM_FIELDS, HParams, validate_hparams
-from .sweep import run_batch, seed_key
+from .sweeping import run_batch, seed_key
 
 __all__ = ["POLICIES", "success_heatmap", "bootstrap_interval", "goal_cells"]
 

@@ -2,7 +2,8 @@
 
 ``sweep`` builds the cartesian product of the grid, pairs every configuration
 with every seed, and trains all those agents with the same per-agent code as
-:func:`jaxqnav.train` (``vmap`` over agents, applied here and nowhere else).
+:func:`jaxqnav.train` (``vmap`` over agents is applied once, in
+:func:`jaxqnav.training.run_agents`; tiles and devices in :mod:`jaxqnav.runner`).
 
 Layout of a batch (speed only; no result depends on it):
 
@@ -24,7 +25,6 @@ bit for bit.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import json
 import math
@@ -35,12 +35,11 @@ from typing import Mapping, Sequence
 import numpy as np
 import jax
 import jax.numpy as jnp
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from ._devices import compiler_options
 from . import rng
-from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, hparams_as_arrays, validate_hparams, variant_of
-from .train import DEFAULT_BLOCK_STEPS, METRIC_FIELDS, MIN_BATCH, run_agents, validate_run_args
+from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams
+from .runner import bytes_per_agent, run_local
+from .training import DEFAULT_BLOCK_STEPS, validate_run_args
 
 __all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE"]
 
@@ -165,50 +164,6 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
     return names, values, hps, updates
 
 
-# ------------------------------------------------------------------ running
-def _device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_episodes, variant,
-                  block_steps, tile):
-    """All agents of one device: tiles one after another (``lax.map``), the
-    agents of a tile in lockstep (:func:`jaxqnav.train.run_agents`).
-
-    Shapes: every leaf of ``swept_params``, ``hp``, ``keys``, ``limits`` has a
-    leading axis ``n_tiles * tile``.
-    """
-
-    def one_tile(args):
-        return run_agents(env, shared_params, *args, num_episodes=num_episodes, variant=variant,
-                          block_steps=block_steps)
-
-    def tiles(x):
-        return x.reshape((-1, tile) + x.shape[1:])
-
-    out = jax.lax.map(one_tile, jax.tree.map(tiles, (swept_params, hp, keys, limits)))
-    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out)
-
-
-@functools.lru_cache(maxsize=32)
-def _compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices):
-    devices = jax.local_devices()[:n_devices]
-    mesh = Mesh(np.array(devices), ("agents",))
-
-    def per_device(shared, swept, hp, key_words, limits):
-        # Keys travel as their hash32 words (plain uint32) and are wrapped here,
-        # inside the compiled program, so no host-side key op is compiled.
-        keys = jax.random.wrap_key_data(key_words, impl=rng.HASH32)
-        return _device_batch(env, shared, swept, hp, keys, limits, num_episodes=num_episodes,
-                             variant=variant, block_steps=block_steps, tile=tile)
-
-    batched = P("agents")
-    fn = jax.shard_map(per_device, mesh=mesh, in_specs=(P(), batched, batched, batched, batched),
-                       out_specs=batched, check_vma=False)
-    return jax.jit(fn, compiler_options=compiler_options()), NamedSharding(mesh, batched)
-
-
-def _bytes_per_agent(env, num_episodes, q_mean: bool = True) -> int:
-    table = env.num_states * env.num_actions * 4
-    return (2 if q_mean else 1) * table + num_episodes * 16 + 256
-
-
 def _default_budget() -> int:
     try:
         with open("/proc/meminfo") as f:
@@ -291,7 +246,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     if limits.shape != (n_agents,) or limits.min() < 0 or limits.max() > num_episodes:
         raise ValueError(f"episode_limits: expected {n_agents} integers in [0, {num_episodes}]")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = _bytes_per_agent(env, num_episodes, keep_q)
+    per_agent = bytes_per_agent(env, num_episodes, keep_q)
     if budget < per_agent:
         raise ValueError(
             f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)"
@@ -303,7 +258,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
     args = dict(env=env, num_episodes=num_episodes, keep_q=keep_q, tile=tile, block_steps=block_steps)
     if n_workers == 0:
-        return _run_local(params=params, stacked=stacked, key_words=key_words, swept=swept, limits=limits,
+        return run_local(params=params, stacked=stacked, key_words=key_words, swept=swept, limits=limits,
                           budget=budget, devices=devices, **args)
 
     from ._workers import get_pool
@@ -313,7 +268,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     order = np.argsort(stacked["max_steps"], kind="stable")
     share = [order[w::n_workers] for w in range(n_workers)]
     host_params = jax.tree.map(np.asarray, params)
-    tasks = [("_run_local", dict(params=host_params, stacked={f: v[idx] for f, v in stacked.items()},
+    tasks = [("jaxqnav.runner:run_local", dict(params=host_params, stacked={f: v[idx] for f, v in stacked.items()},
                                  key_words=key_words[idx], swept={n: v[idx] for n, v in swept.items()},
                                  limits=limits[idx], budget=budget // n_workers, devices=1, **args))
              for idx in share]
@@ -347,53 +302,6 @@ def _choose_workers(workers, n_agents, num_episodes, max_steps) -> int:
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
         raise ValueError(f"workers: expected an integer >= 0 or 'auto', got {workers!r}")
     return int(workers)
-
-
-def _run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, budget, tile,
-               block_steps, devices) -> dict:
-    """Run agents in this process on its devices (also a worker's entry point)."""
-    n_agents = len(limits)
-    params = jax.tree.map(jnp.asarray, params)
-    variant = variant_of(HParams(**stacked))._replace(q_mean=keep_q)
-    # Order by horizon so that tiles are homogeneous in cost.
-    order = np.argsort(stacked["max_steps"], kind="stable")
-    n_dev = len(jax.local_devices()) if devices is None else int(devices)
-    n_dev = max(1, min(n_dev, len(jax.local_devices())))
-    tile = max(MIN_BATCH, min(tile, math.ceil(n_agents / n_dev)))
-    per_agent = _bytes_per_agent(env, num_episodes, keep_q)
-    group = n_dev * tile
-    chunk_tiles = max(1, budget // (per_agent * group))
-    chunk = min(chunk_tiles, math.ceil(n_agents / group)) * group
-
-    runner, sharding = _compiled_runner(env, num_episodes, variant, block_steps, tile, n_dev)
-    results = {k: np.zeros((n_agents, num_episodes), dtype=d) for k, d in
-               (("return", np.float32), ("length", np.int32), ("success", bool), ("collisions", np.int32))}
-    if keep_q:
-        q_shape = (n_agents, env.num_states, env.num_actions)
-        results["q"] = np.zeros(q_shape, np.float32)
-        results["q_mean"] = np.zeros(q_shape, np.float32)
-
-    for start in range(0, n_agents, chunk):
-        idx = order[start:start + chunk]
-        n_real = len(idx)
-        padded = np.concatenate([idx, np.full(chunk - n_real, idx[-1])])
-        active = np.arange(chunk) < n_real
-        # Deal tiles round-robin to devices: device d gets tiles d, d + n_dev, ...
-        deal = np.concatenate([np.arange(chunk).reshape(-1, tile)[d::n_dev] for d in range(n_dev)]).reshape(-1)
-        dealt, active = padded[deal], active[deal]
-        hp_chunk = hparams_as_arrays(HParams(**{f: stacked[f][dealt] for f in HPARAM_FIELDS}))
-        swept_chunk = {n: jnp.asarray(v[dealt]) for n, v in swept.items()}
-        keys_chunk = np.ascontiguousarray(key_words[dealt])
-        limits_chunk = jnp.asarray(np.where(active, limits[dealt], 0))
-        args = jax.device_put((swept_chunk, hp_chunk, keys_chunk, limits_chunk), sharding)
-        out = runner(params, *args)
-        target = dealt[active]
-        for k in METRIC_FIELDS:
-            results[k][target] = np.asarray(out.metrics[k])[active]
-        if keep_q:
-            results["q"][target] = np.asarray(out.q)[active]
-            results["q_mean"][target] = np.asarray(out.q_mean)[active]
-    return results
 
 
 def _chunk_agents(n_agents: int, budget: int, per_agent: int) -> int:
@@ -499,7 +407,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if process_count > 1 and out is None:
         raise ValueError("out: a sweep split over several processes needs an output folder (out=...)")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = _bytes_per_agent(env, num_episodes, keep_q)
+    per_agent = bytes_per_agent(env, num_episodes, keep_q)
     if budget < per_agent:
         raise ValueError(f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)")
     if chunk_agents is not None and (isinstance(chunk_agents, bool) or not isinstance(chunk_agents, (int, np.integer))

@@ -2,7 +2,7 @@
 
 The run is a loop over *steps*, not over episodes: an agent resets itself
 when its episode ends (goal reached or horizon T hit) and stops once it has
-finished ``num_episodes`` episodes. In a batch (see :mod:`jaxqnav.sweep`)
+finished ``num_episodes`` episodes. In a batch (see :mod:`jaxqnav.sweeping`)
 agents therefore never wait for each other's episodes, and an agent that has
 finished is frozen bit for bit while the others go on, so a run inside a
 batch equals the same run alone.
@@ -376,7 +376,7 @@ def run_agents(env, params, swept_params, hp, keys, limits, *, num_episodes, var
     """A batch of agents in lockstep until the last one finishes.
 
     This is the one place where ``vmap`` is applied to the per-agent code;
-    :func:`train` (a batch of one) and :mod:`jaxqnav.sweep` (tiles of a
+    :func:`train` (a batch of one) and :mod:`jaxqnav.sweeping` (tiles of a
     sweep) both run through it, so a sweep cell and the same run alone are
     the same XLA program and agree bit for bit. (XLA:CPU contracts ``a*b + c``
     into fused multiply-adds differently in differently fused programs, so

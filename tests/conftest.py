@@ -1,11 +1,13 @@
-"""Shared test setup: importing jaxqnav first gives JAX one host device per core."""
+"""Shared test setup: one JAX CPU device per core (jaxqnav.use_cpu_cores), set before JAX starts."""
 
 import os
 import sys
 
 import pytest
 
-import jaxqnav  # noqa: F401  (sets the host device count before JAX starts)
+import jaxqnav
+
+jaxqnav.use_cpu_cores()  # before any test runs JAX
 
 sys.path.insert(0, os.path.dirname(__file__))
 

@@ -105,7 +105,7 @@ def test_console_script_entry_point(tmp_path):
 
 
 def test_presets_are_valid():
-    from jaxqnav.sweep import sweep_configs
+    from jaxqnav.sweeping import sweep_configs
 
     for name, preset in PRESETS.items():
         grid = {k: v for k, v in preset.items() if k not in ("env", "seeds", "episodes")}

@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from jaxqnav.envs import blocked_probability
-from jaxqnav.evaluate import epsilon_greedy_policy, evaluate
+from jaxqnav.evaluation import epsilon_greedy_policy, evaluate
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 
@@ -77,7 +77,7 @@ def test_bad_input(teleport):
 
 
 def test_rollout_records_the_path_and_matches_evaluate(teleport):
-    from jaxqnav.evaluate import rollout
+    from jaxqnav.evaluation import rollout
 
     env, params = teleport
     q = _edge_path_q()
@@ -100,7 +100,7 @@ def test_rollout_records_the_path_and_matches_evaluate(teleport):
 
 
 def test_rollout_bad_input(teleport):
-    from jaxqnav.evaluate import rollout
+    from jaxqnav.evaluation import rollout
 
     env, params = teleport
     with pytest.raises(ValueError, match="max_steps"):

@@ -413,7 +413,7 @@ def test_bad_params(static20):
 def test_marginal_sampling_identical_in_distribution_to_full():
     """Under a fixed policy, episode lengths, successes and collisions of the
     marginal mode match the full simulation (two-sample tests)."""
-    from jaxqnav.evaluate import _evaluate_impl  # noqa: F401  (module import check)
+    from jaxqnav.evaluation import _evaluate_impl  # noqa: F401  (module import check)
 
     q = np.zeros((100, 4), np.float32)
     q[0:9, RIGHT] = 1.0
@@ -425,7 +425,7 @@ def test_marginal_sampling_identical_in_distribution_to_full():
 
         @jax.jit
         def lengths(keys, env=env, params=params):
-            from jaxqnav.evaluate import _trial, greedy_policy
+            from jaxqnav.evaluation import _trial, greedy_policy
 
             return jax.vmap(lambda k0, k1: _trial(env, params, q, (k0, k1), 60, greedy_policy))(*keys)
 

@@ -13,7 +13,7 @@ import jaxqnav as jq
 from jaxqnav import planning
 from jaxqnav.envs import GridSpec, GridWorld, blocked_probability
 from jaxqnav.envs.maps import STATIC_20X20, parse_ascii_map
-from jaxqnav.evaluate import evaluate
+from jaxqnav.evaluation import evaluate
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 
@@ -202,7 +202,7 @@ def test_expected_steps_and_epsilon_greedy_policy(teleport):
     pol = planning.epsilon_greedy_policy_matrix(vi.q, 0.2)
     np.testing.assert_allclose(np.asarray(pol).sum(axis=1), 1.0, rtol=1e-6)
     # Monte Carlo of epsilon-greedy on Q* within 4 standard errors
-    from jaxqnav.evaluate import epsilon_greedy_policy
+    from jaxqnav.evaluation import epsilon_greedy_policy
 
     exact = float(planning.success_probability_policy(model, pol, 40)[0])
     res = evaluate(env, params, vi.q, jax.random.key(7), 4000, 40, policy=epsilon_greedy_policy(0.2))

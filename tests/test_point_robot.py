@@ -230,7 +230,7 @@ def test_registered_layouts_are_feasible():
 def test_feasible_layouts_are_feasible_keyed_by_index_and_train_per_agent():
     from jaxqnav.envs import feasible_layouts
     from jaxqnav.hparams import HPARAM_FIELDS
-    from jaxqnav.sweep import run_batch, seed_words
+    from jaxqnav.sweeping import run_batch, seed_words
 
     env, params = jq.make("PointRobot-Goal-30")
     centers, radii = feasible_layouts(jax.random.key(3), 3, params)
@@ -255,7 +255,7 @@ def test_feasible_layouts_are_feasible_keyed_by_index_and_train_per_agent():
 
 
 def test_record_episode_replays_the_training_episode():
-    from jaxqnav.train import record_episode
+    from jaxqnav.training import record_episode
 
     env, params = jq.make("PointRobot-Goal-30")
     hp = jq.HParams.preset("seed000", max_steps=60)

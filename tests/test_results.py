@@ -157,9 +157,9 @@ def test_memory_budget_too_small_for_one_agent(teleport, tmp_path, capsys):
 
 def test_memory_budget_sets_chunk_size(teleport, tmp_path):
     env, params = teleport
-    from jaxqnav.sweep import _bytes_per_agent
+    from jaxqnav.runner import bytes_per_agent
 
-    per_agent = _bytes_per_agent(env, EPISODES, False)
+    per_agent = bytes_per_agent(env, EPISODES, False)
     _sweep(teleport, tmp_path / "s", chunk_agents=None, memory_budget=per_agent * 30)
     manifest = jq.load(tmp_path / "s")  # loads fine
     assert manifest.sizes["seed"] == SEEDS
@@ -355,7 +355,7 @@ def test_cli_memory_budget_must_be_finite(capsys):
 
 
 def test_agent_blocks_cover_a_chunk():
-    from jaxqnav.sweep import PROGRESS_MIN_AGENTS, _agent_blocks
+    from jaxqnav.sweeping import PROGRESS_MIN_AGENTS, _agent_blocks
 
     assert _agent_blocks(0, 100) == [(0, 100)]
     blocks = _agent_blocks(10, 10 + 3 * PROGRESS_MIN_AGENTS + 5)
@@ -365,6 +365,6 @@ def test_agent_blocks_cover_a_chunk():
 
 
 def test_blocks_inside_a_chunk_do_not_change_results(teleport, reference, tmp_path, monkeypatch):
-    sweep_module = sys.modules["jaxqnav.sweep"]  # the module (jaxqnav.sweep the attribute is the function)
+    from jaxqnav import sweeping as sweep_module
     monkeypatch.setattr(sweep_module, "PROGRESS_MIN_AGENTS", 7)  # chunks of 20 run as blocks of 10
     assert _sweep(teleport, tmp_path / "s").identical(reference)

@@ -1,8 +1,6 @@
 """sweep(): labeled results, a cell equals the run alone, compile once,
 chunking and device count do not change results, bad input."""
 
-import importlib
-
 import chex
 import numpy as np
 import jax
@@ -11,7 +9,7 @@ import pytest
 
 import jaxqnav as jq
 
-sweep_module = importlib.import_module("jaxqnav.sweep")
+from jaxqnav import runner
 
 
 @pytest.fixture(scope="module")
@@ -56,20 +54,20 @@ def test_seeds_differ(small):
 def test_compiles_once_across_chunks_and_horizons(teleport, monkeypatch):
     env, params = teleport
     chex.clear_trace_counter()
-    monkeypatch.setattr(sweep_module, "_device_batch", chex.assert_max_traces(sweep_module._device_batch, n=1))
-    sweep_module._compiled_runner.cache_clear()
-    per_agent = sweep_module._bytes_per_agent(env, 7)
+    monkeypatch.setattr(runner, "device_batch", chex.assert_max_traces(runner.device_batch, n=1))
+    runner.compiled_runner.cache_clear()
+    per_agent = runner.bytes_per_agent(env, 7)
     ds = jq.sweep(env, params, grid={"alpha": [0.1, 0.3, 0.5], "max_steps": [10, 30]}, num_seeds=9,
                   num_episodes=7, memory_budget=per_agent * 8, tile=4)
     assert ds["length"].shape == (3, 2, 9, 7)
-    sweep_module._compiled_runner.cache_clear()
+    runner.compiled_runner.cache_clear()
 
 
 def test_chunking_and_devices_do_not_change_results(teleport):
     env, params = teleport
     grid = {"alpha": [0.2, 0.4], "max_steps": [15, 30]}
     whole = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12)
-    per_agent = sweep_module._bytes_per_agent(env, 12)
+    per_agent = runner.bytes_per_agent(env, 12)
     chunked = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12, memory_budget=per_agent * 6,
                        tile=3)
     one_device = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12, devices=1, tile=7)
@@ -156,7 +154,7 @@ def test_bad_workers(teleport):
 
 
 def test_any_scalar_env_param_can_be_swept_and_is_validated():
-    from jaxqnav.sweep import sweepable_params
+    from jaxqnav.sweeping import sweepable_params
 
     env, params = jq.make("PointRobot-Goal-30")
     assert {"r0", "step_length", "d_safe", "reward_collision"} <= set(sweepable_params(params))

@@ -11,7 +11,7 @@ from scipy import stats
 
 import jaxqnav as jq
 from jaxqnav import rng
-from jaxqnav.evaluate import evaluate
+from jaxqnav.evaluation import evaluate
 from jaxqnav.learning import exploration as ex
 from jaxqnav.learning.q_learning import q_learning_update
 

@@ -670,7 +670,7 @@ def feasible_layouts(key: jax.Array, count: int, params: PointRobotParams, radiu
 
     Returns:
       ``(centers [count, K, 2], radii [count, K])`` float32 numpy arrays, to
-      pass per agent as ``swept_params`` of :func:`jaxqnav.sweep.run_batch`.
+      pass per agent as ``swept_params`` of :func:`jaxqnav.sweeping.run_batch`.
 
     Raises:
       ValueError: ``count < 1``, or no feasible layout in ``max_tries`` draws.
