@@ -16,6 +16,16 @@ functions of them, vmappable over ``gamma``, the goal (through ``params``)
 and policies. ``wander`` obstacles persist between steps, so the cell alone
 is not Markov there: no exact planner, and :func:`cell_model` says so.
 
+Any other environment plugs in by having an ``exact_model(params)`` method:
+:func:`cell_model` (also called :func:`exact_model`) returns it, and every
+planner here takes either model. A tabular MDP
+(:func:`jaxqnav.envs.tabular_mdp`) gives a
+:class:`jaxqnav.envs.tabular.TabularModel` (dense ``[S, A, S]``
+transitions, expected rewards ``[S, A]``, terminal and goal masks), so value
+iteration, finite-horizon success and policy evaluation run on a user's MDP
+through the same calls as on a grid world, vmappable over a batch of MDPs.
+On a grid the terminal state and the success state are the goal cell.
+
 Shortest paths on static maps (Dijkstra with unit orthogonal and ``sqrt(2)``
 diagonal steps) are computed on the host with NumPy.
 """
@@ -32,11 +42,14 @@ import jax.numpy as jnp
 
 from ._pytree import pytree_dataclass
 from .envs.grid import blocked_probability
+from .envs.tabular import TabularModel
 
 __all__ = [
     "CellModel",
     "cell_model",
+    "exact_model",
     "value_iteration",
+    "policy_evaluation",
     "q_from_v",
     "greedy_policy_matrix",
     "success_probability_optimal",
@@ -46,6 +59,7 @@ __all__ = [
     "epsilon_greedy_optimum",
     "has_exact_model",
     "random_walk_policy",
+    "start_distribution",
     "shortest_path",
     "ShortestPath",
     "graph_value_iteration",
@@ -78,17 +92,22 @@ class CellModel:
 
 
 def cell_model(env, params) -> CellModel:
-    """The exact cell-level model of a grid world (see the module docstring).
+    """The exact cell-level model of a grid world (see the module docstring),
+    or the ``exact_model(params)`` of any other env that has one (a tabular MDP).
 
     Args:
       env: a :class:`jaxqnav.GridWorld` with ``motion`` ``"static"`` or
-        ``"teleport"`` (``move_probability`` must be 1 for teleport).
-      params: its params (may be traced, e.g. a vmapped goal).
+        ``"teleport"`` (``move_probability`` must be 1 for teleport), or an
+        env with an ``exact_model`` method (:class:`jaxqnav.envs.TabularMDP`).
+      params: its params (may be traced, e.g. a vmapped goal or a batch of MDPs).
 
     Raises:
       ValueError: for ``wander`` obstacles or a teleport grid whose layout may
         persist (``move_probability < 1``), where the cell is not Markov.
     """
+    if hasattr(env, "exact_model"):
+        env.validate_params(params)
+        return env.exact_model(params)
     spec = env.spec
     env.validate_params(params)
     if spec.motion == "wander":
@@ -115,6 +134,8 @@ def cell_model(env, params) -> CellModel:
     if spec.motion == "teleport":
         p_block = jnp.float32(blocked_probability(h, w, spec.n_obstacles))
         fail = jnp.where(target == goal, 0.0, p_block)
+        if getattr(spec, "walls", False):
+            fail = jnp.where(obstacle[target], 1.0, fail)  # walls stay where they are
     else:
         fail = jnp.where(obstacle[target], 1.0, 0.0)
     fail = jnp.where(off_grid, 1.0, fail).astype(jnp.float32)
@@ -126,9 +147,48 @@ def cell_model(env, params) -> CellModel:
                      valid_move=~off_grid, free=~obstacle)
 
 
-def q_from_v(model: CellModel, v: jax.Array, gamma) -> jax.Array:
-    """``Q(s, a) = fail * (r_fail + gamma V(s)) + (1 - fail) * (r_move + gamma V(t))``,
-    with ``V(goal) = 0`` (terminal). float32 ``[C, A]``."""
+def exact_model(env, params):
+    """The generic name of :func:`cell_model`: the exact model of any env that
+    has one (a grid world's :class:`CellModel`, a tabular MDP's
+    :class:`~jaxqnav.envs.tabular.TabularModel`)."""
+    return cell_model(env, params)
+
+
+def _terminal_mask(model) -> jax.Array:
+    """bool ``[S]``: states where an episode ends (``V = 0``)."""
+    if isinstance(model, TabularModel):
+        return model.terminal
+    return jnp.arange(model.target.shape[0]) == model.goal
+
+
+def _success_mask(model) -> jax.Array:
+    """bool ``[S]``: states that count as reaching the goal."""
+    if isinstance(model, TabularModel):
+        return model.goal
+    return jnp.arange(model.target.shape[0]) == model.goal
+
+
+def _num_states(model) -> int:
+    return model.transitions.shape[0] if isinstance(model, TabularModel) else model.target.shape[0]
+
+
+def _expectation(model, x: jax.Array) -> jax.Array:
+    """``[S, A]``: ``E[x(s') | s, a]`` for ``x`` ``[S]``."""
+    if isinstance(model, TabularModel):
+        return jnp.einsum("sat,t->sa", model.transitions, x)
+    return model.fail * x[:, None] + (1.0 - model.fail) * x[model.target]
+
+
+def q_from_v(model, v: jax.Array, gamma) -> jax.Array:
+    """``Q(s, a) = E[r + gamma V(s') | s, a]`` with ``V = 0`` on terminal states.
+
+    Grid (:class:`CellModel`): ``fail * (r_fail + gamma V(s)) + (1 - fail) *
+    (r_move + gamma V(t))``, ``V(goal) = 0``. Tabular: ``r(s, a) + gamma
+    sum_s' P(s'|s, a) V(s')``. float32 ``[S, A]``.
+    """
+    if isinstance(model, TabularModel):
+        v = jnp.where(model.terminal, 0.0, v)
+        return model.reward + gamma * jnp.einsum("sat,t->sa", model.transitions, v)
     v = jnp.where(jnp.arange(v.shape[0]) == model.goal, 0.0, v)
     stay = model.reward_fail + gamma * v[:, None]
     move = model.reward_move + gamma * v[model.target]
@@ -157,13 +217,14 @@ def value_iteration(model: CellModel, gamma, *, tol: float = 1e-6, max_iteration
       tol: stop when ``max |V_{k+1} - V_k| < tol``.
       max_iterations: hard cap.
     """
-    n = model.target.shape[0]
+    n = _num_states(model)
     v0 = jnp.zeros((n,), jnp.float32)
+    terminal = _terminal_mask(model)
 
     def body(carry):
         v, _, k = carry
         new = jnp.max(q_from_v(model, v, gamma), axis=1)
-        new = jnp.where(jnp.arange(n) == model.goal, 0.0, new)
+        new = jnp.where(terminal, 0.0, new)
         return new, jnp.max(jnp.abs(new - v)), k + 1
 
     def cond(carry):
@@ -173,6 +234,46 @@ def value_iteration(model: CellModel, gamma, *, tol: float = 1e-6, max_iteration
     v, residual, k = jax.lax.while_loop(cond, body, (v0, jnp.float32(jnp.inf), jnp.int32(0)))
     q = q_from_v(model, v, gamma)
     return VIResult(v=v, q=q, policy=greedy_policy_matrix(q), iterations=k, residual=residual)
+
+
+class PolicyValues(NamedTuple):
+    """Policy evaluation output: ``v`` ``[S]``, ``q`` ``[S, A]``, ``iterations``, ``residual``."""
+
+    v: jax.Array
+    q: jax.Array
+    iterations: jax.Array
+    residual: jax.Array
+
+
+def policy_evaluation(model, policy: jax.Array, gamma, *, tol: float = 1e-6,
+                      max_iterations: int = 10_000) -> PolicyValues:
+    """``V^pi`` of a stationary policy: iterate ``V <- sum_a pi(a|s) Q(V)(s, a)``
+    (the Bellman expectation equation, Sutton & Barto eq. 4.5) to a fixed point.
+
+    Args:
+      model: :func:`cell_model` output (grid or tabular; may be vmapped).
+      policy: float ``[S, A]``, rows summing to 1 (e.g.
+        :func:`greedy_policy_matrix` of a learned table).
+      gamma: discount in [0, 1] (may be traced); with ``gamma = 1`` the
+        policy must reach a terminal state with probability 1.
+      tol, max_iterations: stop when ``max |V_{k+1} - V_k| < tol`` or after
+        ``max_iterations`` sweeps (then ``residual >= tol``).
+    """
+    n = _num_states(model)
+    terminal = _terminal_mask(model)
+
+    def body(carry):
+        v, _, k = carry
+        new = jnp.where(terminal, 0.0, jnp.sum(policy * q_from_v(model, v, gamma), axis=1))
+        return new, jnp.max(jnp.abs(new - v)), k + 1
+
+    def cond(carry):
+        _, residual, k = carry
+        return (residual >= tol) & (k < max_iterations)
+
+    v, residual, k = jax.lax.while_loop(cond, body, (jnp.zeros((n,), jnp.float32), jnp.float32(jnp.inf),
+                                                     jnp.int32(0)))
+    return PolicyValues(v=v, q=q_from_v(model, v, gamma), iterations=k, residual=residual)
 
 
 def greedy_policy_matrix(q: jax.Array, rtol: float = 0.0) -> jax.Array:
@@ -185,15 +286,17 @@ def greedy_policy_matrix(q: jax.Array, rtol: float = 0.0) -> jax.Array:
 
 def random_walk_policy(model: CellModel) -> jax.Array:
     """Seed 003's Algorithm 2 walker: a uniformly random move to an in-grid
-    neighbour (obstacles then bounce it back). float32 ``[C, A]``."""
+    neighbour (obstacles then bounce it back). float32 ``[C, A]``. On a
+    tabular MDP every action is valid: the uniform random policy."""
     valid = model.valid_move.astype(jnp.float32)
     return valid / jnp.sum(valid, axis=1, keepdims=True)
 
 
 def _step_probabilities(model: CellModel, p: jax.Array) -> jax.Array:
     """``[C, A]``: probability of reaching the goal within k+1 steps after
-    action ``a`` in cell ``s``, given ``p[s]`` = within k steps."""
-    return model.fail * p[:, None] + (1.0 - model.fail) * p[model.target]
+    action ``a`` in cell ``s``, given ``p[s]`` = within k steps (for any
+    model: ``E[p(s') | s, a]``)."""
+    return _expectation(model, p)
 
 
 def _horizons(max_steps):
@@ -233,12 +336,12 @@ def expected_steps_policy(model: CellModel, policy: jax.Array, max_steps) -> jax
     :func:`success_probability_optimal`."""
     scalar = jnp.ndim(max_steps) == 0
     horizons, longest = _horizons(max_steps)
-    n = model.target.shape[0]
-    is_goal = jnp.arange(n) == model.goal
+    n = _num_states(model)
+    terminal = _terminal_mask(model)
 
     def body(k, carry):
         e, out = carry
-        e = jnp.where(is_goal, 0.0, 1.0 + jnp.sum(policy * _step_probabilities(model, e), axis=1))
+        e = jnp.where(terminal, 0.0, 1.0 + jnp.sum(policy * _step_probabilities(model, e), axis=1))
         out = jnp.where((horizons == k + 1)[:, None], e[None, :], out)
         return e, out
 
@@ -256,14 +359,16 @@ def epsilon_greedy_policy_matrix(q: jax.Array, epsilon) -> jax.Array:
 def _finite_horizon(model: CellModel, max_steps, backup) -> jax.Array:
     scalar = jnp.ndim(max_steps) == 0
     horizons, longest = _horizons(max_steps)
-    n = model.target.shape[0]
-    is_goal = jnp.arange(n) == model.goal
+    n = _num_states(model)
+    is_goal = _success_mask(model)
+    # A terminal state that is not a goal (a hole) ends the episode unsuccessfully.
+    stopped = _terminal_mask(model) & ~is_goal
     p0 = is_goal.astype(jnp.float32)
     out0 = jnp.zeros((horizons.shape[0], n), jnp.float32)
 
     def body(k, carry):
         p, out = carry
-        p = jnp.where(is_goal, 1.0, backup(_step_probabilities(model, p)))
+        p = jnp.where(is_goal, 1.0, jnp.where(stopped, 0.0, backup(_step_probabilities(model, p))))
         out = jnp.where((horizons == k + 1)[:, None], p[None, :], out)
         return p, out
 
@@ -316,7 +421,10 @@ def shortest_path(obstacle_map, start, goal, connectivity: int = 8) -> ShortestP
 
 def has_exact_model(env, params) -> bool:
     """Whether :func:`cell_model` applies (static or every-step teleport obstacles,
-    and a cell-only observation, so that a table over cells is a policy)."""
+    and a cell-only observation, so that a table over cells is a policy; or
+    an env with its own ``exact_model``, e.g. a tabular MDP)."""
+    if hasattr(env, "exact_model"):
+        return True
     spec = getattr(env, "spec", None)
     if spec is None or not hasattr(spec, "motion") or spec.observation != "cell":
         return False
@@ -341,10 +449,19 @@ def epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
     model = cell_model(env, params)
     vi = value_iteration(model, gamma)
     policy = epsilon_greedy_policy_matrix(vi.q, epsilon)
-    start = int(params.start[0]) * env.spec.width + int(params.start[1])
-    success = float(success_probability_policy(model, policy, int(max_steps))[start])
-    length = float(expected_steps_policy(model, policy, int(max_steps))[start])
+    weights = start_distribution(env, params)
+    success = float(jnp.dot(weights, success_probability_policy(model, policy, int(max_steps))))
+    length = float(jnp.dot(weights, expected_steps_policy(model, policy, int(max_steps))))
     return success, length
+
+
+def start_distribution(env, params) -> jax.Array:
+    """float32 ``[S]``: where an episode starts (a grid: one-hot on the start
+    cell; a tabular MDP: its start distribution), to weight per-state values."""
+    if hasattr(env, "exact_model"):
+        return jnp.asarray(params.start, jnp.float32)
+    start = int(params.start[0]) * env.spec.width + int(params.start[1])
+    return jnp.zeros((env.spec.num_cells,), jnp.float32).at[start].set(1.0)
 
 
 # ------------------------------------------------------------ street graphs

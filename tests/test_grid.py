@@ -440,3 +440,76 @@ def test_marginal_sampling_identical_in_distribution_to_full():
     assert stats.chi2_contingency(table).pvalue > 1e-3
     assert stats.ks_2samp(c_f, c_m).pvalue > 1e-3
     assert abs(s_f.mean() - s_m.mean()) < 4 * np.sqrt(s_f.mean() * (1 - s_f.mean()) / 10_000) + 1e-9
+
+
+# ------------------------------------------------- walls with moving obstacles
+WALLED = """
+S..#....
+.#.#....
+.#...#.G
+"""
+
+
+def _random_walk_states(env, params, steps=300, seed=0):
+    """States of a random-action walk (auto-reset on termination), jitted."""
+
+    def body(carry, t):
+        state, key = carry
+        k_act, k_env, k_reset, key = jax.random.split(key, 4)
+        action = jax.random.randint(k_act, (), 0, env.num_actions)
+        _, new, _, terminated, _, info = env.step(k_env, state, action, params)
+        _, fresh = env.reset(k_reset, params)
+        nxt = jax.tree.map(lambda a, b: jnp.where(terminated, a, b), fresh, new)
+        return (nxt, key), (new, info.collision, state.cell, action)
+
+    _, state = env.reset(jax.random.key(seed), params)
+    return jax.jit(lambda s: jax.lax.scan(body, (s, jax.random.key(seed + 1)), jnp.arange(steps))[1])(state)
+
+
+@pytest.mark.parametrize("motion", ["teleport", "wander"])
+def test_walls_stay_with_moving_obstacles(motion):
+    env, params = jq.make("Grid", map=WALLED, motion=motion, n_obstacles=2)
+    states, collision, before, action = _random_walk_states(env, params)
+    walls = np.asarray(params.obstacle_map).reshape(-1)
+    cells = np.asarray(states.cell)
+    assert not walls[cells].any()  # the robot never enters a wall
+    # a move whose target is a wall always collides
+    h, w = env.spec.height, env.spec.width
+    deltas = env.action_deltas[np.asarray(action)]
+    r, c = np.asarray(before) // w + deltas[:, 0], np.asarray(before) % w + deltas[:, 1]
+    on_grid = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+    into_wall = on_grid & walls[np.clip(r, 0, h - 1) * w + np.clip(c, 0, w - 1)]
+    assert into_wall.any() and np.asarray(collision)[into_wall].all()
+    if motion == "wander":
+        assert not walls[np.asarray(states.obstacles)].any()  # wandering obstacles never on walls
+
+
+def test_wander_obstacles_start_on_the_o_cells():
+    env, params = jq.make("Grid", map=WALLED.replace("S..#....", "S..#o..o"))
+    assert env.spec.n_obstacles == 2
+    reset = jax.jit(jax.vmap(lambda k: env.reset(k, params)[1].obstacles))
+    assert [sorted(row) for row in np.asarray(reset(jax.random.split(jax.random.key(0), 3))).tolist()] == [[4, 7]] * 3
+    # without 'o' cells, random starts land on free cells other than start and goal
+    env, params = jq.make("Grid", map=WALLED, motion="wander", n_obstacles=9)
+    walls = np.asarray(params.obstacle_map).reshape(-1)
+    starts = jax.jit(jax.vmap(lambda k: env.reset(k, params)[1].obstacles))(jax.random.split(jax.random.key(0), 64))
+    starts = np.asarray(starts)
+    assert not walls[starts].any() and not np.isin(starts, [0, 23]).any()
+    assert all(len(set(row)) == 9 for row in starts.tolist())
+    assert len(np.unique(starts)) == int((~walls).sum()) - 2  # every eligible cell is used by some draw
+
+
+def test_teleport_with_walls_exact_model_matches_simulation():
+    from jaxqnav import planning
+
+    env, params = jq.make("Grid", map=WALLED, motion="teleport", n_obstacles=2)
+    model = planning.cell_model(env, params)
+    fail = np.asarray(model.fail)
+    walls = np.asarray(params.obstacle_map).reshape(-1)
+    target = np.asarray(model.target)
+    assert (fail[walls[target] & np.asarray(model.valid_move)] == 1.0).all()
+    q = np.asarray(planning.value_iteration(model, 0.9).q)
+    exact = float(planning.success_probability_policy(model, planning.greedy_policy_matrix(q), 12)[0])
+    mc = float(jq.evaluate(env, params, q, jax.random.key(0), num_trials=4000, max_steps=12).success)
+    assert 0.05 < exact < 0.95
+    assert abs(mc - exact) < 4 * np.sqrt(exact * (1 - exact) / 4000)

@@ -52,3 +52,47 @@ def test_unknown_override():
 def test_mismatched_connectivity_is_rejected():
     with pytest.raises(ValueError, match="connectivity: must be 4 or 8"):
         jq.make("StaticGrid-20x20", connectivity=6)
+
+
+# ------------------------------------------------------------- your own grid
+FLOOR = """
+S..#....
+.#.#.o..
+.#...#.G
+"""
+
+
+def test_make_grid_from_text_and_file(tmp_path):
+    env, params = jq.make("Grid", map=FLOOR.replace("o", "."))
+    assert env.spec.motion == "static" and (env.spec.height, env.spec.width) == (3, 8)
+    assert env.name == "Grid" and tuple(np.asarray(params.goal)) == (2, 7)
+    path = tmp_path / "floor.txt"
+    path.write_text(FLOOR)
+    env, params = jq.make("Grid", map=str(path), connectivity=8)
+    assert env.spec.motion == "wander" and env.spec.n_obstacles == 1 and env.spec.walls
+    assert env.spec.connectivity == 8
+    assert np.asarray(params.obstacle_start).tolist() == [[1, 5]]
+    env, params = jq.make("Grid", map=FLOOR.replace("o", "."), motion="teleport", n_obstacles=3, goal=(0, 7),
+                          reward_step=-0.05)
+    assert env.spec.walls and tuple(np.asarray(params.goal)) == (0, 7) and np.isclose(float(params.reward_step), -0.05)
+    assert "Grid" in jq.registered()
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (dict(), "map: jq.make"),
+    (dict(map="S.#\n.#G"), r"goal: row 1, col 2 is unreachable from start row 0, col 0"),
+    (dict(map="S.\n.G", motion="teleport"), "n_obstacles: required for motion='teleport'"),
+    (dict(map="So\n.G", motion="teleport", n_obstacles=1), r"map: 'o' at row 0, col 1 .* needs motion='wander'"),
+    (dict(map="So\n.G", n_obstacles=2), "n_obstacles: the map marks 1 'o' cells"),
+    (dict(map="S.\n.G", height=4), "height: comes from the map"),
+    (dict(map="S.\n.G", speed=4), r"unknown override\(s\) \['speed'\] for Grid"),
+    (dict(map="..\n.G"), "map: no start cell 'S'"),
+])
+def test_make_grid_bad_input(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        jq.make("Grid", **overrides)
+
+
+def test_make_grid_start_goal_override_a_map_without_them():
+    env, params = jq.make("Grid", map="...\n.#.\n...", start=(0, 0), goal=(2, 2))
+    assert tuple(np.asarray(params.start)) == (0, 0) and env.spec.height == 3

@@ -85,6 +85,11 @@ class GridSpec:
         (``teleport`` only: draw just "is the target cell blocked", which is
         Bernoulli with the exact probability :func:`blocked_probability`; see
         ``GridWorld`` for when the two are identical in distribution).
+      walls: moving-obstacle modes only: also keep the fixed walls of
+        ``GridParams.obstacle_map`` (a user's floor plan with moving
+        obstacles; ``jq.make("Grid", map=...)`` sets it). ``static`` always
+        uses its map. Off by default so that the moving-obstacle worlds
+        without walls pay nothing for the test.
     """
 
     height: int = 10
@@ -94,6 +99,7 @@ class GridSpec:
     motion: str = "teleport"
     observation: str = "cell"
     obstacle_sampling: str = "full"
+    walls: bool = False
 
     def __post_init__(self):
         for name in ("height", "width"):
@@ -114,6 +120,8 @@ class GridSpec:
             raise ValueError(
                 f"obstacle_sampling: must be one of {OBSTACLE_SAMPLINGS}, got {self.obstacle_sampling!r}"
             )
+        if not isinstance(self.walls, (bool, np.bool_)):
+            raise ValueError(f"walls: must be True or False, got {self.walls!r}")
         k = self.n_obstacles
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
             raise ValueError(f"n_obstacles: must be an integer >= 0, got {k!r}")
@@ -151,8 +159,12 @@ class GridParams:
     Attributes:
       start: int32 ``[2]`` start cell ``(row, col)``.
       goal: int32 ``[2]`` goal cell ``(row, col)``; reaching it ends the episode.
-      obstacle_map: bool ``[height, width]``, the fixed obstacles of
-        ``motion='static'`` (all False for the moving-obstacle modes).
+      obstacle_map: bool ``[height, width]``, the fixed obstacles (walls) of
+        ``motion='static'``, and of the moving-obstacle modes when
+        ``GridSpec.walls`` (all False otherwise). Teleport obstacles are drawn
+        as without walls (among all cells but the robot's and the goal), so
+        one may land on a wall, where it blocks nothing new; wandering
+        obstacles start and move on free cells only.
       reward_goal: bonus added to the move's reward on the step that reaches
         the goal.
       reward_collision: reward for a move into an obstacle or off the grid
@@ -167,6 +179,10 @@ class GridParams:
         re-drawn after a step (1 = seed 003, 0 = one random layout per episode);
         ``wander``: probability that each obstacle tries to move on a step.
         Unused by ``static``.
+      obstacle_start: int32 ``[K, 2]``, ``wander``: the ``(row, col)`` where
+        each obstacle starts every episode (the ``o`` cells of a text map);
+        all ``-1`` (the default) draws them at random on free cells. ``[0, 2]``
+        for the other modes.
     """
 
     start: Any
@@ -177,6 +193,7 @@ class GridParams:
     reward_step: Any = -0.01
     reward_diagonal_step: Any = -0.01 * math.sqrt(2.0)
     move_probability: Any = 1.0
+    obstacle_start: Any = None
 
 
 @pytree_dataclass
@@ -248,6 +265,9 @@ class GridWorld:
          4-neighbour that is on the grid and not the robot, the goal or another
          obstacle, and stays where no such neighbour exists. In ``wander`` mode
          a collision also terminates the episode (as in MiniGrid Dynamic-Obstacles).
+         With ``GridSpec.walls`` the walls of ``obstacle_map`` stay where they
+         are in the moving modes too: a move into one is a collision, and
+         wandering obstacles neither start nor step onto them.
 
     Termination vs truncation:
       ``terminated`` is True on reaching the goal (and on a ``wander``
@@ -332,10 +352,10 @@ class GridWorld:
             if not np.isin(omap, (0, 1)).all():
                 raise ValueError("obstacle_map: entries must be booleans (or 0/1)")
             omap = omap.astype(bool)
-        if spec.motion != "static" and omap.any():
+        if spec.motion != "static" and omap.any() and not spec.walls:
             raise ValueError(
-                f"obstacle_map: fixed obstacles are supported with motion='static' only, "
-                f"got motion={spec.motion!r}"
+                f"obstacle_map: fixed obstacles (walls) with motion={spec.motion!r} need GridSpec(walls=True) "
+                f"(jq.make('Grid', map=...) sets it)"
             )
         out = {"obstacle_map": omap}
         for name in ("start", "goal"):
@@ -368,14 +388,50 @@ class GridWorld:
                 f"move_probability: obstacle_sampling='marginal' is exact only when the "
                 f"layout is re-drawn every step (move_probability=1), got {p}"
             )
-        if spec.motion == "static":
+        if spec.motion == "wander" and spec.walls:
+            eligible = int((~omap).sum()) - 2
+            if spec.n_obstacles > eligible:
+                raise ValueError(f"n_obstacles: {spec.n_obstacles} wandering obstacles do not fit on the "
+                                 f"{eligible} free cells other than the start and the goal")
+        out["obstacle_start"] = self._obstacle_start(values.get("obstacle_start"), omap, out)
+        if spec.motion == "static" or omap.any():
             if not maps.reachable(omap, out["start"], out["goal"], spec.connectivity):
                 raise ValueError(
-                    f"goal: {tuple(int(v) for v in out['goal'])} is unreachable from start "
-                    f"{tuple(int(v) for v in out['start'])} in the static map with "
-                    f"{spec.connectivity}-connectivity"
+                    f"goal: row {int(out['goal'][0])}, col {int(out['goal'][1])} is unreachable from "
+                    f"start row {int(out['start'][0])}, col {int(out['start'][1])} through the map's free "
+                    f"cells with {spec.connectivity}-connectivity"
                 )
         return GridParams(**{k: jnp.asarray(v) for k, v in out.items()})
+
+    def _obstacle_start(self, value, omap, out) -> np.ndarray:
+        """Validated ``obstacle_start`` (``[K, 2]``; all -1 = random)."""
+        spec = self.spec
+        k = spec.n_obstacles if spec.motion == "wander" else 0
+        if value is None:
+            return np.full((k, 2), -1, np.int32)
+        arr = np.asarray(value)
+        if arr.size == 0 and k == 0:
+            return np.zeros((0, 2), np.int32)
+        if spec.motion != "wander":
+            raise ValueError(f"obstacle_start: initial obstacle cells apply to motion='wander' only, "
+                             f"got motion={spec.motion!r}")
+        if arr.shape != (k, 2) or not np.issubdtype(arr.dtype, np.integer):
+            raise ValueError(f"obstacle_start: expected {k} (row, col) pairs of integers (n_obstacles={k}), "
+                             f"got shape {arr.shape}")
+        if (arr == -1).all():
+            return arr.astype(np.int32)
+        start, goal = tuple(int(v) for v in out["start"]), tuple(int(v) for v in out["goal"])
+        seen = set()
+        for r, c in arr.tolist():
+            if not (0 <= r < spec.height and 0 <= c < spec.width):
+                raise ValueError(f"obstacle_start: row {r}, col {c} is off the grid (give all K cells, or all -1 "
+                                 "for random starts)")
+            if omap[r, c] or (r, c) in (start, goal) or (r, c) in seen:
+                what = ("a wall" if omap[r, c] else "the start" if (r, c) == start else "the goal"
+                        if (r, c) == goal else "another obstacle's cell")
+                raise ValueError(f"obstacle_start: row {r}, col {c} is on {what}")
+            seen.add((r, c))
+        return arr.astype(np.int32)
 
     def validate_params(self, params: GridParams) -> None:
         """Re-check concrete params built or changed outside :meth:`make_params`
@@ -488,6 +544,9 @@ class GridWorld:
             occupied = tuple(jnp.zeros((), bool) for _ in targets)  # drawn at the step
         else:
             occupied = self._layout_hits(layout_key, anchor, goal_cell, targets)
+        if motion != "static" and self.spec.walls:
+            flat = params.obstacle_map.reshape(-1)
+            occupied = tuple(occ | flat[t] for occ, t in zip(occupied, targets))
         mask = jnp.int32(0)
         for a, (off, occ) in enumerate(zip(off_grid, occupied)):
             mask = mask | ((off | occ).astype(jnp.int32) << a)
@@ -498,9 +557,36 @@ class GridWorld:
             return state.cell
         return state.cell * 16 + (state.blocked & 15)
 
-    def _wander_initial(self, key, start_cell, goal_cell):
-        """K distinct cells, a uniform random subset of the cells other than start
-        and goal (R. Floyd's algorithm: K draws, no rejection)."""
+    def _wander_initial(self, key, start_cell, goal_cell, params):
+        """K distinct cells: ``params.obstacle_start`` when given, else a uniform
+        random subset of the free cells other than start and goal (R. Floyd's
+        algorithm: K draws, no rejection)."""
+        random_cells = (self._floyd_free(key, start_cell, goal_cell, params.obstacle_map) if self.spec.walls
+                        else self._floyd(key, start_cell, goal_cell))
+        if params.obstacle_start is None or np.shape(params.obstacle_start)[0] == 0:
+            return random_cells
+        fixed = self._cell_index(params.obstacle_start)
+        return jnp.where(params.obstacle_start[..., 0, 0] >= 0, fixed, random_cells).astype(jnp.int32)
+
+    def _floyd_free(self, key, start_cell, goal_cell, obstacle_map):
+        """Floyd's K draws among the ``n`` free cells other than start and goal
+        (``n`` traced: the walls are params); the ``j``-th such cell in
+        row-major order is found by a running count."""
+        k = self.spec.n_obstacles
+        cells = jnp.arange(self.spec.num_cells)
+        eligible = ~obstacle_map.reshape(-1) & (cells != start_cell) & (cells != goal_cell)
+        n = jnp.sum(eligible.astype(jnp.int32))
+        rank = jnp.cumsum(eligible.astype(jnp.int32))  # rank[c] = eligible cells <= c
+        words = rng.stream_words(*key, k)
+        chosen = jnp.full((k,), -1, jnp.int32)
+        for i in range(k):
+            j = n - k + i
+            t = rng.uniform_index(words[i], j + 1)
+            t = jnp.where(jnp.any(chosen == t), j, t)
+            chosen = chosen.at[i].set(t)
+        return jnp.searchsorted(rank, chosen + 1, side="left").astype(jnp.int32)
+
+    def _floyd(self, key, start_cell, goal_cell):
         k = self.spec.n_obstacles
         n = self.spec.num_cells - 2
         words = rng.stream_words(*key, k)
@@ -515,7 +601,7 @@ class GridWorld:
         cells = chosen + (chosen >= lo).astype(jnp.int32)
         return cells + (cells >= hi).astype(jnp.int32)
 
-    def _wander_move(self, key, obstacles, robot_cell, goal_cell, move_probability):
+    def _wander_move(self, key, obstacles, robot_cell, goal_cell, move_probability, walls=None):
         k = self.spec.n_obstacles
         words = rng.stream_words(*key, 2 * k)
         coins, choices = words[:k], words[k:]
@@ -530,6 +616,8 @@ class GridWorld:
                 free = (r >= 0) & (r < h) & (c >= 0) & (c < w)
                 free &= (target != robot_cell) & (target != goal_cell)
                 free &= ~jnp.any(obstacles == target)
+                if walls is not None:
+                    free &= ~walls[target]
                 cands.append(target)
                 ok.append(free)
             cands, ok = jnp.stack(cands), jnp.stack(ok)
@@ -546,7 +634,7 @@ class GridWorld:
         key = rng.key_words(key)
         start_cell = self._cell_index(params.start)
         if self.spec.motion == "wander":
-            obstacles = self._wander_initial(key, start_cell, self._cell_index(params.goal))
+            obstacles = self._wander_initial(key, start_cell, self._cell_index(params.goal), params)
         else:
             obstacles = jnp.zeros((0,), jnp.int32)
         if not self._has_layout:
@@ -590,7 +678,8 @@ class GridWorld:
             layout_key = tuple(jnp.where(redraw, new, old) for new, old in zip(key, state.layout_key))
             anchor = jnp.where(redraw, cell, state.layout_anchor)
         elif spec.motion == "wander":
-            obstacles = self._wander_move(key, state.obstacles, cell, goal_cell, params.move_probability)
+            walls = params.obstacle_map.reshape(-1) if spec.walls else None
+            obstacles = self._wander_move(key, state.obstacles, cell, goal_cell, params.move_probability, walls)
         info = StepInfo(collision=collision, success=success)
         return (cell, layout_key, anchor, obstacles), reward, terminated, info
 
@@ -678,7 +767,8 @@ class GridWorld:
             return params.obstacle_map
         cells = self.obstacle_cells(state, params)
         grid = jnp.zeros((self.spec.num_cells,), bool).at[cells].set(True)
-        return grid.reshape(self.spec.height, self.spec.width)
+        grid = grid.reshape(self.spec.height, self.spec.width)
+        return grid | params.obstacle_map if self.spec.walls else grid
 
     def cell_of_observation(self, obs: jax.Array) -> jax.Array:
         """Robot cell index of an observation."""

@@ -14,7 +14,7 @@ from .maps import STATIC_20X20
 from .point_robot import PointRobot, PointRobotParams, PointRobotSpec, layout_is_feasible, random_layout
 from .street_graph import IRREGULAR_MAP, StreetGraph, StreetGraphParams, StreetGraphSpec, random_street_graph
 
-__all__ = ["make", "registered", "register"]
+__all__ = ["make", "make_grid", "registered", "register", "GRID_ID"]
 
 _REGISTRY: dict[str, tuple[Callable[..., object], dict, Callable[[object], dict], str]] = {}
 
@@ -25,16 +25,95 @@ def register(env_id: str, env_class, spec: dict, params: Callable[[object], dict
     _REGISTRY[env_id] = (env_class, spec, params, doc)
 
 
+GRID_ID = "Grid"
+_GRID_DOC = ("your own grid world from a text map: jq.make('Grid', map=TEXT_OR_PATH, motion='static'|'teleport'|"
+             "'wander', connectivity=4|8); '#' wall, '.' free, 'S' start, 'G' goal, 'o' a wandering obstacle's start")
+
+
 def registered() -> dict[str, str]:
     """Registered env ids, each with a one-line description."""
-    return {env_id: entry[3] for env_id, entry in sorted(_REGISTRY.items())}
+    entries = {env_id: entry[3] for env_id, entry in _REGISTRY.items()}
+    entries[GRID_ID] = _GRID_DOC
+    return dict(sorted(entries.items()))
+
+
+def make_grid(map, **overrides):  # noqa: A002 - the user-facing keyword is ``map``
+    """A :class:`GridWorld` from a text map (``jq.make("Grid", map=...)``).
+
+    Args:
+      map: map text, a path to a text file, or a
+        :class:`jaxqnav.envs.maps.TextMap` (see :mod:`jaxqnav.envs.maps`).
+      **overrides: spec fields (``motion``, default ``"static"``, or
+        ``"wander"`` when the map has ``o`` cells; ``connectivity``;
+        ``n_obstacles``, default the number of ``o`` cells, required for
+        ``teleport``; ``observation``; ``obstacle_sampling``) and params
+        fields (``start`` / ``goal`` override the map's ``S`` / ``G``;
+        rewards; ``move_probability``). ``height``/``width`` come from the map.
+
+    Returns:
+      ``(env, params)``; the env's name is ``"Grid"`` and its spec has
+      ``walls=True`` when the map has walls and obstacles move.
+
+    Raises:
+      ValueError: a bad map (naming the row and column), an override that
+        contradicts it, or a goal unreachable through the map's free cells.
+    """
+    from .maps import read_map
+
+    spec_fields = {f.name for f in dataclasses.fields(GridSpec)}
+    param_fields = {f.name for f in dataclasses.fields(GridParams)}
+    for name in ("height", "width", "obstacle_map", "walls", "obstacle_start"):
+        if name in overrides:
+            raise ValueError(f"{name}: comes from the map in jq.make('Grid', map=...); edit the map instead")
+    unknown = set(overrides) - spec_fields - param_fields
+    if unknown:
+        raise ValueError(f"unknown override(s) {sorted(unknown)} for Grid; spec fields: "
+                         f"{sorted(spec_fields - {'height', 'width', 'walls'})}; params fields: "
+                         f"{sorted(param_fields - {'obstacle_map', 'obstacle_start'})}")
+    text_map = read_map(map, require_start_goal=False)
+    for name in ("start", "goal"):
+        if getattr(text_map, name) is None and name not in overrides:
+            letter = "S" if name == "start" else "G"
+            raise ValueError(f"map: no {name} cell {letter!r}; mark exactly one (or give {name}=(row, col))")
+    height, width = text_map.shape
+    o_cells = text_map.obstacles
+    motion = overrides.get("motion", "wander" if o_cells else "static")
+    if o_cells and motion != "wander":
+        r, c = o_cells[0]
+        raise ValueError(f"map: 'o' at row {r}, col {c} marks a wandering obstacle's start, which needs "
+                         f"motion='wander' (got {motion!r}); teleport obstacles are re-drawn every step: "
+                         "remove the 'o' cells and give n_obstacles=K")
+    if motion == "static":
+        default_k = 0
+    elif o_cells:
+        default_k = len(o_cells)
+    elif "n_obstacles" in overrides:
+        default_k = overrides["n_obstacles"]
+    else:
+        raise ValueError(f"n_obstacles: required for motion={motion!r} on a map without 'o' cells")
+    k = overrides.get("n_obstacles", default_k)
+    if o_cells and k != len(o_cells):
+        raise ValueError(f"n_obstacles: the map marks {len(o_cells)} 'o' cells, got n_obstacles={k!r}")
+    spec_values = {name: overrides[name] for name in spec_fields & set(overrides)}
+    spec_values.update(height=height, width=width, motion=motion, n_obstacles=k,
+                       walls=bool(motion != "static" and text_map.obstacle_map.any()))
+    spec = GridSpec(**spec_values)
+    env = GridWorld(spec, name=GRID_ID)
+    values = {name: overrides[name] for name in param_fields & set(overrides)}
+    values.setdefault("start", text_map.start)
+    values.setdefault("goal", text_map.goal)
+    values["obstacle_map"] = text_map.obstacle_map
+    if o_cells:
+        values["obstacle_start"] = np.array(o_cells, np.int32)
+    return env, env.make_params(**values)
 
 
 def make(env_id: str, **overrides):
     """Build a registered environment and its default params.
 
     Args:
-      env_id: one of :func:`registered`.
+      env_id: one of :func:`registered`; ``"Grid"`` builds your own grid
+        world from ``map=TEXT_OR_PATH`` (see :func:`make_grid`).
       **overrides: spec fields (e.g. ``n_obstacles=30``, ``connectivity=8``)
         and/or params fields (e.g. ``goal=(4, 7)``, ``reward_step=-0.05``).
 
@@ -45,8 +124,12 @@ def make(env_id: str, **overrides):
       ValueError: unknown id (listing the valid ones), unknown override, or a
         value out of range (naming the field).
     """
+    if env_id == GRID_ID:
+        if "map" not in overrides:
+            raise ValueError("map: jq.make('Grid', ...) needs map=TEXT_OR_PATH (a text map or a file)")
+        return make_grid(**overrides)
     if env_id not in _REGISTRY:
-        raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(_REGISTRY)}")
+        raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(registered())}")
     env_class, spec_values, params_fn, _ = _REGISTRY[env_id]
     spec_class = env_class.spec_class
     spec_fields = {f.name for f in dataclasses.fields(spec_class)}
