@@ -58,14 +58,16 @@ _LONG_NAMES = {
 # changes a result).
 CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
                "num_episodes", "keep_q", "root_key_data", "root_key_impl", "jaxqnav_version", "jax_version",
-               "backend")
+               "backend", "per_seed_params")
 
 
 def config_digest(manifest: dict) -> str:
     """sha256 of everything that fixes a chunk's content: the config keys
     and the chunk plan. Stored in the manifest and in every chunk's checksum
     file, so a chunk of another sweep is never taken for one of this one."""
-    keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")}
+    # (per_seed_params only when present, so older sweeps keep their digest)
+    keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")
+             if k != "per_seed_params" or manifest.get(k) is not None}
     return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()
 
 
@@ -379,10 +381,18 @@ def assemble_dataset(manifest: dict, arrays: dict):
         coords["action"] = list(manifest["action_names"])
         for k in ("q", "q_mean"):
             data_vars[k] = (dims + ("state", "action"), arrays[k].reshape(shape + arrays[k].shape[1:]))
+    per_seed = {}
+    for name, value in (manifest.get("per_seed_params") or {}).items():
+        arr = np.asarray(value)
+        extra = ("row", "col") if name == "obstacle_map" else tuple(f"{name}_{i}" for i in range(arr.ndim - 1))
+        per_seed[name] = (("seed",) + extra, arr)
     attrs = {k: manifest[k] for k in manifest["attrs_keys"]}
     ds = xr.Dataset(data_vars=data_vars, coords=coords, attrs=attrs)
     for k in ds.data_vars:
         ds[k].attrs["long_name"] = _LONG_NAMES[k]
+    for name, (dims_k, arr) in per_seed.items():
+        ds[name] = (dims_k, arr)
+        ds[name].attrs["long_name"] = f"per-seed env param {name} (seed s ran with params.{name} = this[s])"
     return ds
 
 

@@ -41,7 +41,8 @@ from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams
 from .runner import bytes_per_agent, run_local
 from .training import DEFAULT_BLOCK_STEPS, validate_run_args
 
-__all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE"]
+__all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE",
+           "validate_per_seed_params"]
 
 DEFAULT_TILE = 512
 # Scalar grid-world params that may be swept beside the hyperparameters when
@@ -162,6 +163,46 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
                 except ValueError as err:
                     raise ValueError(f"grid[{name!r}] = {v}: {err}") from None
     return names, values, hps, updates
+
+
+def validate_per_seed_params(per_seed_params, env, params, num_seeds: int, grid_names=()) -> dict:
+    """Check ``sweep``'s ``per_seed_params``: known fields, leading axis
+    ``num_seeds``, the field's shape after it, and every seed's params valid
+    for ``env`` (e.g. a reachable goal on each map).
+
+    Returns:
+      dict of field -> NumPy array in the field's dtype.
+
+    Raises:
+      ValueError: naming the field (and the seed whose params are invalid).
+    """
+    if not per_seed_params:
+        return {}
+    if not isinstance(per_seed_params, Mapping):
+        raise ValueError(f"per_seed_params: expected a dict of params field -> array, got "
+                         f"{type(per_seed_params).__name__}")
+    fields = [f.name for f in dataclasses.fields(params)]
+    out = {}
+    for name, value in per_seed_params.items():
+        if name not in fields:
+            raise ValueError(f"per_seed_params: unknown field {name!r}; params fields: {fields}")
+        if name in grid_names:
+            raise ValueError(f"per_seed_params: {name!r} is also a grid key; sweep it one way only")
+        base = np.asarray(getattr(params, name))
+        arr = np.asarray(value)
+        if arr.shape != (num_seeds,) + base.shape:
+            raise ValueError(f"per_seed_params[{name!r}]: expected shape {[num_seeds] + list(base.shape)} "
+                             f"(num_seeds x the field's shape), got {list(arr.shape)}")
+        if base.dtype == bool and arr.dtype != bool and not np.isin(arr, (0, 1)).all():
+            raise ValueError(f"per_seed_params[{name!r}]: entries must be booleans")
+        out[name] = np.ascontiguousarray(arr.astype(base.dtype))
+    if hasattr(env, "validate_params"):
+        for s in range(num_seeds):
+            try:
+                env.validate_params(params.replace(**{n: v[s] for n, v in out.items()}))
+            except ValueError as err:
+                raise ValueError(f"per_seed_params: seed {s}: {err}") from None
+    return out
 
 
 def _default_budget() -> int:
@@ -344,7 +385,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
           block_steps: int = DEFAULT_BLOCK_STEPS, devices: int | None = None,
           workers: int | str | None = "auto", out: str | os.PathLike | None = None, overwrite: bool = False,
           progress: bool | None = None, chunk_agents: int | None = None,
-          process_index: int | None = None, process_count: int | None = None):
+          process_index: int | None = None, process_count: int | None = None,
+          per_seed_params: Mapping[str, np.ndarray] | None = None, metadata: Mapping[str, str] | None = None):
     """Train every configuration of ``grid`` x ``num_seeds`` seeds in one batch.
 
     Args:
@@ -379,6 +421,16 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         ``jax.process_index()`` / ``jax.process_count()``, i.e. the hosts of
         ``jax.distributed.initialize()``); needs ``out`` when
         ``process_count > 1``.
+      per_seed_params: dict of env-params field -> array with leading axis
+        ``num_seeds``: seed ``s`` of every configuration runs with
+        ``params.replace(field=value[s])`` (e.g. one random map per seed:
+        ``{"obstacle_map": maps}`` with ``maps`` bool ``[num_seeds, H, W]``
+        from :mod:`jaxqnav.envs.generators`). Each seed's params are checked
+        by the env first. The values are stored in the manifest and returned
+        as variables of the Dataset (dims ``("seed", ...)``).
+      metadata: extra string attributes stored in the manifest and the
+        Dataset's attrs (not part of the sweep's identity; e.g. the CLI's
+        config file).
 
     Returns:
       ``xarray.Dataset`` with dims ``(*grid, "seed", "episode")`` and variables
@@ -394,6 +446,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ValueError(f"num_seeds: must be an integer >= 1, got {num_seeds!r}")
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
+    per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
     n_agents = n_configs * num_seeds
@@ -430,11 +483,16 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         "jax_version": jax.__version__,
         "backend": jax.default_backend() + (" x64" if jax.config.jax_enable_x64 else ""),
     }
+    for k, v in (metadata or {}).items():
+        if k in attrs or not isinstance(k, str) or not isinstance(v, str):
+            raise ValueError(f"metadata: expected new string keys with string values, got {k!r}")
+        attrs[k] = v
+    extra = {"per_seed_params": {n: v.tolist() for n, v in per_seed.items()}} if per_seed else {}
     manifest = json.loads(_json(dict(
         attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,
         keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk,
         num_chunks=store_lib.chunk_plan(n_agents, chunk), num_states=env.num_states,
-        action_names=list(getattr(env, "action_names", range(env.num_actions))),
+        action_names=list(getattr(env, "action_names", range(env.num_actions))), **extra,
     )))
     store = None
     if out is not None:
@@ -447,6 +505,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     stacked = {f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds) for f in HPARAM_FIELDS}
     swept = {n: np.repeat(np.array([u[n] for u in updates], np.asarray(getattr(params, n)).dtype), num_seeds)
              for n in names if n not in HPARAM_FIELDS}
+    for n, v in per_seed.items():  # agent i = (config i // num_seeds, seed i % num_seeds)
+        swept[n] = np.tile(v, (n_configs,) + (1,) * (v.ndim - 1))
     keys = seed_words(key, num_seeds)[np.tile(np.arange(num_seeds), n_configs)]
     # One decision about worker processes for the whole sweep (not per chunk).
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
