@@ -1,21 +1,30 @@
 """The ``jaxqnav`` command.
 
 ``jaxqnav sweep``  trains a grid of hyperparameters x seeds and writes a
-labeled results file (netCDF) and a figure. ``jaxqnav heatmap`` computes
-success probabilities for every goal cell (random, learned, optimal).
-``jaxqnav envs`` lists the registered environments. Every flag is documented in ``--help``; unknown
-flags or bad values print one line and exit with status 2.
+labeled results file (netCDF) and a figure; ``--set NAME=V1,V2`` sweeps any
+HParams field or scalar env param, ``--config sweep.toml`` reads the same
+settings from a file, ``--map FILE`` uses your own text map. Re-running it
+on a finished folder reports the stored result without computing or drawing
+anything again. ``jaxqnav heatmap`` computes success probabilities for every
+goal cell (random, learned, optimal). ``jaxqnav plot DIR`` draws a saved
+sweep (learning curves, sensitivity curves, parameter heatmaps);
+``jaxqnav summarize DIR`` prints the mean and IQM with 95 % intervals per
+configuration. ``jaxqnav envs [--verbose]`` lists the environments (with
+their spec and params fields, defaults and ranges). Every flag is
+documented in ``--help``; unknown flags or bad values print one line and
+exit with status 2, with nothing written.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
 import time
 
-__all__ = ["main", "PRESETS"]
+__all__ = ["main", "PRESETS", "CONFIG_KEYS"]
 
 # Presets: the values of every grid flag (lists) plus seeds/episodes.
 PRESETS = {
@@ -30,6 +39,11 @@ PRESETS = {
                     max_steps=[100, 200, 500, 1000], seeds=100, episodes=500),
 }
 GRID_FLAGS = ("alpha", "gamma", "epsilon", "max_steps", "temperature", "exploration")
+# Keys of a --config TOML file: the sweep flags (dashes as underscores) and a
+# [set] table of NAME = [values] (as --set).
+CONFIG_KEYS = ("preset", "env", "map", "motion", "connectivity", "n_obstacles", "seeds", "episodes", "root_seed",
+               "out", "memory_budget", "chunk_agents") + GRID_FLAGS + ("set",)
+OPTIMA_FILE = "optima.json"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -97,9 +111,20 @@ def _parser() -> _Parser:
                         description="Train every combination of the grid values x seeds in one batch and "
                                     "write <out>/sweep.nc (xarray/netCDF) and <out>/sweep.png. Flags not given "
                                     "take the preset's values.")
-    sw.add_argument("--preset", choices=sorted(PRESETS), default="default",
-                    help="starting values for every flag (default: %(default)s, under a minute on 2 cores)")
+    sw.add_argument("--preset", choices=sorted(PRESETS),
+                    help="starting values for every flag (default: default, under a minute on 2 cores)")
+    sw.add_argument("--config", metavar="FILE",
+                    help="a TOML file with any of these settings (keys: " + ", ".join(CONFIG_KEYS[:-1]) +
+                         "; and a [set] table of NAME = [values]); flags given here override it; stored in "
+                         "the manifest")
     sw.add_argument("--env", help="registered environment id (see `jaxqnav envs`)")
+    _map_flags(sw)
+    sw.add_argument("--set", dest="set", action="append", default=None, metavar="NAME=V1,V2",
+                    help="sweep any HParams field (alpha, gamma, epsilon, temperature, max_steps, exploration, "
+                         "lam, traces, trace_cut, q_init_low, q_init_high, epsilon_schedule, epsilon_end, "
+                         "epsilon_decay, epsilon_decay_episodes, and the temperature_* ones) or scalar env param "
+                         "(reward_goal, reward_step, reward_collision, move_probability, ...; see `jaxqnav envs "
+                         "--verbose`) over comma-separated values; repeat for several names")
     sw.add_argument("--alpha", type=_float_list, help="learning rates, comma-separated, each in (0, 1]")
     sw.add_argument("--gamma", type=_float_list, help="discount factors, each in [0, 1]")
     sw.add_argument("--epsilon", type=_float_list, help="epsilon-greedy exploration probabilities, each in [0, 1]")
@@ -108,11 +133,13 @@ def _parser() -> _Parser:
     sw.add_argument("--exploration", type=_str_list, help="exploration kinds: epsilon_greedy, boltzmann")
     sw.add_argument("--seeds", type=_positive_int, help="seeds per configuration")
     sw.add_argument("--episodes", type=_positive_int, help="episodes per agent")
-    sw.add_argument("--root-seed", dest="root_seed", type=int, default=0,
+    sw.add_argument("--root-seed", dest="root_seed", type=int,
                     help="root key jax.random.key(ROOT_SEED); seed s runs with fold_in(root, s) (default 0)")
-    sw.add_argument("--out", default="results",
-                    help="output folder (default: %(default)s); a folder holding the same sweep is resumed, "
-                         "one holding a different sweep is refused")
+    sw.add_argument("--out",
+                    help="output folder (default: results); a folder holding the same sweep is resumed (or, when "
+                         "finished, reported without computing anything), one holding a different sweep is refused")
+    sw.add_argument("--redraw", action="store_true",
+                    help="on a finished sweep, draw sweep.png again (otherwise nothing on disk is redone)")
     sw.add_argument("--overwrite", action="store_true",
                     help="replace the sweep held in --out (deletes its manifest, chunks/, sweep.nc, sweep.png)")
     sw.add_argument("--memory-budget", dest="memory_budget", type=_bytes,
@@ -132,6 +159,7 @@ def _parser() -> _Parser:
                                     "seed) and the exact optimum; writes <out>/heatmap.nc and <out>/heatmap.png. "
                                     "The defaults are the full seed-003 heatmap (about 75 s on 2 cores).")
     hm.add_argument("--env", default="TeleportGrid-10x10", help="registered environment id (default: %(default)s)")
+    _map_flags(hm)
     hm.add_argument("--max-steps", dest="max_steps", type=_int_list, default=[100, 200, 500, 1000],
                     help="horizons T, comma-separated (default: 100,200,500,1000)")
     hm.add_argument("--seeds", type=_positive_int, default=100, help="learned agents per goal and T (default: 100)")
@@ -148,46 +176,284 @@ def _parser() -> _Parser:
     hm.add_argument("--out", default="results", help="output folder (default: %(default)s)")
     hm.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
-    sub.add_parser("envs", help="list the registered environments")
+    pl = sub.add_parser("plot", help="draw a saved sweep: learning curves, sensitivity curves, parameter heatmaps",
+                        description="Read a sweep (DIR/sweep.nc, a sweep folder's chunks, or a netCDF file) and "
+                                    "write PNGs: learning_curves.png (success and episode length per episode, "
+                                    "mean and 95%% band over seeds), sensitivity.png (final metric against each "
+                                    "swept value) and, when two numeric values are swept, param_heatmaps.png. "
+                                    "Exact optima are drawn where the sweep's folder has them (optima.json).")
+    pl.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --out DIR) or a results file")
+    pl.add_argument("--metric", default="success", help="metric of the sensitivity and heatmap panels "
+                                                          "(success, return, length, collisions; default success)")
+    pl.add_argument("--window", type=_window,
+                    help="final episodes each run's score averages: an integer, or a fraction in (0, 1] "
+                         "(default: the last tenth)")
+    pl.add_argument("--out", help="folder for the PNGs (default: DIR, or the file's folder)")
+    pl.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+    sm = sub.add_parser("summarize", help="mean and IQM with 95%% intervals per configuration of a saved sweep",
+                        description="Per configuration of a saved sweep: the mean and the interquartile mean "
+                                    "(IQM) over seeds of each run's final-window score, each with a 95%% "
+                                    "stratified-bootstrap interval (jaxqnav.summarize), best first.")
+    sm.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --out DIR) or a results file")
+    sm.add_argument("--metric", default="success",
+                    help="success, return, length or collisions (default: success)")
+    sm.add_argument("--window", type=_window,
+                    help="final episodes each run's score averages: an integer, or a fraction in (0, 1] "
+                         "(default: the last tenth)")
+    sm.add_argument("--format", dest="fmt", choices=("table", "csv", "markdown"), default="table",
+                    help="output format (default: table)")
+
+    ev = sub.add_parser("envs", help="list the registered environments",
+                        description="List the registered environment ids; with --verbose, every spec field "
+                                    "(static) and params field (traced, sweepable when scalar) with its "
+                                    "default and allowed range, and the HParams fields.")
+    ev.add_argument("--verbose", "-v", action="store_true",
+                    help="show spec and params fields with defaults and ranges, and the HParams fields")
     return parser
 
 
+def _map_flags(p) -> None:
+    p.add_argument("--map", metavar="FILE",
+                   help="your own world: a text map ('#' wall, '.' free, 'S' start, 'G' goal, 'o' a wandering "
+                        "obstacle's start), used instead of --env")
+    p.add_argument("--motion", choices=("static", "teleport", "wander"),
+                   help="with --map: obstacle motion (default static, or wander when the map has 'o' cells)")
+    p.add_argument("--connectivity", type=int, choices=(4, 8), help="with --map: 4 or 8 moves (default 4)")
+    p.add_argument("--n-obstacles", dest="n_obstacles", type=int,
+                   help="with --map: moving obstacles (teleport; wander without 'o' cells)")
+
+
+def _window(text: str):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or a fraction, got {text!r}") from None
+    if value == int(value) and "." not in text:
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"must be >= 1 episode, got {text}")
+        return int(value)
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a fraction must be in (0, 1], got {text}")
+    return value
+
+
+def _read_config(path: str) -> dict:
+    """The settings of a ``--config`` TOML file (standard library ``tomllib``).
+
+    Raises:
+      ValueError: one line: unreadable file, a TOML syntax error (with its
+        line and column), an unknown key (listing the valid ones) or a value
+        of the wrong type.
+    """
+    import tomllib
+
+    try:
+        with open(path, "rb") as f:
+            config = tomllib.load(f)
+    except OSError as err:
+        raise ValueError(f"--config: cannot read {path!r}: {err.strerror or err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"--config {path}: TOML syntax error: {err}") from None
+    unknown = sorted(set(config) - set(CONFIG_KEYS))
+    if unknown:
+        raise ValueError(f"--config {path}: unknown key(s) {unknown}; valid keys: {list(CONFIG_KEYS)}")
+    checks = {"preset": str, "env": str, "map": str, "motion": str, "out": str, "connectivity": int,
+              "n_obstacles": int, "seeds": int, "episodes": int, "root_seed": int, "chunk_agents": int}
+    for key, kind in checks.items():
+        if key in config and (not isinstance(config[key], kind) or isinstance(config[key], bool)):
+            raise ValueError(f"--config {path}: {key}: expected {'a string' if kind is str else 'an integer'}, "
+                             f"got {config[key]!r}")
+    if "preset" in config and config["preset"] not in PRESETS:
+        raise ValueError(f"--config {path}: preset: unknown {config['preset']!r}; valid: {sorted(PRESETS)}")
+    for key in ("seeds", "episodes", "chunk_agents"):
+        if key in config and config[key] < 1:
+            raise ValueError(f"--config {path}: {key}: must be >= 1, got {config[key]}")
+    if "memory_budget" in config:
+        try:
+            config["memory_budget"] = _bytes(str(config["memory_budget"]))
+        except argparse.ArgumentTypeError as err:
+            raise ValueError(f"--config {path}: memory_budget: {err}") from None
+    table = config.get("set", {})
+    if not isinstance(table, dict):
+        raise ValueError(f"--config {path}: set: expected a table of NAME = [values], got {table!r}")
+    for key in GRID_FLAGS:
+        if key in config:
+            table = dict(table)
+            if key in config.get("set", {}):
+                raise ValueError(f"--config {path}: {key} is given both as a key and in [set]")
+            table[key] = config.pop(key)
+    swept = {}
+    for name, values in table.items():
+        values = values if isinstance(values, list) else [values]
+        if not values or any(isinstance(v, (bool, dict, list)) or not isinstance(v, (int, float, str))
+                             for v in values):
+            raise ValueError(f"--config {path}: {name}: expected a value or a list of numbers or names, "
+                             f"got {table[name]!r}")
+        swept[name] = values
+    config["set"] = swept
+    return config
+
+
+def _set_values(text: str):
+    """``NAME=V1,V2`` -> ``(name, [raw strings])``."""
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise ValueError(f"--set: expected NAME=V1,V2,..., got {text!r}")
+    values = [v.strip() for v in raw.split(",") if v.strip()]
+    if not values:
+        raise ValueError(f"--set {name}: expected at least one value after '='")
+    return name, values
+
+
+def _typed(name: str, values, params) -> list:
+    """Values of grid key ``name`` as the type the field takes (names for
+    kinds, ints for integer fields, floats otherwise)."""
+    import numpy as np
+
+    from .hparams import CODE_FIELDS, HPARAM_FIELDS, _INT_FIELDS
+
+    if name in CODE_FIELDS:
+        return [str(v) for v in values]
+    integer = name in _INT_FIELDS or (name not in HPARAM_FIELDS and params is not None
+                                      and np.issubdtype(np.asarray(getattr(params, name)).dtype, np.integer))
+    out = []
+    for v in values:
+        if isinstance(v, bool):
+            raise ValueError(f"{name}: expected numbers, got {v!r}")
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected comma-separated numbers, got {v!r}") from None
+        if integer:
+            if f != int(f):
+                raise ValueError(f"{name}: expected integers, got {v!r}")
+            out.append(int(f))
+        else:
+            out.append(f)
+    return out
+
+
+def _resolve(args) -> dict:
+    """Every sweep setting from (in order of precedence) the flags, the
+    ``--config`` file, the preset and the defaults. Raises ValueError."""
+    config = _read_config(args.config) if args.config else {}
+    preset_name = args.preset or config.get("preset", "default")
+    preset = PRESETS[preset_name]
+
+    def pick(name, default=None):
+        value = getattr(args, name, None)
+        if value is not None:
+            return value
+        return config.get(name, default)
+
+    settings = {
+        "preset": preset_name,
+        "map": pick("map"), "motion": pick("motion"), "connectivity": pick("connectivity"),
+        "n_obstacles": pick("n_obstacles"),
+        "seeds": pick("seeds", preset["seeds"]), "episodes": pick("episodes", preset["episodes"]),
+        "root_seed": pick("root_seed", 0), "out": pick("out", "results"),
+        "memory_budget": pick("memory_budget"), "chunk_agents": pick("chunk_agents"),
+        "config": config,
+    }
+    if args.env is not None and args.map is not None:
+        raise ValueError("--env and --map: give one of them (--map builds your own world)")
+    settings["env"] = None if settings["map"] is not None and args.env is None else (
+        args.env or (None if settings["map"] is not None else config.get("env", preset["env"])))
+    if settings["map"] is not None and settings["env"] is not None:
+        raise ValueError("env and map: the config gives both; keep one")
+    # grid: preset < config ([set] and grid keys) < flags (--alpha ... and --set)
+    raw = {k: list(v) for k, v in preset.items() if k in GRID_FLAGS}
+    raw.update(config.get("set", {}))
+    for name in GRID_FLAGS:
+        if getattr(args, name) is not None:
+            raw[name] = getattr(args, name)
+    given = {}
+    for text in args.set or []:
+        name, values = _set_values(text)
+        if name in given:
+            raise ValueError(f"--set {name}: given twice; list every value once: --set {name}=V1,V2")
+        if name in GRID_FLAGS and getattr(args, name) is not None:
+            raise ValueError(f"--set {name}: also given as --{name.replace('_', '-')}; use one")
+        given[name] = values
+    raw.update(given)
+    settings["raw_grid"] = raw
+    return settings
+
+
+def _make_env(settings):
+    """``(env, params, label)`` for the sweep/heatmap settings."""
+    import jaxqnav as jq
+
+    spec_overrides = {k: settings[k] for k in ("motion", "connectivity", "n_obstacles") if settings.get(k) is not None}
+    if settings.get("map") is not None:
+        env, params = jq.make("Grid", map=settings["map"], **spec_overrides)
+        return env, params, f"Grid from {settings['map']}"
+    env, params = jq.make(settings["env"], **spec_overrides)
+    return env, params, settings["env"]
+
+
+def _grid_of(raw: dict, env, params) -> dict:
+    """The typed grid, every name checked (HParams fields or scalar env params)."""
+    from .hparams import HPARAM_FIELDS
+    from .sweeping import sweepable_params
+
+    env_fields = sweepable_params(params)
+    grid = {}
+    for name, values in raw.items():
+        if name not in HPARAM_FIELDS and name not in env_fields:
+            raise ValueError(f"--set {name}: unknown name; valid: HParams fields {list(HPARAM_FIELDS)} and "
+                             f"scalar env params of {getattr(env, 'name', 'the env')} {list(env_fields)}")
+        grid[name] = _typed(name, values, params)
+    return grid
+
+
 def _sweep(args) -> int:
+    try:
+        settings = _resolve(args)
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
+        return 2
+
     import jax
 
     import jaxqnav as jq
+    from . import results as results_lib
+    from .sweeping import sweep_configs, sweep_manifest
 
-    preset = PRESETS[args.preset]
-    env_id = args.env or preset["env"]
-    grid = {}
-    for name in GRID_FLAGS:
-        values = getattr(args, name) if getattr(args, name) is not None else preset.get(name)
-        if values is not None:
-            grid[name] = values
-    seeds = args.seeds or preset["seeds"]
-    episodes = args.episodes or preset["episodes"]
+    seeds, episodes, out = settings["seeds"], settings["episodes"], settings["out"]
+    metadata = {"command": " ".join(["jaxqnav"] + (sys.argv[1:] if sys.argv else ["sweep"]))}
+    if args.config:
+        metadata["config_file"] = os.path.abspath(args.config)
+        metadata["config"] = json.dumps({k: v for k, v in settings["config"].items()}, sort_keys=True)
     try:
-        env, params = jq.make(env_id)
+        env, params, env_label = _make_env(settings)
+        env_id = getattr(env, "name", env_label)
+        grid = _grid_of(settings["raw_grid"], env, params)
         # Validate the whole grid before anything is compiled or written.
-        from .sweeping import sweep_configs
-
         sweep_configs(grid, None, params, env)
         if args.process_index is not None and args.process_index < 0:
             raise ValueError(f"--process-index: must be >= 0, got {args.process_index}")
         if (args.process_index is None) != (args.process_count is None):
             raise ValueError("--process-index and --process-count: give both or neither")
-        if not -2**63 <= args.root_seed < 2**64:
-            raise ValueError(f"--root-seed: must fit in 64 bits, got {args.root_seed}")
+        root_seed = settings["root_seed"]
+        if not -2**63 <= root_seed < 2**64:
+            raise ValueError(f"--root-seed: must fit in 64 bits, got {root_seed}")
         count = args.process_count if args.process_count is not None else jax.process_count()
         index = args.process_index if args.process_index is not None else jax.process_index()
         if index >= count:
             raise ValueError(f"--process-index: must be < --process-count = {count}, got {index}")
-        try:
-            os.makedirs(args.out, exist_ok=True)
-        except OSError as err:
-            raise ValueError(f"--out: cannot create {args.out!r}: {err.strerror or err}") from None
-        if not os.access(args.out, os.W_OK | os.X_OK):
-            raise ValueError(f"--out: {args.out!r} is not writable")
+        key = jax.random.key(root_seed)
+        wanted = sweep_manifest(env, params, grid, seeds, episodes, key=key)
+        finished = None if args.overwrite else results_lib.finished_result(out, wanted)
+        if finished is None:
+            try:
+                os.makedirs(out, exist_ok=True)
+            except OSError as err:
+                raise ValueError(f"--out: cannot create {out!r}: {err.strerror or err}") from None
+            if not os.access(out, os.W_OK | os.X_OK):
+                raise ValueError(f"--out: {out!r} is not writable")
     except (ValueError, OSError) as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         return 2
@@ -195,6 +461,12 @@ def _sweep(args) -> int:
     n_configs = 1
     for v in grid.values():
         n_configs *= len(v)
+    nc_path = os.path.join(out, "sweep.nc")
+    png_path = os.path.join(out, "sweep.png")
+    optima = _Optima(env, params, os.path.join(out, OPTIMA_FILE))
+    if finished is not None:
+        return _report_finished(args, finished, grid, optima, png_path, env_id, n_configs, seeds, episodes)
+
     if not args.quiet:
         share = f", process {index} of {count}" if count > 1 else ""
         print(f"jaxqnav sweep: {env_id}, {n_configs} configurations x {seeds} seeds x {episodes} episodes "
@@ -202,9 +474,10 @@ def _sweep(args) -> int:
     t0 = time.perf_counter()
     try:
         ds = jq.sweep(env, params, grid=grid, num_seeds=seeds, num_episodes=episodes,
-                      key=jax.random.key(args.root_seed), out=args.out, overwrite=args.overwrite,
-                      memory_budget=args.memory_budget, chunk_agents=args.chunk_agents,
-                      progress=False if args.quiet else None, process_index=index, process_count=count)
+                      key=key, out=out, overwrite=args.overwrite,
+                      memory_budget=settings["memory_budget"], chunk_agents=settings["chunk_agents"],
+                      progress=False if args.quiet else None, process_index=index, process_count=count,
+                      metadata={k: v for k, v in metadata.items() if k != "command"})
     except ValueError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         return 2
@@ -215,37 +488,118 @@ def _sweep(args) -> int:
     if ds is None:
         if not args.quiet:
             print(f"finished this process's chunks in {elapsed:.1f} s; other chunks are still missing: "
-                  f"when every process is done, jaxqnav.load({args.out!r}) merges them")
+                  f"when every process is done, jaxqnav.load({out!r}) merges them")
         return 0
     steps = int(ds["length"].sum(dtype="int64"))
-    ds.attrs["command"] = " ".join(["jaxqnav"] + sys.argv[1:]) if sys.argv else "jaxqnav sweep"
+    ds.attrs["command"] = metadata["command"]
+    # marks sweep.nc as the finished result of the manifest beside it (see results.finished_result)
+    ds.attrs["config_digest"] = results_lib.stored_digest(out) or ""
 
-    nc_path = os.path.join(args.out, "sweep.nc")
-    png_path = os.path.join(args.out, "sweep.png")
     from .plotting import save_figure
     from .results import save_netcdf
 
     try:
         save_netcdf(ds, nc_path)
-        save_figure(_figure(ds, grid), png_path, bbox_inches="tight")
+        save_figure(_figure(ds, grid, optima=optima), png_path, bbox_inches="tight")
     except OSError as err:
-        sys.stderr.write(f"jaxqnav sweep: error: could not write {args.out}: {err.strerror or err} "
+        sys.stderr.write(f"jaxqnav sweep: error: could not write {out}: {err.strerror or err} "
                          "(the chunk files are complete: jaxqnav.load(out) reads them)\n")
         return 1
 
     if not args.quiet:
         print(f"trained {ds['length'].size // episodes} agents, {steps:,} agent-steps in {elapsed:.1f} s "
               f"({steps / elapsed / 1e6:.1f} M agent-steps/s, compile and any resumed chunks included)")
-        _summary(ds, grid, env, params)
-        print(f"wrote {nc_path} and {png_path} (chunks in {os.path.join(args.out, 'chunks')})")
+    lines = _summary(ds, grid, optima=optima, echo=False)  # also fills the optima cache for a re-run
+    if not args.quiet:
+        print("\n".join(lines))
+        print(f"wrote {nc_path} and {png_path} (chunks in {os.path.join(out, 'chunks')})")
+    optima.save()
     return 0
 
 
-def _summary(ds, grid, env=None, params=None) -> None:
-    """Print the best configurations by final success rate, each beside its exact optimum."""
+def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, seeds, episodes) -> int:
+    """A finished sweep found on disk: report it; redo nothing unless asked."""
+    import xarray as xr
+
+    ds = xr.load_dataset(nc_path, engine="netcdf4")
+    redraw = args.redraw or not os.path.isfile(png_path)
+    if redraw:
+        from .plotting import save_figure
+
+        try:
+            save_figure(_figure(ds, grid, optima=optima), png_path, bbox_inches="tight")
+        except OSError as err:
+            sys.stderr.write(f"jaxqnav sweep: error: could not write {png_path}: {err.strerror or err}\n")
+            return 1
+    if not args.quiet:
+        print(f"jaxqnav sweep: {os.path.dirname(nc_path) or '.'} already holds this finished sweep ({env_id}, "
+              f"{n_configs} configurations x {seeds} seeds x {episodes} episodes): nothing recomputed"
+              + (", figure redrawn" if redraw else "") + " (--overwrite runs it again, --redraw redraws the figure)")
+        _summary(ds, grid, optima=optima)
+        print(f"results: {nc_path} and {png_path}")
+    optima.save()
+    return 0
+
+
+class _Optima:
+    """Exact optima (epsilon-greedy on Q*) per configuration, cached in
+    ``DIR/optima.json`` so a finished sweep is reported without solving again."""
+
+    def __init__(self, env, params, path=None):
+        self.env, self.params, self.path = env, params, path
+        self.cache, self.changed = {}, False
+        if path and os.path.isfile(path):
+            try:
+                with open(path) as f:
+                    self.cache = json.load(f)
+            except (OSError, ValueError):
+                self.cache = {}
+
+    @staticmethod
+    def key(config: dict) -> str:
+        return json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in sorted(config.items())})
+
+    def __call__(self, config: dict):
+        key = self.key(config)
+        if key in self.cache:
+            value = self.cache[key]
+            return None if value is None else tuple(value)
+        if self.env is None:
+            return None
+        value = _optimum_of(self.env, self.params, {k: (v.item() if hasattr(v, "item") else v)
+                                                      for k, v in config.items()}, _base_hparams())
+        self.cache[key] = None if value is None else list(value)
+        self.changed = True
+        return value
+
+    def save(self) -> None:
+        if not (self.changed and self.path and os.path.isdir(os.path.dirname(self.path) or ".")):
+            return
+        from .results import write_atomic
+
+        def write(p):
+            with open(p, "w") as f:
+                json.dump(self.cache, f, indent=1, sort_keys=True)
+
+        try:
+            write_atomic(self.path, write)
+        except OSError:
+            pass  # a cache only
+
+
+def _base_hparams():
     from .hparams import HParams
+
+    return HParams()
+
+
+def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[str]:
+    """Print (with ``echo``) and return the best configurations by final
+    success rate, each beside its exact optimum."""
     from .summary import final_window
 
+    if optima is None and env is not None:
+        optima = _Optima(env, params)
     final = final_window(ds[["success", "length"]]).mean("seed")
     success, length = final["success"], final["length"]
     flat_s = success.stack(config=list(grid)).to_series()
@@ -253,51 +607,59 @@ def _summary(ds, grid, env=None, params=None) -> None:
     # rank by success, then by shorter episodes
     order = sorted(flat_s.index, key=lambda c: (-flat_s[c], flat_l[c]))[:5]
     n = ds.sizes["episode"]
-    print(f"best configurations (mean over seeds and the last {max(1, n // 10)} episodes):")
+    lines = [f"best configurations (mean over seeds and the last {max(1, n // 10)} episodes):"]
     for cfg in order:
         values = cfg if isinstance(cfg, tuple) else (cfg,)
         label = ", ".join(f"{k}={v}" for k, v in zip(grid, values))
         line = f"  {label}: success {flat_s[cfg]:.3f}, episode length {flat_l[cfg]:.1f}"
-        if env is not None:
-            opt = _optimum_of(env, params, {k: (v.item() if hasattr(v, "item") else v)
-                                            for k, v in zip(grid, values)}, HParams())
+        if optima is not None:
+            opt = optima({k: (v.item() if hasattr(v, "item") else v) for k, v in zip(grid, values)})
             if opt is not None:
                 line += f"  (exact optimum, epsilon-greedy on Q*: {opt[0]:.3f}, {opt[1]:.1f})"
-        print(line)
+        lines.append(line)
+    if echo:
+        print("\n".join(lines))
+    return lines
 
 
 def _optimum_of(env, params, config: dict, base):
     """(success, length) of epsilon-greedy on Q* for one configuration, or None."""
     from .hparams import HParams
     from .planning import epsilon_greedy_optimum, has_exact_model
+    from .sweeping import sweepable_params
 
     hp = base.replace(**{k: v for k, v in config.items() if k in HParams.__dataclass_fields__})
     if not has_exact_model(env, params) or hp.exploration != 0 or hp.epsilon_schedule != 0:
         return None
-    p = params.replace(**{k: v for k, v in config.items() if k in ("reward_goal", "reward_collision", "reward_step",
-                                                                     "reward_diagonal_step")})
+    p = params.replace(**{k: v for k, v in config.items() if k in sweepable_params(params)})
+    if hasattr(env, "spec") and getattr(env.spec, "motion", None) == "teleport" and \
+            float(getattr(p, "move_probability", 1.0)) != 1.0:
+        return None
     return epsilon_greedy_optimum(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
 
 
-def _optima(ds, by, select):
-    import jaxqnav as jq
-    from .hparams import HParams
-
-    env, params = jq.make(ds.attrs["env"]) if ds.attrs.get("env") in jq.registered() else (None, None)
-    out = {"success": {}, "length": {}}
-    if env is None:
+def _optima(ds, by, select, optima=None):
+    """``{"success": {value of by: optimum}, "length": {...}}`` for the figure
+    (None where no exact optimum is known)."""
+    if optima is None:
         return {"success": None, "length": None}
+    out = {"success": {}, "length": {}}
     for v in ds[by].values:
         config = dict(select)
         config[by] = v
         config = {k: (x.item() if hasattr(x, "item") else x) for k, x in config.items()}
-        opt = _optimum_of(env, params, config, HParams())
+        opt = optima(config)
         if opt is not None:
             out["success"][config[by]], out["length"][config[by]] = opt
     return out
 
 
-def _figure(ds, grid, optima=True):
+def _grid_dims(ds) -> dict:
+    """The swept dims of a sweep Dataset and their values."""
+    return {d: list(ds[d].values) for d in ds["success"].dims if d not in ("seed", "episode")}
+
+
+def _figure(ds, grid, optima=None):
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -312,7 +674,7 @@ def _figure(ds, grid, optima=True):
     best_idx = {d: best[d].values[i] for d, i in zip(best.dims, np.unravel_index(flat, best.shape))}
     by = max(grid, key=lambda k: len(grid[k]))
     select = {d: v for d, v in best_idx.items() if d != by}
-    refs = _optima(ds, by, select) if optima else {"success": None, "length": None}
+    refs = _optima(ds, by, select, optima)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     label = "exact optimum (epsilon-greedy on Q*)"
     learning_curves(ds, "success", by=by, select=select, ax=axes[0], reference=refs["success"],
@@ -324,11 +686,267 @@ def _figure(ds, grid, optima=True):
     return fig
 
 
-def _envs() -> int:
+# ------------------------------------------------------------------ envs
+def _attribute_docs(cls) -> dict[str, str]:
+    """``field -> description`` from the "Attributes:" section of a
+    Google-style class docstring (``a, b: text`` documents both)."""
+    import inspect
+
+    doc = inspect.getdoc(cls) or ""
+    lines = doc.splitlines()
+    if "Attributes:" not in [line.strip() for line in lines]:
+        return {}
+    start = [line.strip() for line in lines].index("Attributes:") + 1
+    out, current = {}, []
+    for line in lines[start:]:
+        if line and not line.startswith(" "):
+            break
+        stripped = line.strip()
+        head, sep, text = stripped.partition(": ")
+        if sep and line.startswith("  ") and not line.startswith("    ") and \
+                all(part.strip().isidentifier() for part in head.split(",")):
+            current = [part.strip() for part in head.split(",")]
+            for name in current:
+                out[name] = text
+        elif current and stripped:
+            for name in current:
+                out[name] += " " + stripped
+    import re
+
+    def plain(text):  # reST markup out: ``x`` -> x, :func:`y` -> y
+        return re.sub(r":\w+:`~?([^`]+)`", r"\1", " ".join(text.split()).replace("``", ""))
+
+    return {k: plain(v) for k, v in out.items()}
+
+
+def _short(value) -> str:
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        v = arr.item()
+        return f"{v:.6g}" if isinstance(v, float) else repr(v)
+    if arr.size <= 4:
+        return str(arr.tolist())
+    return f"{arr.dtype} array {list(arr.shape)}"
+
+
+def _envs(verbose: bool = False) -> int:
+    import dataclasses
+
     import jaxqnav as jq
+    from .hparams import HParams
+    from .sweeping import sweepable_params
 
     for env_id, doc in jq.registered().items():
         print(f"{env_id:22s} {doc}")
+        if not verbose:
+            continue
+        if env_id == "Grid":
+            env_cls, spec, params = jq.GridWorld, jq.GridSpec(), None
+        else:
+            env, params = jq.make(env_id)
+            env_cls, spec = type(env), env.spec
+        spec_docs = _attribute_docs(type(spec))
+        if env_id == "Grid":
+            print("    spec (static, GridSpec; height, width and walls come from the map, motion is 'static' unless "
+                  "given, or 'wander' with 'o' cells; the values below are GridSpec's defaults):")
+        else:
+            print("    spec (static; jq.make(id, field=value), changing it recompiles):")
+        for f in dataclasses.fields(spec):
+            print(f"      {f.name} = {_short(getattr(spec, f.name))}: {spec_docs.get(f.name, '')}")
+        if params is None:
+            print("    params: as GridWorld's (see GridParams); height, width, walls, start, goal and the "
+                  "'o' cells come from the map")
+            continue
+        param_docs = _attribute_docs(type(params))
+        scalar = set(sweepable_params(params))
+        print("    params (traced; scalar ones sweepable with --set NAME=V1,V2):")
+        for f in dataclasses.fields(params):
+            mark = " [sweepable]" if f.name in scalar else ""
+            print(f"      {f.name} = {_short(getattr(params, f.name))}{mark}: {param_docs.get(f.name, '')}")
+    if verbose:
+        hp, docs = HParams(), _attribute_docs(HParams)
+        print("HParams (every field traced and sweepable: --set NAME=V1,V2):")
+        from .hparams import CODE_FIELDS
+
+        for f in dataclasses.fields(hp):
+            value = getattr(hp, f.name)
+            if f.name in CODE_FIELDS:
+                value = {code: name for name, code in CODE_FIELDS[f.name].items()}[int(value)]
+            print(f"  {f.name} = {_short(value)}: {docs.get(f.name, '')}")
+    return 0
+
+
+# ------------------------------------------------------------- plot, summarize
+def _load_saved(path: str, command: str):
+    """The Dataset of a saved sweep (sweep.nc, a folder's chunks, a file), or
+    None after printing a one-line error."""
+    import jaxqnav as jq
+
+    target = path
+    if os.path.isdir(path) and os.path.isfile(os.path.join(path, "sweep.nc")):
+        target = os.path.join(path, "sweep.nc")
+    try:
+        ds = jq.load(target)
+    except (ValueError, FileNotFoundError, OSError) as err:
+        sys.stderr.write(f"jaxqnav {command}: error: {err}\n")
+        return None
+    if "success" not in ds or "seed" not in ds.dims or "episode" not in ds.dims:
+        sys.stderr.write(f"jaxqnav {command}: error: {path} is not a sweep result (no success over seed and "
+                         "episode)\n")
+        return None
+    return ds
+
+
+def _env_of(ds):
+    """``(env, params)`` of a saved sweep when it can be rebuilt from the
+    Dataset alone (``jq.make_from`` where available; else a registered id
+    whose default spec and params are the ones stored), or ``(None, None)``."""
+    import jaxqnav as jq
+
+    make_from = getattr(jq, "make_from", None)
+    if make_from is not None:
+        try:
+            return make_from(ds)
+        except (ValueError, KeyError, TypeError):
+            return None, None
+    env_id = ds.attrs.get("env")
+    if env_id not in jq.registered() or env_id == "Grid":
+        return None, None
+    import dataclasses
+
+    from .sweeping import _json
+
+    env, params = jq.make(env_id)
+    same_spec = _json(dataclasses.asdict(env.spec)) == ds.attrs.get("env_spec")
+    same_params = _json({f.name: getattr(params, f.name) for f in dataclasses.fields(params)}) == \
+        ds.attrs.get("env_params")
+    return (env, params) if same_spec and same_params else (None, None)
+
+
+def _plot(args) -> int:
+    from .summary import window_episodes
+
+    ds = _load_saved(args.dir, "plot")
+    if ds is None:
+        return 2
+    if args.metric not in ("success", "return", "length", "collisions") or args.metric not in ds:
+        sys.stderr.write(f"jaxqnav plot: error: --metric: {args.metric!r} is not a metric of the sweep; "
+                         "valid: success, return, length, collisions\n")
+        return 2
+    try:
+        window_episodes(ds.sizes["episode"], args.window)
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav plot: error: --window: {err}\n")
+        return 2
+    folder = args.dir if os.path.isdir(args.dir) else (os.path.dirname(args.dir) or ".")
+    out = args.out or folder
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as err:
+        sys.stderr.write(f"jaxqnav plot: error: --out: cannot create {out!r}: {err.strerror or err}\n")
+        return 2
+    grid = _grid_dims(ds)
+    env, params = _env_of(ds)
+    optima = _Optima(env, params, os.path.join(folder, OPTIMA_FILE))
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from .plotting import param_heatmaps, param_heatmap, save_figure, sensitivity
+
+    window = 0.1 if args.window is None else args.window
+    written = []
+    if grid:
+        written.append(("learning_curves.png", _figure(ds, grid, optima=optima)))
+        swept = [d for d, v in grid.items() if len(v) > 1]
+        if swept:
+            fig, axes = plt.subplots(1, len(swept), figsize=(5 * len(swept), 3.8), squeeze=False)
+            for ax, d in zip(axes[0], swept):
+                numeric = all(isinstance(x, (int, float, np.number)) for x in grid[d])
+                sensitivity(ds, d, variable=args.metric, window=window, ax=ax, even=not numeric or len(grid[d]) < 3)
+            fig.tight_layout()
+            written.append(("sensitivity.png", fig))
+        numeric = [d for d in swept if all(isinstance(x, (int, float, np.number)) for x in grid[d])]
+        if len(numeric) >= 3:
+            written.append(("param_heatmaps.png", param_heatmaps(ds, variable=args.metric, window=window,
+                                                                 dims=tuple(numeric[:3]))))
+        elif len(numeric) == 2:
+            written.append(("param_heatmaps.png", param_heatmap(ds, numeric[0], numeric[1], variable=args.metric,
+                                                                window=window)))
+    else:
+        from .plotting import learning_curves
+
+        written.append(("learning_curves.png", learning_curves(ds, "success")))
+    paths = []
+    try:
+        for name, fig in written:
+            path = os.path.join(out, name)
+            save_figure(fig, path, close=True, bbox_inches="tight")
+            paths.append(path)
+    except OSError as err:
+        sys.stderr.write(f"jaxqnav plot: error: could not write {out}: {err.strerror or err}\n")
+        return 1
+    optima.save()
+    if not args.quiet:
+        print("wrote " + ", ".join(paths))
+    return 0
+
+
+def _summarize(args) -> int:
+    import jaxqnav as jq
+
+    ds = _load_saved(args.dir, "summarize")
+    if ds is None:
+        return 2
+    if args.metric not in ("success", "return", "length", "collisions") or args.metric not in ds:
+        sys.stderr.write(f"jaxqnav summarize: error: --metric: {args.metric!r} is not a metric of the sweep; "
+                         "valid: success, return, length, collisions\n")
+        return 2
+    try:
+        table = jq.summarize(ds, metric=args.metric, window=args.window)
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav summarize: error: {err}\n")
+        return 2
+    dims = [d for d in table["mean"].dims]
+    frame = table[["mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high"]].to_dataframe().reset_index() \
+        if dims else None
+    header = dims + ["mean", "mean 95% CI", "IQM", "IQM 95% CI"]
+    rows = []
+    if frame is None:
+        records = [{k: float(table[k]) for k in ("mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high")}]
+    else:
+        frame = frame.sort_values(["iqm", "mean"], ascending=False, kind="stable")
+        records = frame.to_dict("records")
+    for rec in records:
+        rows.append([_short(rec[d]).strip("'") for d in dims] +
+                    [f"{rec['mean']:.4f}", f"[{rec['mean_low']:.4f}, {rec['mean_high']:.4f}]",
+                     f"{rec['iqm']:.4f}", f"[{rec['iqm_low']:.4f}, {rec['iqm_high']:.4f}]"])
+    runs, window = int(table["num_runs"]), int(table.attrs["window"])
+    note = (f"{args.metric}: per run the mean over the last {window} episodes; {runs} runs (seeds) per "
+            f"configuration; 95% stratified-bootstrap intervals ({table.attrs['reps']} resamples); best first")
+    if args.fmt == "csv":
+        import csv
+
+        writer = csv.writer(sys.stdout, lineterminator="\n")
+        writer.writerow(dims + ["mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high", "runs"])
+        for rec in records:
+            writer.writerow([_short(rec[d]).strip("'") for d in dims] +
+                            [f"{rec[k]:.6g}" for k in ("mean", "mean_low", "mean_high", "iqm", "iqm_low",
+                                                       "iqm_high")] + [runs])
+        return 0
+    if args.fmt == "markdown":
+        print(f"{note}\n")
+        print("| " + " | ".join(header) + " |")
+        print("|" + "|".join("---" if i < len(dims) else "---:" for i in range(len(header))) + "|")
+        for row in rows:
+            print("| " + " | ".join(row) + " |")
+        return 0
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    print(note)
+    print("  ".join(h.rjust(w) for h, w in zip(header, widths)))
+    for row in rows:
+        print("  ".join(c.rjust(w) for c, w in zip(row, widths)))
     return 0
 
 
@@ -344,7 +962,11 @@ def _heatmap(args) -> int:
     if args.quick:
         args.seeds, args.episodes, args.trials, args.max_steps = 2, 50, 50, [20, 50]
     try:
-        env, params = jq.make(args.env)
+        settings = {"env": args.env, "map": args.map, "motion": args.motion, "connectivity": args.connectivity,
+                    "n_obstacles": args.n_obstacles}
+        env, params, env_label = _make_env(settings)
+        if not hasattr(env, "spec") or not hasattr(env.spec, "motion"):
+            raise ValueError(f"--env: the heatmap needs a grid world, got {env_label}")
         hp = jq.HParams(alpha=args.alpha, gamma=args.gamma, epsilon=args.epsilon)
         from .hparams import validate_hparams
 
@@ -372,7 +994,7 @@ def _heatmap(args) -> int:
     save_figure(success_heatmaps(ds), png_path, bbox_inches="tight")
     if not args.quiet:
         n_goals = int(np.isfinite(ds["success"].isel(policy=0, max_steps=0).values).sum())
-        print(f"jaxqnav heatmap: {args.env}, {n_goals} goal cells x {len(args.max_steps)} horizons; "
+        print(f"jaxqnav heatmap: {env_label}, {n_goals} goal cells x {len(args.max_steps)} horizons; "
               f"{args.seeds} seeds x {args.episodes} episodes, {args.trials} trials; {elapsed:.1f} s")
         for t in ds["max_steps"].values:
             parts = []
@@ -389,6 +1011,15 @@ def _heatmap(args) -> int:
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # e.g. `jaxqnav summarize DIR | head`: the reader left
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+
+
+def _main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from ._devices import use_cpu_cores
 
@@ -399,7 +1030,11 @@ def main(argv=None) -> int:
         return _sweep(args)
     if args.command == "heatmap":
         return _heatmap(args)
-    return _envs()
+    if args.command == "plot":
+        return _plot(args)
+    if args.command == "summarize":
+        return _summarize(args)
+    return _envs(args.verbose)
 
 
 if __name__ == "__main__":

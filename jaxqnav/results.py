@@ -39,8 +39,8 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "load", "my_chunks", "save_netcdf",
-           "write_atomic"]
+__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "finished_result", "load", "my_chunks",
+           "save_netcdf", "stored_digest", "write_atomic"]
 
 FORMAT = "jaxqnav-sweep/1"
 MANIFEST = "sweep.json"
@@ -443,6 +443,40 @@ def load(path: str | os.PathLike | Sequence[str | os.PathLike]):
                 sources[i] = store
                 break
     return first.load(sources)
+
+
+def finished_result(folder: str | os.PathLike, manifest: dict) -> str | None:
+    """``folder/sweep.nc`` when ``folder`` holds the sweep of ``manifest``
+    (every config key equal) and that file is its finished, merged result
+    (its ``config_digest`` attribute is the one of the manifest on disk);
+    None otherwise. Reads the manifest and the file's attributes only, so
+    it costs milliseconds; nothing is checked or computed again."""
+    import xarray as xr
+
+    folder = os.fspath(folder)
+    path, nc = os.path.join(folder, MANIFEST), os.path.join(folder, "sweep.nc")
+    if not (os.path.isfile(path) and os.path.isfile(nc)):
+        return None
+    try:
+        stored = _read_manifest(path)
+    except ValueError:
+        return None
+    if _differences(stored, manifest) or stored.get("config_digest") != config_digest(stored):
+        return None
+    try:
+        with xr.open_dataset(nc, engine="netcdf4") as ds:
+            digest = ds.attrs.get("config_digest")
+    except (OSError, ValueError, RuntimeError):
+        return None
+    return nc if digest == stored["config_digest"] else None
+
+
+def stored_digest(folder: str | os.PathLike) -> str | None:
+    """The ``config_digest`` of the manifest in ``folder`` (None if absent)."""
+    try:
+        return _read_manifest(os.path.join(os.fspath(folder), MANIFEST)).get("config_digest")
+    except ValueError:
+        return None
 
 
 def chunk_plan(num_agents: int, chunk_agents: int) -> int:

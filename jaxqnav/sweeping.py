@@ -42,7 +42,7 @@ from .runner import bytes_per_agent, run_local
 from .training import DEFAULT_BLOCK_STEPS, validate_run_args
 
 __all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE",
-           "validate_per_seed_params"]
+           "validate_per_seed_params", "sweep_manifest"]
 
 DEFAULT_TILE = 512
 # Scalar grid-world params that may be swept beside the hyperparameters when
@@ -469,31 +469,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     chunk = int(chunk_agents) if chunk_agents is not None else _chunk_agents(n_agents, budget, per_agent)
 
     base = HParams() if hp is None else hp
-    attrs = {
-        "env": getattr(env, "name", type(env).__name__),
-        "env_spec": _json(dataclasses.asdict(env.spec)) if hasattr(env, "spec") else "",
-        "env_params": _json({f.name: getattr(params, f.name) for f in dataclasses.fields(params)}),
-        "base_hparams": _json({f: getattr(base, f) for f in HPARAM_FIELDS}),
-        "num_episodes": num_episodes,
-        "num_seeds": num_seeds,
-        "root_key_data": _json(jax.random.key_data(key)),
-        "root_key_impl": str(jax.random.key_impl(key)),
-        "seed_key": "jax.random.fold_in(root_key, seed)",
-        "jaxqnav_version": _version(),
-        "jax_version": jax.__version__,
-        "backend": jax.default_backend() + (" x64" if jax.config.jax_enable_x64 else ""),
-    }
-    for k, v in (metadata or {}).items():
-        if k in attrs or not isinstance(k, str) or not isinstance(v, str):
-            raise ValueError(f"metadata: expected new string keys with string values, got {k!r}")
-        attrs[k] = v
-    extra = {"per_seed_params": {n: v.tolist() for n, v in per_seed.items()}} if per_seed else {}
-    manifest = json.loads(_json(dict(
-        attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,
-        keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk,
-        num_chunks=store_lib.chunk_plan(n_agents, chunk), num_states=env.num_states,
-        action_names=list(getattr(env, "action_names", range(env.num_actions))), **extra,
-    )))
+    manifest = _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents,
+                               chunk, per_seed, metadata)
     store = None
     if out is not None:
         store = store_lib.SweepStore.open(os.fspath(out), manifest, overwrite=overwrite)
@@ -550,6 +527,57 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
               else collected[0][k] for k in collected[0]}
     del collected
     return store_lib.assemble_dataset(manifest, arrays)
+
+
+def _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents, chunk,
+                    per_seed, metadata) -> dict:
+    """The manifest of a sweep (:mod:`jaxqnav.results`): its config and chunk plan."""
+    from . import results as store_lib
+
+    attrs = {
+        "env": getattr(env, "name", type(env).__name__),
+        "env_spec": _json(dataclasses.asdict(env.spec)) if hasattr(env, "spec") else "",
+        "env_params": _json({f.name: getattr(params, f.name) for f in dataclasses.fields(params)}),
+        "base_hparams": _json({f: getattr(base, f) for f in HPARAM_FIELDS}),
+        "num_episodes": num_episodes,
+        "num_seeds": num_seeds,
+        "root_key_data": _json(jax.random.key_data(key)),
+        "root_key_impl": str(jax.random.key_impl(key)),
+        "seed_key": "jax.random.fold_in(root_key, seed)",
+        "jaxqnav_version": _version(),
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend() + (" x64" if jax.config.jax_enable_x64 else ""),
+    }
+    for k, v in (metadata or {}).items():
+        if k in attrs or not isinstance(k, str) or not isinstance(v, str):
+            raise ValueError(f"metadata: expected new string keys with string values, got {k!r}")
+        attrs[k] = v
+    extra = {"per_seed_params": {n: v.tolist() for n, v in per_seed.items()}} if per_seed else {}
+    manifest = json.loads(_json(dict(
+        attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,
+        keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk,
+        num_chunks=store_lib.chunk_plan(n_agents, chunk), num_states=env.num_states,
+        action_names=list(getattr(env, "action_names", range(env.num_actions))), **extra,
+    )))
+    return manifest
+
+
+def sweep_manifest(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episodes: int, *,
+                   hp: HParams | None = None, key: jax.Array | None = None, keep_q: bool = False,
+                   per_seed_params: Mapping[str, np.ndarray] | None = None,
+                   metadata: Mapping[str, str] | None = None) -> dict:
+    """The manifest :func:`sweep` would write for these arguments, without
+    running anything (its chunk plan is a placeholder: only the config keys
+    of :data:`jaxqnav.results.CONFIG_KEYS` are meaningful). With
+    :func:`jaxqnav.results.finished_result` it tells whether a folder
+    already holds this sweep, finished."""
+    validate_run_args(env, num_episodes)
+    names, values, hps, _ = sweep_configs(grid, hp, params, env)
+    per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
+    key = jax.random.key(0) if key is None else key
+    n_agents = len(hps) * num_seeds
+    return _build_manifest(env, params, names, values, HParams() if hp is None else hp, key, num_seeds,
+                           num_episodes, keep_q, n_agents, n_agents, per_seed, metadata)
 
 
 def _version() -> str:

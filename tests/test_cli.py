@@ -4,6 +4,7 @@ import os
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 import xarray as xr
 
@@ -125,3 +126,179 @@ def test_heatmap_bad_policy(tmp_path, capsys):
     assert main(["heatmap", "--quick", "--policies", "best", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "unknown policy 'best'" in err and err.count("\n") == 1
+
+
+# ----------------------------------------------- --set, --config, --map, rerun
+import json  # noqa: E402
+
+FLOOR = "S..#....\n.#.#....\n.#...#.G\n"
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """One small finished sweep on a text map, swept over lam and a reward with --set."""
+    folder = tmp_path_factory.mktemp("cli")
+    (folder / "floor.txt").write_text(FLOOR)
+    out = folder / "run"
+    argv = ["sweep", "--map", str(folder / "floor.txt"), "--preset", "smoke", "--set", "lam=0,0.5",
+            "--set", "reward_step=-0.01,-0.05", "--episodes", "12", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    return out, argv
+
+
+def test_set_and_map_sweep_any_field(finished):
+    out, _ = finished
+    ds = xr.load_dataset(out / "sweep.nc")
+    assert ds["success"].dims == ("alpha", "gamma", "epsilon", "max_steps", "lam", "reward_step", "seed", "episode")
+    assert list(ds["lam"].values) == [0.0, 0.5] and list(ds["reward_step"].values) == [-0.01, -0.05]
+    assert ds.attrs["env"] == "Grid" and json.loads(ds.attrs["env_spec"])["width"] == 8
+    assert (out / "optima.json").exists()
+
+
+def test_rerun_on_a_finished_sweep_recomputes_nothing(finished, monkeypatch, capsys):
+    out, argv = finished
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.is_file()}
+    import jaxqnav
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("jq.sweep called on a finished sweep")
+
+    monkeypatch.setattr(jaxqnav, "sweep", refuse)
+    monkeypatch.setattr("jaxqnav.planning.value_iteration", refuse)  # optima come from optima.json
+    assert main([a for a in argv if a != "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "already holds this finished sweep" in text and "nothing recomputed" in text
+    assert "exact optimum" in text and "best configurations" in text
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.is_file()} == before
+
+
+def test_plot_and_summarize_a_saved_sweep(finished, tmp_path, capsys):
+    out, _ = finished
+    assert main(["plot", str(out), "--out", str(tmp_path), "--quiet"]) == 0
+    for name in ("learning_curves.png", "sensitivity.png", "param_heatmaps.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+    assert main(["summarize", str(out), "--format", "csv"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("alpha,gamma,epsilon,max_steps,lam,reward_step,mean,mean_low")
+    assert len(lines) == 1 + 2 * 2 * 2  # alpha x lam x reward_step configurations
+    assert main(["summarize", str(out), "--format", "markdown", "--metric", "length", "--window", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "| alpha |" in text and "last 3 episodes" in text
+    assert main(["summarize", str(out)]) == 0
+    assert "IQM 95% CI" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["summarize", "{out}", "--metric", "speed"], "--metric: 'speed' is not a metric"),
+    (["summarize", "{tmp}/none"], "does not exist"),
+    (["plot", "{tmp}"], "is not a sweep folder"),
+    (["plot", "{out}", "--window", "500"], "--window: window: must be an integer in [1, 12]"),
+])
+def test_plot_summarize_bad_input(finished, tmp_path, argv, message, capsys):
+    out, _ = finished
+    argv = [a.format(out=out, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_config_file_flags_override_and_manifest(tmp_path):
+    config = tmp_path / "sweep.toml"
+    config.write_text('env = "TeleportGrid-10x10"\nseeds = 2\nepisodes = 6\nalpha = [0.1, 0.3]\nmax_steps = 20\n'
+                      '[set]\nepsilon_schedule = ["constant", "linear"]\nreward_goal = [1, 2]\n')
+    out = tmp_path / "o"
+    assert main(["sweep", "--config", str(config), "--seeds", "3", "--out", str(out), "--quiet"]) == 0
+    ds = xr.load_dataset(out / "sweep.nc")
+    assert ds.sizes["seed"] == 3 and ds.sizes["episode"] == 6  # the flag wins over the file
+    assert list(ds["alpha"].values) == [0.1, 0.3] and list(ds["max_steps"].values) == [20]
+    assert list(ds["epsilon_schedule"].values) == ["constant", "linear"]
+    assert list(ds["reward_goal"].values) == [1.0, 2.0]
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert json.loads(manifest["config"])["seeds"] == 2 and manifest["config_file"].endswith("sweep.toml")
+
+
+@pytest.mark.parametrize("text, message", [
+    ("seeds = 2\nalpha = = 0.1\n", r"TOML syntax error: .*\(at line 2, column \d+\)"),
+    ("seeds = 2\nspeed = 3\n", r"unknown key\(s\) \['speed'\]; valid keys"),
+    ("seeds = 'many'\n", "seeds: expected an integer"),
+    ("[set]\nlamda = [0.1]\n", "--set lamda: unknown name; valid: HParams fields"),
+    ("[set]\nlam = [2.0]\n", r"lam: 2.0 is outside the allowed range \[0, 1\]"),
+])
+def test_bad_config_files(tmp_path, text, message, capsys):
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    assert main(["sweep", "--config", str(config), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    import re
+
+    assert re.search(message, err), err
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "lamda=0.1"], "--set lamda: unknown name; valid: HParams fields ['alpha'"),
+    (["--set", "lam=high"], "lam: expected comma-separated numbers, got 'high'"),
+    (["--set", "lam"], "--set: expected NAME=V1,V2"),
+    (["--set", "max_steps=1.5"], "max_steps: expected integers"),
+    (["--set", "move_probability=2"], "move_probability"),
+    (["--set", "traces=sticky"], "unknown kind 'sticky'"),
+    (["--set", "lam=0", "--set", "lam=0.5"], "--set lam: given twice"),
+    (["--set", "alpha=0.2", "--alpha", "0.3"], "--set alpha: also given as --alpha"),
+    (["--map", "{tmp}/nope.txt"], "map: no such file"),
+    (["--map", "{tmp}/bad.txt"], "bad.txt: map: unknown character 'x' at row 1, col 2"),
+    (["--map", "{tmp}/walled.txt"], "goal: row 1, col 2 is unreachable"),
+    (["--map", "{tmp}/bad.txt", "--env", "TeleportGrid-10x10"], "--env and --map: give one"),
+])
+def test_bad_set_and_map_are_one_line_exit_2(tmp_path, argv, message, capsys):
+    (tmp_path / "bad.txt").write_text("S..\n.#x\n..G\n")
+    (tmp_path / "walled.txt").write_text("S.#\n.#G\n")
+    out = tmp_path / "x"
+    rc = main(["sweep", "--preset", "smoke", "--out", str(out)] + [a.format(tmp=tmp_path) for a in argv])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_heatmap_on_a_text_map(tmp_path, capsys):
+    (tmp_path / "floor.txt").write_text(FLOOR)
+    out = tmp_path / "hm"
+    assert main(["heatmap", "--map", str(tmp_path / "floor.txt"), "--quick", "--policies", "random,optimal",
+                 "--out", str(out)]) == 0
+    ds = xr.load_dataset(out / "heatmap.nc")
+    assert ds.sizes["row"] == 3 and ds.sizes["col"] == 8
+    assert np.isnan(ds["success"].sel(policy="optimal").values[0, 0, 3])  # a wall is no goal
+    assert "Grid from" in capsys.readouterr().out
+
+
+def test_envs_verbose_lists_fields_defaults_and_ranges(capsys, monkeypatch):
+    import jaxqnav
+
+    # the point robots' default layouts take seconds to search: list the other worlds here
+    listed = {k: v for k, v in jaxqnav.registered().items() if not k.startswith("PointRobot")}
+    monkeypatch.setattr(jaxqnav, "registered", lambda: listed)
+    assert main(["envs", "--verbose"]) == 0
+    text = capsys.readouterr().out
+    assert "move_probability = 1 [sweepable]" in text and "reward_step = -0.01 [sweepable]" in text
+    assert "connectivity = 4: 4 (up, down, left, right) or 8" in text
+    assert "alpha = 0.1: step size, in (0, 1]" in text and "lam = 0" in text
+    assert "Grid" in text and "StreetGraph-Irregular" in text
+
+
+def test_help_of_every_command_lists_what_it_accepts(capsys):
+    expected = {
+        "sweep": ("--set", "--config", "--map", "--motion", "--connectivity", "--redraw", "lam", "reward_goal"),
+        "heatmap": ("--map", "--motion", "--env", "--quick"),
+        "plot": ("DIR", "--metric", "--window", "--out"),
+        "summarize": ("DIR", "--metric", "--format", "table", "csv", "markdown", "--window"),
+        "envs": ("--verbose",),
+    }
+    for command, flags in expected.items():
+        with pytest.raises(SystemExit) as exc:
+            main([command, "--help"])
+        assert exc.value.code == 0
+        text = capsys.readouterr().out
+        for flag in flags:
+            assert flag in text, (command, flag)
