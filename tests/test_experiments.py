@@ -92,3 +92,10 @@ def test_make_docs_figures_quick(tmp_path, capsys):
     assert _load("make_docs_figures").main(["--quick", "--out", str(tmp_path)]) == 0
     for name in ("heatmap.png", "learning_curves.png", "grid_path.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_random_worlds_quick(tmp_path, capsys):
+    assert _load("random_worlds").main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "field alpha 0.5" in out and "maze  alpha 0.5" in out and "optimal" in out
+    assert (tmp_path / "random_worlds.nc").exists() and (tmp_path / "random_worlds.png").exists()

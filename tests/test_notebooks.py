@@ -1,4 +1,5 @@
-"""Every notebook runs at toy size (JAXQNAV_NOTEBOOK_QUICK=1) and is committed without outputs."""
+"""Every notebook runs at toy size (JAXQNAV_NOTEBOOK_QUICK=1) and is committed without outputs; opened
+without it, a notebook runs at its real sizes."""
 
 from pathlib import Path
 
@@ -11,7 +12,8 @@ pytest.importorskip("ipykernel")
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 # Seconds per cell at toy size (a guard against a hang: each whole notebook
 # runs in well under a minute alone on two cores).
-TIMEOUT_S = {"01_quickstart.ipynb": 120, "02_sweep_analysis.ipynb": 120, "03_success_heatmaps.ipynb": 120}
+TIMEOUT_S = {"01_quickstart.ipynb": 120, "02_sweep_analysis.ipynb": 120, "03_success_heatmaps.ipynb": 120,
+             "04_own_world.ipynb": 120}
 
 
 def test_notebooks_found():
@@ -25,6 +27,9 @@ def test_notebook_executes_at_toy_size(path, tmp_path, monkeypatch):
     assert all(not c.get("outputs") and c.get("execution_count") is None for c in code_cells), \
         f"{path.name} is committed with outputs; clear them"
     assert "JAXQNAV_NOTEBOOK_QUICK" in code_cells[0].source, "the first code cell must hold the toy-size switch"
+    # real sizes unless the switch says otherwise: only the tests set the toy size
+    assert 'os.environ.get("JAXQNAV_NOTEBOOK_QUICK", "0") == "1"' in code_cells[0].source, \
+        f"{path.name}: the first code cell must default to the real sizes"
     monkeypatch.setenv("JAXQNAV_NOTEBOOK_QUICK", "1")
     monkeypatch.delenv("JAXQNAV_SWEEP", raising=False)
     limit = TIMEOUT_S.get(path.name, 120)

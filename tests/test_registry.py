@@ -40,8 +40,10 @@ def test_overrides_spec_and_params():
 
 
 def test_unknown_id_lists_valid_ones():
-    with pytest.raises(ValueError, match="unknown env id 'Grid'.*TeleportGrid-10x10"):
-        jq.make("Grid")
+    with pytest.raises(ValueError, match="unknown env id 'Grids'.*TeleportGrid-10x10"):
+        jq.make("Grids")
+    with pytest.raises(ValueError, match="map: jq.make\\('Grid', ...\\) needs map=TEXT_OR_PATH"):
+        jq.make("Grid")  # your own grid: needs its map
 
 
 def test_unknown_override():

@@ -91,6 +91,18 @@ def frozen_lake():
     return table, tabular_mdp(*as_arrays(table, FROZEN_LAKE_4X4), action_names=("left", "down", "right", "up"))
 
 
+def test_library_frozen_lake_equals_the_published_rule(frozen_lake):
+    from jaxqnav.envs.tabular import frozen_lake as library_frozen_lake
+
+    _, (_, params) = frozen_lake
+    env, mine = library_frozen_lake()
+    for field in ("transitions", "rewards", "start", "terminal", "goal"):
+        np.testing.assert_allclose(np.asarray(getattr(mine, field), float), np.asarray(getattr(params, field), float),
+                                   atol=1e-7, err_msg=field)
+    _, plain = library_frozen_lake(slippery=False)
+    assert float(plain.transitions[0, RIGHT, 1]) == 1.0 and env.name == "FrozenLake"
+
+
 @pytest.mark.parametrize("gamma", [0.9, 0.99])
 def test_frozen_lake_value_iteration_matches_policy_iteration(frozen_lake, gamma):
     table, (env, params) = frozen_lake

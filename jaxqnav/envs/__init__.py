@@ -5,14 +5,14 @@ from .maps import STATIC_20X20, TextMap, from_text, parse_ascii_map, read_map, t
 from .point_robot import (PointRobot, PointRobotParams, PointRobotSpec, PointRobotState, feasible_layouts,
                           layout_is_feasible, random_layout)
 from .registry import make, make_grid, register, registered
-from .tabular import TabularMDP, TabularModel, TabularParams, TabularSpec, TabularState, tabular_mdp
+from .tabular import TabularMDP, TabularModel, TabularParams, TabularSpec, TabularState, frozen_lake, tabular_mdp
 from .street_graph import (StreetGraph, StreetGraphParams, StreetGraphSpec, StreetGraphState, random_street_graph,
                            graph_from_edges, validate_graph)
 
 __all__ = ["GridParams", "GridSpec", "GridState", "GridWorld", "StepInfo", "blocked_probability",
            "STATIC_20X20", "parse_ascii_map", "TextMap", "from_text", "read_map", "to_text",
            "make", "make_grid", "register", "registered",
-           "TabularMDP", "TabularModel", "TabularParams", "TabularSpec", "TabularState", "tabular_mdp",
+           "TabularMDP", "TabularModel", "TabularParams", "TabularSpec", "TabularState", "tabular_mdp", "frozen_lake",
            "PointRobot", "PointRobotParams", "PointRobotSpec", "PointRobotState", "random_layout",
            "feasible_layouts", "layout_is_feasible",
            "StreetGraph", "StreetGraphParams", "StreetGraphSpec", "StreetGraphState", "random_street_graph",

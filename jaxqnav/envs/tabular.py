@@ -23,7 +23,7 @@ from .._pytree import pytree_dataclass
 from .. import rng
 
 __all__ = ["TabularSpec", "TabularParams", "TabularState", "TabularMDP", "TabularModel", "TabularStepInfo",
-           "tabular_mdp"]
+           "tabular_mdp", "frozen_lake", "FROZEN_LAKE_4X4"]
 
 # Rows of ``transitions`` must sum to 1 within this (float32 inputs included).
 ROW_SUM_TOLERANCE = 1e-5
@@ -266,6 +266,53 @@ def tabular_mdp(transitions, rewards, start, terminal, goal=None, *, name: str =
     env = TabularMDP(TabularSpec(num_states=s, num_actions=a), name=name,
                      action_labels=None if action_names is None else tuple(str(x) for x in action_names))
     return env, env.make_params(transitions, rewards, start, terminal, goal)
+
+
+FROZEN_LAKE_4X4 = ("SFFF", "FHFH", "FFFH", "HFFG")
+
+
+def frozen_lake(desc=FROZEN_LAKE_4X4, slippery: bool = True):
+    """Gymnasium's FrozenLake-v1 as a tabular MDP, from its transition rule
+    (``gymnasium/envs/toy_text/frozen_lake.py``): actions left, down, right,
+    up (0-3); with ``slippery`` the move goes in each of the directions
+    ``(a - 1) % 4, a, (a + 1) % 4`` with probability 1/3 (clipped at the
+    border), else in direction ``a``; reward 1 on entering ``G``; entering
+    ``G`` or ``H`` ends the episode; the start is uniform over the ``S``
+    cells. ``goal`` is the ``G`` cells (holes end an episode unsuccessfully).
+
+    Args:
+      desc: rows of ``S`` start, ``F`` frozen, ``H`` hole, ``G`` goal.
+      slippery: gymnasium's ``is_slippery``.
+
+    Returns:
+      ``(env, params)`` of :func:`tabular_mdp` (states ``row * ncol + col``).
+    """
+    rows = [str(r) for r in desc]
+    nrow, ncol = len(rows), len(rows[0])
+    if any(len(r) != ncol for r in rows) or not set("".join(rows)) <= set("SFHG"):
+        raise ValueError(f"desc: expected equal rows of 'S', 'F', 'H', 'G', got {rows}")
+    flat = "".join(rows)
+    n = nrow * ncol
+    deltas = ((0, -1), (1, 0), (0, 1), (-1, 0))  # left, down, right, up
+    transitions, rewards = np.zeros((n, 4, n)), np.zeros((n, 4, n))
+    for s in range(n):
+        r, c = divmod(s, ncol)
+        for a in range(4):
+            if flat[s] in "GH":
+                transitions[s, a, s] = 1.0  # absorbing (never reached by the trainer: terminal)
+                continue
+            for b in ((a - 1) % 4, a, (a + 1) % 4) if slippery else (a,):
+                rr = min(max(r + deltas[b][0], 0), nrow - 1)
+                cc = min(max(c + deltas[b][1], 0), ncol - 1)
+                t = rr * ncol + cc
+                transitions[s, a, t] += 1.0 / 3.0 if slippery else 1.0
+                rewards[s, a, t] = float(flat[t] == "G")
+    start = np.array([ch == "S" for ch in flat], float)
+    if start.sum() == 0:
+        raise ValueError("desc: no start cell 'S'")
+    return tabular_mdp(transitions, rewards, start / start.sum(), np.array([ch in "GH" for ch in flat]),
+                       goal=np.array([ch == "G" for ch in flat]), name="FrozenLake",
+                       action_names=("left", "down", "right", "up"))
 
 
 def _batch_text(idx) -> str:
