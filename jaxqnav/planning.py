@@ -32,6 +32,7 @@ diagonal steps) are computed on the host with NumPy.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 from typing import Any, NamedTuple
@@ -280,7 +281,10 @@ def greedy_policy_matrix(q: jax.Array, rtol: float = 0.0) -> jax.Array:
     """float32 ``[S, A]``: uniform over the actions within ``rtol`` of the row
     maximum (``rtol = 0``: exact ties, as jaxqnav's greedy sampler breaks them)."""
     best = jnp.max(q, axis=-1, keepdims=True)
-    ties = q >= best - rtol * jnp.abs(best)
+    # rtol = 0 compares with the maximum itself: under jit, XLA's algebraic
+    # simplifier rewrote ``q >= best - 0 * |best|`` so that no action of a row
+    # tied (all-zero rows; tests/test_planning.py)
+    ties = q >= (best if rtol == 0 else best - rtol * jnp.abs(best))
     return ties.astype(jnp.float32) / jnp.sum(ties, axis=-1, keepdims=True)
 
 
@@ -446,13 +450,21 @@ def epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
       reaches the goal within ``max_steps``, and its expected length
       ``E[min(tau, T)]`` (floats).
     """
+    cell_model(env, params)  # validates (concrete params) before the compiled call
+    success, length = _epsilon_greedy_optimum(env, params, jnp.float32(gamma), jnp.float32(epsilon),
+                                              jnp.int32(max_steps))
+    return float(success), float(length)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
+    # one compile per env: gamma, epsilon and T are traced (a sweep asks for many)
     model = cell_model(env, params)
     vi = value_iteration(model, gamma)
     policy = epsilon_greedy_policy_matrix(vi.q, epsilon)
     weights = start_distribution(env, params)
-    success = float(jnp.dot(weights, success_probability_policy(model, policy, int(max_steps))))
-    length = float(jnp.dot(weights, expected_steps_policy(model, policy, int(max_steps))))
-    return success, length
+    return (jnp.dot(weights, success_probability_policy(model, policy, max_steps)),
+            jnp.dot(weights, expected_steps_policy(model, policy, max_steps)))
 
 
 def start_distribution(env, params) -> jax.Array:
@@ -460,8 +472,8 @@ def start_distribution(env, params) -> jax.Array:
     cell; a tabular MDP: its start distribution), to weight per-state values."""
     if hasattr(env, "exact_model"):
         return jnp.asarray(params.start, jnp.float32)
-    start = int(params.start[0]) * env.spec.width + int(params.start[1])
-    return jnp.zeros((env.spec.num_cells,), jnp.float32).at[start].set(1.0)
+    start = params.start[0] * env.spec.width + params.start[1]
+    return (jnp.arange(env.spec.num_cells) == start).astype(jnp.float32)
 
 
 # ------------------------------------------------------------ street graphs

@@ -207,3 +207,21 @@ def test_expected_steps_and_epsilon_greedy_policy(teleport):
     exact = float(planning.success_probability_policy(model, pol, 40)[0])
     res = evaluate(env, params, vi.q, jax.random.key(7), 4000, 40, policy=epsilon_greedy_policy(0.2))
     assert abs(float(res.success) - exact) < 4 * math.sqrt(exact * (1 - exact) / 4000) + 1e-6
+
+
+def test_greedy_policy_of_value_iteration_inside_one_jit(teleport):
+    # value iteration, its greedy policy and the finite-horizon DP compiled together give the same
+    # numbers as step by step (XLA once rewrote the exact-tie test so that whole rows lost every action)
+    env, params = teleport
+
+    def chain(p):
+        model = planning.cell_model(env, p)
+        policy = planning.greedy_policy_matrix(planning.value_iteration(model, 0.95).q)
+        return planning.success_probability_policy(model, policy, 100)[0], policy
+
+    eager_success, eager_policy = chain(params)
+    jit_success, jit_policy = jax.jit(chain)(params)
+    np.testing.assert_allclose(np.asarray(jit_policy).sum(axis=1), 1.0, atol=1e-6)
+    assert abs(float(jit_success) - float(eager_success)) < 1e-5 and float(eager_success) > 0.99
+    success, length = planning.epsilon_greedy_optimum(env, params, 0.95, 0.1, 100)
+    assert success > 0.99 and 18.0 < length < 40.0
