@@ -463,7 +463,7 @@ def _sweep(args) -> int:
         n_configs *= len(v)
     nc_path = os.path.join(out, "sweep.nc")
     png_path = os.path.join(out, "sweep.png")
-    optima = _Optima(env, params, os.path.join(out, OPTIMA_FILE))
+    optima = _Optima(env, params, os.path.join(out, OPTIMA_FILE), results_lib.stored_digest(out))
     if finished is not None:
         return _report_finished(args, finished, grid, optima, png_path, env_id, n_configs, seeds, episodes)
 
@@ -494,6 +494,7 @@ def _sweep(args) -> int:
     ds.attrs["command"] = metadata["command"]
     # marks sweep.nc as the finished result of the manifest beside it (see results.finished_result)
     ds.attrs["config_digest"] = results_lib.stored_digest(out) or ""
+    optima = _Optima(env, params, os.path.join(out, OPTIMA_FILE), ds.attrs["config_digest"])
 
     from .plotting import save_figure
     from .results import save_netcdf
@@ -510,6 +511,7 @@ def _sweep(args) -> int:
         print(f"trained {ds['length'].size // episodes} agents, {steps:,} agent-steps in {elapsed:.1f} s "
               f"({steps / elapsed / 1e6:.1f} M agent-steps/s, compile and any resumed chunks included)")
     lines = _summary(ds, grid, optima=optima, echo=False)  # also fills the optima cache for a re-run
+    optima.set_report(lines)
     if not args.quiet:
         print("\n".join(lines))
         print(f"wrote {nc_path} and {png_path} (chunks in {os.path.join(out, 'chunks')})")
@@ -521,8 +523,8 @@ def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, s
     """A finished sweep found on disk: report it; redo nothing unless asked."""
     import xarray as xr
 
-    ds = xr.load_dataset(nc_path, engine="netcdf4")
     redraw = args.redraw or not os.path.isfile(png_path)
+    ds = xr.load_dataset(nc_path, engine="netcdf4") if redraw or optima.report is None else None
     if redraw:
         from .plotting import save_figure
 
@@ -535,25 +537,36 @@ def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, s
         print(f"jaxqnav sweep: {os.path.dirname(nc_path) or '.'} already holds this finished sweep ({env_id}, "
               f"{n_configs} configurations x {seeds} seeds x {episodes} episodes): nothing recomputed"
               + (", figure redrawn" if redraw else "") + " (--overwrite runs it again, --redraw redraws the figure)")
-        _summary(ds, grid, optima=optima)
+    if optima.report is None:  # a folder finished by an older jaxqnav: summarise once, then keep it
+        optima.set_report(_summary(ds, grid, optima=optima, echo=False))
+    if not args.quiet:
+        print("\n".join(optima.report))
         print(f"results: {nc_path} and {png_path}")
     optima.save()
     return 0
 
 
 class _Optima:
-    """Exact optima (epsilon-greedy on Q*) per configuration, cached in
-    ``DIR/optima.json`` so a finished sweep is reported without solving again."""
+    """Exact optima (epsilon-greedy on Q*) per configuration and the printed
+    report, cached in ``DIR/optima.json`` under the sweep's config digest, so
+    a finished sweep is reported without solving or summarising again (a
+    cache of another sweep, e.g. before ``--overwrite``, is ignored)."""
 
-    def __init__(self, env, params, path=None):
-        self.env, self.params, self.path = env, params, path
-        self.cache, self.changed = {}, False
-        if path and os.path.isfile(path):
+    def __init__(self, env, params, path=None, digest=None):
+        self.env, self.params, self.path, self.digest = env, params, path, digest
+        self.cache, self.report, self.changed = {}, None, False
+        if path and digest and os.path.isfile(path):
             try:
                 with open(path) as f:
-                    self.cache = json.load(f)
+                    stored = json.load(f)
+                if isinstance(stored, dict) and stored.get("config_digest") == digest:
+                    self.cache = dict(stored.get("optima", {}))
+                    self.report = stored.get("report")
             except (OSError, ValueError):
-                self.cache = {}
+                pass
+
+    def set_report(self, lines) -> None:
+        self.report, self.changed = list(lines), True
 
     @staticmethod
     def key(config: dict) -> str:
@@ -573,13 +586,15 @@ class _Optima:
         return value
 
     def save(self) -> None:
-        if not (self.changed and self.path and os.path.isdir(os.path.dirname(self.path) or ".")):
+        if not (self.changed and self.path and self.digest and os.path.isdir(os.path.dirname(self.path) or ".")):
             return
         from .results import write_atomic
 
+        content = {"config_digest": self.digest, "optima": self.cache, "report": self.report}
+
         def write(p):
             with open(p, "w") as f:
-                json.dump(self.cache, f, indent=1, sort_keys=True)
+                json.dump(content, f, indent=1, sort_keys=True)
 
         try:
             write_atomic(self.path, write)
@@ -847,7 +862,9 @@ def _plot(args) -> int:
         return 2
     grid = _grid_dims(ds)
     env, params = _env_of(ds)
-    optima = _Optima(env, params, os.path.join(folder, OPTIMA_FILE))
+    from .results import stored_digest
+
+    optima = _Optima(env, params, os.path.join(folder, OPTIMA_FILE), stored_digest(folder))
     import matplotlib
 
     matplotlib.use("Agg", force=False)

@@ -170,6 +170,23 @@ def test_rerun_on_a_finished_sweep_recomputes_nothing(finished, monkeypatch, cap
     assert "already holds this finished sweep" in text and "nothing recomputed" in text
     assert "exact optimum" in text and "best configurations" in text
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.is_file()} == before
+    # --redraw draws the figure again and nothing else
+    assert main(argv + ["--redraw"]) == 0
+    after = {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.is_file()}
+    assert after["sweep.png"] != before["sweep.png"] and after["sweep.nc"] == before["sweep.nc"]
+
+
+def test_cached_optima_of_another_sweep_are_not_used(finished, tmp_path, capsys):
+    out, argv = finished
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    cache = json.loads((copy / "optima.json").read_text())
+    cache["config_digest"] = "0" * 64  # as if left by another sweep
+    cache["report"] = ["a stale report"]
+    (copy / "optima.json").write_text(json.dumps(cache))
+    assert main([a if a != str(out) else str(copy) for a in argv if a != "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "a stale report" not in text and "best configurations" in text
 
 
 def test_plot_and_summarize_a_saved_sweep(finished, tmp_path, capsys):
