@@ -521,10 +521,12 @@ def _sweep(args) -> int:
 
 def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, seeds, episodes) -> int:
     """A finished sweep found on disk: report it; redo nothing unless asked."""
-    import xarray as xr
-
     redraw = args.redraw or not os.path.isfile(png_path)
-    ds = xr.load_dataset(nc_path, engine="netcdf4") if redraw or optima.report is None else None
+    ds = None
+    if redraw or optima.report is None:
+        import xarray as xr
+
+        ds = xr.load_dataset(nc_path, engine="netcdf4")
     if redraw:
         from .plotting import save_figure
 

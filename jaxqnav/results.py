@@ -451,8 +451,6 @@ def finished_result(folder: str | os.PathLike, manifest: dict) -> str | None:
     (its ``config_digest`` attribute is the one of the manifest on disk);
     None otherwise. Reads the manifest and the file's attributes only, so
     it costs milliseconds; nothing is checked or computed again."""
-    import xarray as xr
-
     folder = os.fspath(folder)
     path, nc = os.path.join(folder, MANIFEST), os.path.join(folder, "sweep.nc")
     if not (os.path.isfile(path) and os.path.isfile(nc)):
@@ -463,9 +461,11 @@ def finished_result(folder: str | os.PathLike, manifest: dict) -> str | None:
         return None
     if _differences(stored, manifest) or stored.get("config_digest") != config_digest(stored):
         return None
-    try:
-        with xr.open_dataset(nc, engine="netcdf4") as ds:
-            digest = ds.attrs.get("config_digest")
+    try:  # netCDF4 directly: reading one attribute needs no xarray (a second of imports)
+        import netCDF4
+
+        with netCDF4.Dataset(nc, "r") as handle:
+            digest = handle.getncattr("config_digest") if "config_digest" in handle.ncattrs() else None
     except (OSError, ValueError, RuntimeError):
         return None
     return nc if digest == stored["config_digest"] else None
