@@ -757,23 +757,16 @@ def _envs(verbose: bool = False) -> int:
         print(f"{env_id:22s} {doc}")
         if not verbose:
             continue
-        if env_id == "Grid":
-            env_cls, spec, params = jq.GridWorld, jq.GridSpec(), None
-        else:
-            env, params = jq.make(env_id)
-            env_cls, spec = type(env), env.spec
+        env, params = jq.make(env_id)
+        spec = env.spec
         spec_docs = _attribute_docs(type(spec))
         if env_id == "Grid":
-            print("    spec (static, GridSpec; height, width and walls come from the map, motion is 'static' unless "
-                  "given, or 'wander' with 'o' cells; the values below are GridSpec's defaults):")
+            print("    spec (static; height, width and walls come from the map, motion is 'static' unless given, or "
+                  "'wander' with 'o' cells; shown for the default map, an open 10 x 10 room):")
         else:
             print("    spec (static; jq.make(id, field=value), changing it recompiles):")
         for f in dataclasses.fields(spec):
             print(f"      {f.name} = {_short(getattr(spec, f.name))}: {spec_docs.get(f.name, '')}")
-        if params is None:
-            print("    params: as GridWorld's (see GridParams); height, width, walls, start, goal and the "
-                  "'o' cells come from the map")
-            continue
         param_docs = _attribute_docs(type(params))
         scalar = set(sweepable_params(params))
         print("    params (traced; scalar ones sweepable with --set NAME=V1,V2):")
@@ -827,7 +820,7 @@ def _env_of(ds):
         except (ValueError, KeyError, TypeError):
             return None, None
     env_id = ds.attrs.get("env")
-    if env_id not in jq.registered() or env_id == "Grid":
+    if env_id not in jq.registered():
         return None, None
     import dataclasses
 

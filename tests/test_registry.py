@@ -42,8 +42,9 @@ def test_overrides_spec_and_params():
 def test_unknown_id_lists_valid_ones():
     with pytest.raises(ValueError, match="unknown env id 'Grids'.*TeleportGrid-10x10"):
         jq.make("Grids")
-    with pytest.raises(ValueError, match="map: jq.make\\('Grid', ...\\) needs map=TEXT_OR_PATH"):
-        jq.make("Grid")  # your own grid: needs its map
+    env, params = jq.make("Grid")  # without a map: an open 10 x 10 room, corner to corner
+    assert (env.spec.height, env.spec.width, env.spec.motion) == (10, 10, "static")
+    assert tuple(np.asarray(params.goal)) == (9, 9) and not np.asarray(params.obstacle_map).any()
 
 
 def test_unknown_override():
@@ -81,18 +82,31 @@ def test_make_grid_from_text_and_file(tmp_path):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (dict(), "map: jq.make"),
     (dict(map="S.#\n.#G"), r"goal: row 1, col 2 is unreachable from start row 0, col 0"),
     (dict(map="S.\n.G", motion="teleport"), "n_obstacles: required for motion='teleport'"),
     (dict(map="So\n.G", motion="teleport", n_obstacles=1), r"map: 'o' at row 0, col 1 .* needs motion='wander'"),
     (dict(map="So\n.G", n_obstacles=2), "n_obstacles: the map marks 1 'o' cells"),
-    (dict(map="S.\n.G", height=4), "height: comes from the map"),
+    (dict(map="S.\n.G", height=4), "height: the map has 2 rows, got height=4"),
+    (dict(map="S.\n.G", obstacle_map=np.zeros((2, 2), bool)), "obstacle_map: give the walls either"),
     (dict(map="S.\n.G", speed=4), r"unknown override\(s\) \['speed'\] for Grid"),
     (dict(map="..\n.G"), "map: no start cell 'S'"),
 ])
 def test_make_grid_bad_input(overrides, message):
     with pytest.raises(ValueError, match=message):
         jq.make("Grid", **overrides)
+
+
+def test_make_grid_rebuilds_from_stored_fields():
+    # a sweep stores the spec and params fields: jq.make("Grid", **spec, **params) rebuilds the same world
+    import dataclasses
+
+    env, params = jq.make("Grid", map=FLOOR)
+    spec = dataclasses.asdict(env.spec)
+    values = {f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)}
+    again, params2 = jq.make("Grid", **spec, **values)
+    assert again == env
+    for f in dataclasses.fields(params):
+        np.testing.assert_array_equal(np.asarray(getattr(params2, f.name)), values[f.name])
 
 
 def test_make_grid_start_goal_override_a_map_without_them():

@@ -14,7 +14,7 @@ from .maps import STATIC_20X20
 from .point_robot import PointRobot, PointRobotParams, PointRobotSpec, layout_is_feasible, random_layout
 from .street_graph import IRREGULAR_MAP, StreetGraph, StreetGraphParams, StreetGraphSpec, random_street_graph
 
-__all__ = ["make", "make_grid", "registered", "register", "GRID_ID"]
+__all__ = ["make", "make_grid", "registered", "register", "GRID_ID", "DEFAULT_GRID_MAP"]
 
 _REGISTRY: dict[str, tuple[Callable[..., object], dict, Callable[[object], dict], str]] = {}
 
@@ -37,18 +37,27 @@ def registered() -> dict[str, str]:
     return dict(sorted(entries.items()))
 
 
-def make_grid(map, **overrides):  # noqa: A002 - the user-facing keyword is ``map``
+# The map of jq.make("Grid") when none is given: an open 10 x 10 room.
+DEFAULT_GRID_MAP = "S" + "." * 9 + "\n" + ("." * 10 + "\n") * 8 + "." * 9 + "G\n"
+
+
+def make_grid(map=None, **overrides):  # noqa: A002 - the user-facing keyword is ``map``
     """A :class:`GridWorld` from a text map (``jq.make("Grid", map=...)``).
 
     Args:
       map: map text, a path to a text file, or a
-        :class:`jaxqnav.envs.maps.TextMap` (see :mod:`jaxqnav.envs.maps`).
+        :class:`jaxqnav.envs.maps.TextMap` (see :mod:`jaxqnav.envs.maps`);
+        default :data:`DEFAULT_GRID_MAP`, an open 10 x 10 room with the start
+        at the top left and the goal at the bottom right.
       **overrides: spec fields (``motion``, default ``"static"``, or
         ``"wander"`` when the map has ``o`` cells; ``connectivity``;
         ``n_obstacles``, default the number of ``o`` cells, required for
         ``teleport``; ``observation``; ``obstacle_sampling``) and params
         fields (``start`` / ``goal`` override the map's ``S`` / ``G``;
-        rewards; ``move_probability``). ``height``/``width`` come from the map.
+        rewards; ``move_probability``). ``height``/``width`` come from the map
+        (given anyway, they must agree with it). Instead of ``map``, the
+        walls may be given as ``obstacle_map`` (a bool array) with ``start``
+        and ``goal``, as a sweep's stored params hold them.
 
     Returns:
       ``(env, params)``; the env's name is ``"Grid"`` and its spec has
@@ -58,25 +67,39 @@ def make_grid(map, **overrides):  # noqa: A002 - the user-facing keyword is ``ma
       ValueError: a bad map (naming the row and column), an override that
         contradicts it, or a goal unreachable through the map's free cells.
     """
-    from .maps import read_map
+    from .maps import TextMap, read_map
 
     spec_fields = {f.name for f in dataclasses.fields(GridSpec)}
     param_fields = {f.name for f in dataclasses.fields(GridParams)}
-    for name in ("height", "width", "obstacle_map", "walls", "obstacle_start"):
-        if name in overrides:
-            raise ValueError(f"{name}: comes from the map in jq.make('Grid', map=...); edit the map instead")
+    overrides = dict(overrides)
+    stated = {name: overrides.pop(name) for name in ("height", "width", "walls") if name in overrides}
+    if "obstacle_map" in overrides:
+        if map is not None:
+            raise ValueError("obstacle_map: give the walls either as map=TEXT_OR_PATH or as obstacle_map, not both")
+        walls_array = np.asarray(overrides.pop("obstacle_map"))
+        if walls_array.ndim != 2 or not (walls_array.dtype == bool or np.isin(walls_array, (0, 1)).all()):
+            raise ValueError(f"obstacle_map: expected a 2-D boolean array, got shape {walls_array.shape}")
+        map = TextMap(obstacle_map=walls_array.astype(bool), start=None, goal=None)  # noqa: A001
     unknown = set(overrides) - spec_fields - param_fields
     if unknown:
         raise ValueError(f"unknown override(s) {sorted(unknown)} for Grid; spec fields: "
                          f"{sorted(spec_fields - {'height', 'width', 'walls'})}; params fields: "
                          f"{sorted(param_fields - {'obstacle_map', 'obstacle_start'})}")
-    text_map = read_map(map, require_start_goal=False)
+    text_map = read_map(DEFAULT_GRID_MAP if map is None else map, require_start_goal=False)
     for name in ("start", "goal"):
         if getattr(text_map, name) is None and name not in overrides:
             letter = "S" if name == "start" else "G"
             raise ValueError(f"map: no {name} cell {letter!r}; mark exactly one (or give {name}=(row, col))")
     height, width = text_map.shape
+    for name, value in (("height", height), ("width", width)):
+        if name in stated and stated[name] != value:
+            raise ValueError(f"{name}: the map has {value} {'rows' if name == 'height' else 'columns'}, "
+                             f"got {name}={stated[name]!r}; it comes from the map")
     o_cells = text_map.obstacles
+    if "obstacle_start" in overrides:
+        starts = np.asarray(overrides.pop("obstacle_start")).reshape(-1, 2)
+        if not o_cells and len(starts) and (starts >= 0).all():
+            o_cells = tuple(tuple(int(v) for v in rc) for rc in starts)
     motion = overrides.get("motion", "wander" if o_cells else "static")
     if o_cells and motion != "wander":
         r, c = o_cells[0]
@@ -95,8 +118,10 @@ def make_grid(map, **overrides):  # noqa: A002 - the user-facing keyword is ``ma
     if o_cells and k != len(o_cells):
         raise ValueError(f"n_obstacles: the map marks {len(o_cells)} 'o' cells, got n_obstacles={k!r}")
     spec_values = {name: overrides[name] for name in spec_fields & set(overrides)}
-    spec_values.update(height=height, width=width, motion=motion, n_obstacles=k,
-                       walls=bool(motion != "static" and text_map.obstacle_map.any()))
+    walls = bool(motion != "static" and text_map.obstacle_map.any())
+    if "walls" in stated and bool(stated["walls"]) != walls and (walls or motion != "static"):
+        raise ValueError(f"walls: comes from the map (moving obstacles with walls: {walls}), got {stated['walls']!r}")
+    spec_values.update(height=height, width=width, motion=motion, n_obstacles=k, walls=walls)
     spec = GridSpec(**spec_values)
     env = GridWorld(spec, name=GRID_ID)
     values = {name: overrides[name] for name in param_fields & set(overrides)}
@@ -125,8 +150,6 @@ def make(env_id: str, **overrides):
         value out of range (naming the field).
     """
     if env_id == GRID_ID:
-        if "map" not in overrides:
-            raise ValueError("map: jq.make('Grid', ...) needs map=TEXT_OR_PATH (a text map or a file)")
         return make_grid(**overrides)
     if env_id not in _REGISTRY:
         raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(registered())}")
