@@ -264,6 +264,10 @@ def _read_config(path: str) -> dict:
         if key in config and (not isinstance(config[key], kind) or isinstance(config[key], bool)):
             raise ValueError(f"--config {path}: {key}: expected {'a string' if kind is str else 'an integer'}, "
                              f"got {config[key]!r}")
+    if "map" in config and not os.path.isabs(config["map"]):
+        beside = os.path.join(os.path.dirname(os.path.abspath(path)), config["map"])
+        if os.path.isfile(beside):  # a map file named relative to the config file
+            config["map"] = beside
     if "preset" in config and config["preset"] not in PRESETS:
         raise ValueError(f"--config {path}: preset: unknown {config['preset']!r}; valid: {sorted(PRESETS)}")
     for key in ("seeds", "episodes", "chunk_agents"):
@@ -357,12 +361,16 @@ def _resolve(args) -> dict:
         "memory_budget": pick("memory_budget"), "chunk_agents": pick("chunk_agents"),
         "config": config,
     }
+    # the world: --env or --map on the command line win over the file's env or map
     if args.env is not None and args.map is not None:
         raise ValueError("--env and --map: give one of them (--map builds your own world)")
-    settings["env"] = None if settings["map"] is not None and args.env is None else (
-        args.env or (None if settings["map"] is not None else config.get("env", preset["env"])))
-    if settings["map"] is not None and settings["env"] is not None:
-        raise ValueError("env and map: the config gives both; keep one")
+    if args.env is not None or args.map is not None:
+        settings["env"], settings["map"] = args.env, args.map
+    else:
+        if "env" in config and "map" in config:
+            raise ValueError(f"--config {args.config}: env and map: give one of them")
+        settings["map"] = config.get("map")
+        settings["env"] = None if settings["map"] is not None else config.get("env", preset["env"])
     # grid: preset < config ([set] and grid keys) < flags (--alpha ... and --set)
     raw = {k: list(v) for k, v in preset.items() if k in GRID_FLAGS}
     raw.update(config.get("set", {}))
@@ -426,7 +434,8 @@ def _sweep(args) -> int:
     metadata = {"command": " ".join(["jaxqnav"] + (sys.argv[1:] if sys.argv else ["sweep"]))}
     if args.config:
         metadata["config_file"] = os.path.abspath(args.config)
-        metadata["config"] = json.dumps({k: v for k, v in settings["config"].items()}, sort_keys=True)
+        with open(args.config, encoding="utf-8") as f:
+            metadata["config"] = f.read()  # the file as given
     try:
         env, params, env_label = _make_env(settings)
         env_id = getattr(env, "name", env_label)

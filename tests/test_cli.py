@@ -232,7 +232,8 @@ def test_config_file_flags_override_and_manifest(tmp_path):
     assert list(ds["epsilon_schedule"].values) == ["constant", "linear"]
     assert list(ds["reward_goal"].values) == [1.0, 2.0]
     manifest = json.loads((out / "sweep.json").read_text())
-    assert json.loads(manifest["config"])["seeds"] == 2 and manifest["config_file"].endswith("sweep.toml")
+    assert manifest["config"] == config.read_text() and manifest["config_file"].endswith("sweep.toml")
+    assert xr.load_dataset(out / "sweep.nc").attrs["config"] == config.read_text()
 
 
 @pytest.mark.parametrize("text, message", [
