@@ -218,10 +218,12 @@ def _map_flags(p) -> None:
                    help="your own world: a text map ('#' wall, '.' free, 'S' start, 'G' goal, 'o' a wandering "
                         "obstacle's start), used instead of --env")
     p.add_argument("--motion", choices=("static", "teleport", "wander"),
-                   help="with --map: obstacle motion (default static, or wander when the map has 'o' cells)")
-    p.add_argument("--connectivity", type=int, choices=(4, 8), help="with --map: 4 or 8 moves (default 4)")
+                   help="obstacle motion (with --map: default static, or wander when the map has 'o' cells; "
+                        "with --env: overrides the env's)")
+    p.add_argument("--connectivity", type=int, choices=(4, 8),
+                   help="4 or 8 moves (with --map: default 4; with --env: overrides the env's)")
     p.add_argument("--n-obstacles", dest="n_obstacles", type=int,
-                   help="with --map: moving obstacles (teleport; wander without 'o' cells)")
+                   help="moving obstacles K (with --map: needed for teleport, and for wander without 'o' cells)")
 
 
 def _window(text: str):
@@ -478,7 +480,7 @@ def _sweep(args) -> int:
 
     if not args.quiet:
         share = f", process {index} of {count}" if count > 1 else ""
-        print(f"jaxqnav sweep: {env_id}, {n_configs} configurations x {seeds} seeds x {episodes} episodes "
+        print(f"jaxqnav sweep: {env_label}, {n_configs} configurations x {seeds} seeds x {episodes} episodes "
               f"on {len(jax.local_devices())} {jax.default_backend()} device(s){share}")
     t0 = time.perf_counter()
     try:

@@ -407,7 +407,8 @@ class GridWorld:
         """Validated ``obstacle_start`` (``[K, 2]``; all -1 = random)."""
         spec = self.spec
         k = spec.n_obstacles if spec.motion == "wander" else 0
-        if value is None:
+        if value is None or (isinstance(value, np.ndarray) and value.dtype == object and value.ndim == 0
+                             and value.item() is None):  # unset (e.g. re-validated GridParams(...))
             return np.full((k, 2), -1, np.int32)
         arr = np.asarray(value)
         if arr.size == 0 and k == 0:
