@@ -744,6 +744,12 @@ def _attribute_docs(cls) -> dict[str, str]:
     def plain(text):  # reST markup out: ``x`` -> x, :func:`y` -> y
         return re.sub(r":\w+:`~?([^`]+)`", r"\1", " ".join(text.split()).replace("``", ""))
 
+    # "a: text; b: more" documents b inside a's entry (e.g. the point robot's start_heading)
+    fields = {f.name for f in getattr(cls, "__dataclass_fields__", {}).values()}
+    for name in list(out):
+        for other, text in re.findall(r";\s*(\w+): ([^;]+)", out[name]):
+            if other in fields and other not in out:
+                out[other] = text
     return {k: plain(v) for k, v in out.items()}
 
 

@@ -188,6 +188,8 @@ def test_sweep_and_evaluate_learn_the_frozen_lake(frozen_lake):
     assert 0.3 < learned <= best + 1e-6
     res = jq.evaluate(env, params, q, jax.random.key(1), num_trials=2000, max_steps=100)
     assert abs(float(res.success) - learned) < 4 * np.sqrt(learned * (1 - learned) / 2000) + 1e-3
+    alone = jq.train(env, params, hp, jq.seed_key(jax.random.key(0), 0), num_episodes=800)  # the same run alone
+    np.testing.assert_array_equal(np.asarray(alone.q), q)
 
 
 def test_terminal_states_do_not_bootstrap():
