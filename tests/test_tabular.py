@@ -171,7 +171,8 @@ def test_rewards_per_transition_and_terminal_flags():
     env, params = tabular_mdp(p, r, [1.0, 0.0], [False, True])
     _, state = env.reset(jax.random.key(0), params)
     obs, _, reward, terminated, truncated, info = env.step(jax.random.key(1), state, 0, params)
-    assert (int(obs), float(reward), bool(terminated), bool(truncated), bool(info.success)) == (1, 5.0, True, False, True)
+    got = (int(obs), float(reward), bool(terminated), bool(truncated), bool(info.success))
+    assert got == (1, 5.0, True, False, True)
     obs, _, reward, terminated, _, info = env.step(jax.random.key(1), state, 1, params)
     assert (int(obs), float(reward), bool(terminated), bool(info.success)) == (0, -1.0, False, False)
 
