@@ -39,8 +39,8 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "load", "my_chunks", "save_netcdf",
-           "write_atomic"]
+__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "finished_result", "load", "my_chunks",
+           "save_netcdf", "stored_digest", "write_atomic"]
 
 FORMAT = "jaxqnav-sweep/1"
 MANIFEST = "sweep.json"
@@ -58,14 +58,16 @@ _LONG_NAMES = {
 # changes a result).
 CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
                "num_episodes", "keep_q", "root_key_data", "root_key_impl", "jaxqnav_version", "jax_version",
-               "backend")
+               "backend", "per_seed_params")
 
 
 def config_digest(manifest: dict) -> str:
     """sha256 of everything that fixes a chunk's content: the config keys
     and the chunk plan. Stored in the manifest and in every chunk's checksum
     file, so a chunk of another sweep is never taken for one of this one."""
-    keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")}
+    # (per_seed_params only when present, so older sweeps keep their digest)
+    keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")
+             if k != "per_seed_params" or manifest.get(k) is not None}
     return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()
 
 
@@ -379,10 +381,18 @@ def assemble_dataset(manifest: dict, arrays: dict):
         coords["action"] = list(manifest["action_names"])
         for k in ("q", "q_mean"):
             data_vars[k] = (dims + ("state", "action"), arrays[k].reshape(shape + arrays[k].shape[1:]))
+    per_seed = {}
+    for name, value in (manifest.get("per_seed_params") or {}).items():
+        arr = np.asarray(value)
+        extra = ("row", "col") if name == "obstacle_map" else tuple(f"{name}_{i}" for i in range(arr.ndim - 1))
+        per_seed[name] = (("seed",) + extra, arr)
     attrs = {k: manifest[k] for k in manifest["attrs_keys"]}
     ds = xr.Dataset(data_vars=data_vars, coords=coords, attrs=attrs)
     for k in ds.data_vars:
         ds[k].attrs["long_name"] = _LONG_NAMES[k]
+    for name, (dims_k, arr) in per_seed.items():
+        ds[name] = (dims_k, arr)
+        ds[name].attrs["long_name"] = f"per-seed env param {name} (seed s ran with params.{name} = this[s])"
     return ds
 
 
@@ -433,6 +443,40 @@ def load(path: str | os.PathLike | Sequence[str | os.PathLike]):
                 sources[i] = store
                 break
     return first.load(sources)
+
+
+def finished_result(folder: str | os.PathLike, manifest: dict) -> str | None:
+    """``folder/sweep.nc`` when ``folder`` holds the sweep of ``manifest``
+    (every config key equal) and that file is its finished, merged result
+    (its ``config_digest`` attribute is the one of the manifest on disk);
+    None otherwise. Reads the manifest and the file's attributes only, so
+    it costs milliseconds; nothing is checked or computed again."""
+    folder = os.fspath(folder)
+    path, nc = os.path.join(folder, MANIFEST), os.path.join(folder, "sweep.nc")
+    if not (os.path.isfile(path) and os.path.isfile(nc)):
+        return None
+    try:
+        stored = _read_manifest(path)
+    except ValueError:
+        return None
+    if _differences(stored, manifest) or stored.get("config_digest") != config_digest(stored):
+        return None
+    try:  # netCDF4 directly: reading one attribute needs no xarray (a second of imports)
+        import netCDF4
+
+        with netCDF4.Dataset(nc, "r") as handle:
+            digest = handle.getncattr("config_digest") if "config_digest" in handle.ncattrs() else None
+    except (OSError, ValueError, RuntimeError):
+        return None
+    return nc if digest == stored["config_digest"] else None
+
+
+def stored_digest(folder: str | os.PathLike) -> str | None:
+    """The ``config_digest`` of the manifest in ``folder`` (None if absent)."""
+    try:
+        return _read_manifest(os.path.join(os.fspath(folder), MANIFEST)).get("config_digest")
+    except ValueError:
+        return None
 
 
 def chunk_plan(num_agents: int, chunk_agents: int) -> int:
