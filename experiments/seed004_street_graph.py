@@ -156,8 +156,9 @@ def main(argv=None) -> int:
         values = {f: np.full(n, np.asarray(getattr(hp, f))) for f in HPARAM_FIELDS}
         values["q_init_low"] = np.array([inits[i][0] for i in init_i], np.float32)
         values["q_init_high"] = np.array([inits[i][1] for i in init_i], np.float32)
+        # the fixed-goal task: a period as long as the run (the goal never moves)
         swept = {"next_goals": np.tile(next_goals, (n, 1)),
-                 "goal_period": np.where(task_i == 1, args.period, 0).astype(np.int32)}
+                 "goal_period": np.where(task_i == 1, args.period, episodes).astype(np.int32)}
         out = jq.run_batch(view_env, view_params, jq.HParams(**values), seed_words(jax.random.key(4), seeds)[seed_i],
                            episodes, swept_params=swept, keep_q=True, workers=0)
         for k in range(n):

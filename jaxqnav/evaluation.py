@@ -5,7 +5,14 @@ steps from the start, with fresh obstacles in every trial, and no learning.
 Trial ``i`` uses key ``fold_in(key, i)`` with the trainer's layout of keys
 (the reset key, then ``fold_in(., 2t)`` for the environment and
 ``fold_in(., 2t + 1)`` for the policy at step ``t``), so results are a pure
-function of ``key`` and do not depend on how trials are batched.
+function of ``key`` and do not depend on how trials are batched: trials
+``[a, b)`` alone (``first_trial=a, num_trials=b - a``) are exactly those
+trials of a bigger run (tested).
+
+A policy is ``policy(words, q_values) -> action``. One whose parameters are
+pytree leaves (:func:`epsilon_greedy_policy` gives one) passes them to the
+compiled program as arguments, so evaluating another epsilon reuses it; any
+other callable is a compile-time constant (one compile per callable).
 """
 
 from __future__ import annotations
@@ -13,15 +20,18 @@ from __future__ import annotations
 import functools
 from typing import Any, Callable
 
+import numpy as np
 import jax
 import jax.numpy as jnp
 
 from ._devices import compiler_options
 from ._pytree import pytree_dataclass
 from . import rng
+from .envs.contract import check_environment
 from .learning import exploration as explore
 
-__all__ = ["EvalResult", "Rollout", "evaluate", "rollout", "greedy_policy", "epsilon_greedy_policy"]
+__all__ = ["EvalResult", "Rollout", "evaluate", "rollout", "greedy_policy", "epsilon_greedy_policy",
+           "EpsilonGreedyPolicy"]
 
 
 @pytree_dataclass
@@ -54,13 +64,45 @@ def greedy_policy(words, q_values):
     return explore.greedy_action(words[1], q_values)
 
 
-def epsilon_greedy_policy(epsilon: float) -> Callable:
-    """A policy that explores with probability ``epsilon`` (as in training)."""
+@pytree_dataclass
+class EpsilonGreedyPolicy:
+    """Explore with probability ``epsilon`` (as in training), else greedy.
 
-    def policy(words, q_values):
-        return explore.epsilon_greedy_action(words, q_values, epsilon)
+    A pytree: ``epsilon`` (float32, may be traced or batched) is an argument
+    of the compiled evaluation, not a constant in it.
+    """
 
-    return policy
+    epsilon: Any
+
+    def __call__(self, words, q_values):
+        return explore.epsilon_greedy_action(words, q_values, self.epsilon)
+
+
+def epsilon_greedy_policy(epsilon) -> EpsilonGreedyPolicy:
+    """The epsilon-greedy policy of training at a fixed ``epsilon`` in [0, 1].
+
+    Raises:
+      ValueError: a concrete ``epsilon`` outside [0, 1].
+    """
+    if not isinstance(epsilon, jax.core.Tracer):
+        values = np.asarray(epsilon, np.float64)
+        if not np.all(np.isfinite(values) & (values >= 0) & (values <= 1)):
+            raise ValueError(f"epsilon: must be in [0, 1], got {epsilon!r}")
+    return EpsilonGreedyPolicy(epsilon=jnp.asarray(epsilon, jnp.float32))
+
+
+def _split_policy(policy):
+    """``(static, leaves)``: a policy whose pytree leaves are all arrays or
+    numbers travels as its tree structure (static) and its leaves (traced);
+    any other callable is static itself."""
+    leaves, treedef = jax.tree.flatten(policy)
+    if leaves and not any(callable(leaf) for leaf in leaves):
+        return treedef, leaves
+    return policy, []
+
+
+def _join_policy(static, leaves):
+    return static.unflatten(leaves) if isinstance(static, jax.tree_util.PyTreeDef) else static
 
 
 def _policy_step(env, params, q, policy, reset_key, t, obs, state, done):
@@ -95,8 +137,9 @@ def _trial(env, params, q, key_words, max_steps, policy):
     return carry[4], carry[5], carry[6]
 
 
-def _evaluate_impl(env, params, q, key, max_steps, *, num_trials, policy):
-    trial_keys = jax.vmap(lambda i: rng.key_words(jax.random.fold_in(key, i)))(jnp.arange(num_trials))
+def _evaluate_impl(env, params, q, key, max_steps, first_trial=0, *, num_trials, policy):
+    trials = jnp.asarray(first_trial, jnp.int32) + jnp.arange(num_trials, dtype=jnp.int32)
+    trial_keys = jax.vmap(lambda i: rng.key_words(jax.random.fold_in(key, i)))(trials)
     success, steps, collisions = jax.vmap(
         lambda k0, k1: _trial(env, params, q, (k0, k1), max_steps, policy))(*trial_keys)
     n = jnp.float32(num_trials)
@@ -114,12 +157,16 @@ def _evaluate_impl(env, params, q, key, max_steps, *, num_trials, policy):
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(env, num_trials, policy):
-    fn = functools.partial(_evaluate_impl, env, num_trials=num_trials, policy=policy)
+def _compiled(env, num_trials, policy_static):
+    def fn(params, q, key, max_steps, first_trial, policy_leaves):
+        return _evaluate_impl(env, params, q, key, max_steps, first_trial, num_trials=num_trials,
+                              policy=_join_policy(policy_static, policy_leaves))
+
     return jax.jit(fn, compiler_options=compiler_options())
 
 
-def evaluate(env, params, q, key, num_trials: int, max_steps, *, policy: Callable = greedy_policy) -> EvalResult:
+def evaluate(env, params, q, key, num_trials: int, max_steps, *, policy: Callable = greedy_policy,
+             first_trial: int = 0) -> EvalResult:
     """Estimate a fixed policy's success probability by Monte Carlo.
 
     Args:
@@ -130,15 +177,21 @@ def evaluate(env, params, q, key, num_trials: int, max_steps, *, policy: Callabl
       num_trials: number of independent episodes (static, >= 1).
       max_steps: horizon T (int >= 1, may be traced).
       policy: ``policy(words, q_values) -> action`` with two uint32 words of
-        randomness; default greedy with random tie-breaking.
+        randomness; default greedy with random tie-breaking (module
+        docstring: which policies recompile).
+      first_trial: index of the first trial (an integer >= 0, may be
+        traced): the trials are ``first_trial .. first_trial + num_trials - 1``.
 
     Returns:
       :class:`EvalResult`.
     """
+    check_environment(env)
     if isinstance(num_trials, bool) or not isinstance(num_trials, int) or num_trials < 1:
         raise ValueError(f"num_trials: must be an integer >= 1, got {num_trials!r}")
-    if hasattr(env, "validate_params"):
-        env.validate_params(params)
+    if not isinstance(first_trial, jax.core.Tracer) and (
+            isinstance(first_trial, bool) or not isinstance(first_trial, (int, np.integer)) or first_trial < 0):
+        raise ValueError(f"first_trial: must be an integer >= 0, got {first_trial!r}")
+    env.validate_params(params)
     q_shape = tuple(jnp.shape(q))
     expected = (env.num_states, env.num_actions)
     if q_shape[-2:] != expected:
@@ -151,12 +204,13 @@ def evaluate(env, params, q, key, num_trials: int, max_steps, *, policy: Callabl
             t = None
         if t is not None and (t < 1 or t != int(t)):
             raise ValueError(f"max_steps: must be an integer >= 1, got {max_steps!r}")
-    args = (params, q, key, jnp.asarray(max_steps, jnp.int32))
-    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(args)):
+    static, leaves = _split_policy(policy)
+    args = (params, q, key, jnp.asarray(max_steps, jnp.int32), jnp.asarray(first_trial, jnp.int32))
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves((args, leaves))):
         # Inside the caller's jit/vmap: trace inline (a nested jit may not set
         # compiler options).
         return _evaluate_impl(env, *args, num_trials=num_trials, policy=policy)
-    return _compiled(env, num_trials, policy)(*args)
+    return _compiled(env, num_trials, static)(*args, leaves)
 
 
 @pytree_dataclass
@@ -180,6 +234,15 @@ class Rollout:
     collisions: Any
     length: Any
     success: Any
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_rollout(env, max_steps, policy_static):
+    def fn(params, q, key, policy_leaves):
+        return _rollout_impl(env, params, q, key, max_steps=max_steps,
+                             policy=_join_policy(policy_static, policy_leaves))
+
+    return jax.jit(fn)
 
 
 def _rollout_impl(env, params, q, key, *, max_steps, policy):
@@ -209,17 +272,28 @@ def rollout(env, params, q, key, max_steps: int, *, policy: Callable = greedy_po
     ``key = jax.random.fold_in(root, i)`` (same keys, same obstacles).
 
     Args:
-      env, params, q, policy: as for :func:`evaluate`.
+      env, params, q, policy: as for :func:`evaluate`; ``env`` must be a
+        grid world (its state has a robot ``cell`` and the env decodes
+        ``obstacle_cells``).
       key: a JAX key.
       max_steps: static horizon T (the arrays have T steps).
+
+    Raises:
+      TypeError: ``env`` is not a grid world (for other worlds record the
+        states with :func:`jaxqnav.training.record_episode` or step
+        ``env.step`` yourself).
     """
+    check_environment(env)
+    if not callable(getattr(env, "obstacle_cells", None)):
+        raise TypeError(f"env: rollout records grid-world paths (robot cells and obstacle cells), and "
+                        f"{type(env).__name__} has no obstacle_cells; record other worlds' states with "
+                        "jaxqnav.training.record_episode")
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps: must be an integer >= 1, got {max_steps!r}")
-    if hasattr(env, "validate_params"):
-        env.validate_params(params)
+    env.validate_params(params)
     expected = (env.num_states, env.num_actions)
     if tuple(jnp.shape(q)) != expected:
         raise ValueError(f"q: shape {tuple(jnp.shape(q))} does not match the environment's "
                          f"(num_states, num_actions) = {expected}")
-    fn = functools.partial(_rollout_impl, env, max_steps=max_steps, policy=policy)
-    return jax.jit(fn)(params, q, key)
+    static, leaves = _split_policy(policy)
+    return _compiled_rollout(env, max_steps, static)(params, q, key, leaves)

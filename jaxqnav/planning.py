@@ -31,12 +31,14 @@ import jax
 import jax.numpy as jnp
 
 from ._pytree import pytree_dataclass
-from .envs.grid import blocked_probability
+from .envs.grid import blocked_probability, diagonal_step_reward
 
 __all__ = [
     "CellModel",
     "cell_model",
     "value_iteration",
+    "VIResult",
+    "goal_reachable",
     "q_from_v",
     "greedy_policy_matrix",
     "success_probability_optimal",
@@ -119,7 +121,7 @@ def cell_model(env, params) -> CellModel:
         fail = jnp.where(obstacle[target], 1.0, 0.0)
     fail = jnp.where(off_grid, 1.0, fail).astype(jnp.float32)
     diagonal = jnp.asarray(np.abs(deltas).sum(axis=1) == 2)
-    step = jnp.where(diagonal[None, :], params.reward_diagonal_step, params.reward_step)
+    step = jnp.where(diagonal[None, :], diagonal_step_reward(params), params.reward_step)
     reward_move = (step + jnp.where(target == goal, params.reward_goal, 0.0)).astype(jnp.float32)
     return CellModel(target=target, fail=fail, reward_move=reward_move,
                      reward_fail=jnp.asarray(params.reward_collision, jnp.float32), goal=goal,
@@ -128,51 +130,102 @@ def cell_model(env, params) -> CellModel:
 
 def q_from_v(model: CellModel, v: jax.Array, gamma) -> jax.Array:
     """``Q(s, a) = fail * (r_fail + gamma V(s)) + (1 - fail) * (r_move + gamma V(t))``,
-    with ``V(goal) = 0`` (terminal). float32 ``[C, A]``."""
+    with ``V(goal) = 0`` (terminal); an outcome of probability 0 adds 0 even
+    where ``V`` is ``-inf`` (a masked cell). float32 ``[C, A]``."""
     v = jnp.where(jnp.arange(v.shape[0]) == model.goal, 0.0, v)
-    stay = model.reward_fail + gamma * v[:, None]
-    move = model.reward_move + gamma * v[model.target]
-    return model.fail * stay + (1.0 - model.fail) * move
+    stay = jnp.where(model.fail > 0, model.fail * (model.reward_fail + gamma * v[:, None]), 0.0)
+    move = jnp.where(model.fail < 1, (1.0 - model.fail) * (model.reward_move + gamma * v[model.target]), 0.0)
+    return stay + move
+
+
+def goal_reachable(model: CellModel) -> jax.Array:
+    """bool ``[C]``: the cells from which some policy reaches the goal with
+    positive probability (the goal included); the least fixed point of
+    ``R = {goal} | {s : some move from s enters R with probability > 0}``."""
+    n = model.target.shape[0]
+    can_move = model.fail < 1.0
+    is_goal = jnp.arange(n) == model.goal
+
+    def body(carry):
+        reach, _ = carry
+        new = is_goal | jnp.any(can_move & reach[model.target], axis=1)
+        return new, jnp.any(new != reach)
+
+    reach, _ = jax.lax.while_loop(lambda c: c[1], body, (is_goal, jnp.bool_(True)))
+    return reach
 
 
 class VIResult(NamedTuple):
     """Value iteration output: ``v`` ``[C]``, ``q`` ``[C, A]``, ``policy`` ``[C, A]``
-    (greedy, uniform over tied actions), ``iterations``, ``residual``."""
+    (greedy, uniform over tied actions), ``iterations``, ``residual`` (the
+    last sweep's largest change over the cells iterated), ``converged``
+    (``residual < tol``) and ``masked`` (bool ``[C]``: cells left out, with
+    ``v = q = -inf`` and a uniform policy row; see :func:`value_iteration`)."""
 
     v: jax.Array
     q: jax.Array
     policy: jax.Array
     iterations: jax.Array
     residual: jax.Array
+    converged: jax.Array
+    masked: jax.Array
 
 
 def value_iteration(model: CellModel, gamma, *, tol: float = 1e-6, max_iterations: int = 10_000) -> VIResult:
     """Bellman optimality iteration ``V <- max_a Q(V)`` to a fixed point.
 
+    With ``gamma = 1`` the cells from which the goal cannot be reached
+    (:func:`goal_reachable` False: pockets walled off on a static map, cells
+    inside thick walls) have no finite value when their rewards are
+    negative: their return falls without bound and the iteration never
+    settles. They are *masked*: ``v`` and ``q`` are ``-inf`` there, their
+    policy rows uniform, and convergence is judged on the other cells. With
+    ``gamma < 1`` every cell is iterated (the backup is a contraction).
+
     Args:
       model: :func:`cell_model` output (may be vmapped).
-      gamma: discount in [0, 1] (may be traced); with ``gamma = 1`` the
-        rewards must make every non-goal loop costly (negative step and
-        collision rewards), as in the registered grids.
-      tol: stop when ``max |V_{k+1} - V_k| < tol``.
+      gamma: discount in [0, 1] (may be traced); with ``gamma = 1`` every
+        loop among the unmasked cells must cost (negative step and collision
+        rewards, as in the registered grids), or there is no fixed point.
+      tol: stop when ``max |V_{k+1} - V_k| < tol`` over the unmasked cells.
       max_iterations: hard cap.
+
+    Returns:
+      :class:`VIResult`.
+
+    Raises:
+      ValueError: called outside ``jit``/``vmap`` and no fixed point was
+        reached within ``max_iterations`` (under a transformation nothing can
+        be raised: read ``converged``).
     """
     n = model.target.shape[0]
-    v0 = jnp.zeros((n,), jnp.float32)
+    masked = ~goal_reachable(model) & (jnp.asarray(gamma) >= 1.0)
+    is_goal = jnp.arange(n) == model.goal
+    v0 = jnp.where(masked, -jnp.inf, 0.0).astype(jnp.float32)
+
+    def backup(v):
+        new = jnp.max(q_from_v(model, v, gamma), axis=1)
+        return jnp.where(masked, -jnp.inf, jnp.where(is_goal, 0.0, new))
 
     def body(carry):
         v, _, k = carry
-        new = jnp.max(q_from_v(model, v, gamma), axis=1)
-        new = jnp.where(jnp.arange(n) == model.goal, 0.0, new)
-        return new, jnp.max(jnp.abs(new - v)), k + 1
+        new = backup(v)
+        return new, jnp.max(jnp.where(masked, 0.0, jnp.abs(new - v))), k + 1
 
     def cond(carry):
         _, residual, k = carry
         return (residual >= tol) & (k < max_iterations)
 
     v, residual, k = jax.lax.while_loop(cond, body, (v0, jnp.float32(jnp.inf), jnp.int32(0)))
-    q = q_from_v(model, v, gamma)
-    return VIResult(v=v, q=q, policy=greedy_policy_matrix(q), iterations=k, residual=residual)
+    q = jnp.where(masked[:, None], -jnp.inf, q_from_v(model, v, gamma))
+    uniform = jnp.full(q.shape, 1.0 / q.shape[-1], jnp.float32)
+    policy = jnp.where(masked[:, None], uniform, greedy_policy_matrix(jnp.where(masked[:, None], 0.0, q)))
+    converged = residual < tol
+    if not isinstance(converged, jax.core.Tracer) and not bool(converged):
+        raise ValueError(f"value_iteration: no fixed point after {int(k)} iterations (largest change "
+                         f"{float(residual):.3g} >= tol {tol}); with gamma = 1 a loop that does not cost lets "
+                         "values grow without bound")
+    return VIResult(v=v, q=q, policy=policy, iterations=k, residual=residual, converged=converged, masked=masked)
 
 
 def greedy_policy_matrix(q: jax.Array, rtol: float = 0.0) -> jax.Array:

@@ -39,8 +39,8 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "load", "my_chunks", "save_netcdf",
-           "write_atomic"]
+__all__ = ["FORMAT", "ENV_ATTRS", "SweepStore", "assemble_dataset", "chunk_plan", "load", "make_from", "my_chunks",
+           "save_netcdf", "write_atomic"]
 
 FORMAT = "jaxqnav-sweep/1"
 MANIFEST = "sweep.json"
@@ -54,6 +54,12 @@ _LONG_NAMES = {
     "q": "final Q-table",
     "q_mean": "running mean of the per-episode Q-tables",
 }
+# The Dataset attributes that describe its environment (stable: jq.make_from
+# and the CLI rebuild the env from them). "env": the registry id (or the
+# env's name); "env_class": "module:qualname" of the env class; "env_spec":
+# JSON of the spec dataclass; "env_params": JSON of every params field (the
+# base params; swept fields are coordinates).
+ENV_ATTRS = ("env", "env_class", "env_spec", "env_params")
 # Manifest keys that must agree for a folder to be resumed (everything that
 # changes a result).
 CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
@@ -433,6 +439,107 @@ def load(path: str | os.PathLike | Sequence[str | os.PathLike]):
                 sources[i] = store
                 break
     return first.load(sources)
+
+
+def env_attrs(env, params) -> dict:
+    """The :data:`ENV_ATTRS` of a run of ``env`` with ``params`` (JSON strings),
+    from which :func:`make_from` rebuilds them."""
+    import dataclasses
+
+    def default(o):
+        if hasattr(o, "tolist"):
+            return o.tolist()
+        return str(o)
+
+    def as_json(obj):
+        return json.dumps(obj, default=default, sort_keys=True)
+
+    return {
+        "env": getattr(env, "name", type(env).__name__),
+        "env_class": f"{type(env).__module__}:{type(env).__qualname__}",
+        "env_spec": as_json(dataclasses.asdict(env.spec)) if dataclasses.is_dataclass(getattr(env, "spec", None))
+        else "",
+        "env_params": as_json({f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)}),
+    }
+
+
+def make_from(ds):
+    """The environment and params a sweep ran, rebuilt from its Dataset.
+
+    Reads the attributes :data:`ENV_ATTRS` (every sweep Dataset and sweep
+    folder manifest carries them): the env class (``env_class``, or the
+    registry's class for the id ``env``), its spec (``env_spec``) and its
+    params (``env_params``, validated again by ``env.make_params``). A scalar
+    coordinate that names a params field (a cell selected with
+    ``ds.sel(reward_step=-0.05)``) replaces that field, so a selected cell
+    gives that cell's params.
+
+    Args:
+      ds: an ``xarray.Dataset`` from :func:`jaxqnav.sweep` or :func:`load`
+        (or a sweep manifest dict).
+
+    Returns:
+      ``(env, params)``, equal to the ones the sweep was given.
+
+    Raises:
+      ValueError: the attributes are missing or do not rebuild an env
+        (naming the attribute), or the env class is neither registered nor
+        in an imported module.
+    """
+    import dataclasses
+    import sys
+
+    attrs = ds if isinstance(ds, dict) else getattr(ds, "attrs", None)
+    if attrs is None:
+        raise ValueError(f"ds: expected a sweep Dataset, got {type(ds).__name__}")
+    missing = [k for k in ("env", "env_spec", "env_params") if not attrs.get(k)]
+    if missing:
+        raise ValueError(f"ds: attributes {missing} are missing, so the environment cannot be rebuilt "
+                         "(not a jaxqnav sweep Dataset?)")
+    from .envs import registry
+
+    env_id = str(attrs["env"])
+    name = attrs.get("env_class")
+    if name:
+        module, _, qualname = str(name).partition(":")
+        if module not in sys.modules:
+            raise ValueError(f"env_class: {name!r} is in module {module!r}, which is not imported; import it "
+                             "first (make_from imports nothing a file names)")
+        env_class = sys.modules[module]
+        for part in qualname.split("."):
+            env_class = getattr(env_class, part, None)
+        if env_class is None:
+            raise ValueError(f"env_class: {name!r} not found")
+    elif env_id in registry.registered():
+        env_class = registry._REGISTRY[env_id][0]
+    else:
+        raise ValueError(f"env: {env_id!r} is not a registered id and the Dataset has no env_class attribute")
+    spec_class = getattr(env_class, "spec_class", None)
+    if spec_class is None:
+        spec_class = type(next(f for f in dataclasses.fields(env_class) if f.name == "spec").default)
+    try:
+        spec = spec_class(**_tuples(json.loads(attrs["env_spec"])))
+        env = env_class(spec, name=env_id)
+        params = env.make_params(**json.loads(attrs["env_params"]))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"env_spec/env_params: they do not rebuild {env_id!r}: {err}") from None
+    coords = getattr(ds, "coords", {})
+    fields = {f.name for f in dataclasses.fields(params)}
+    cell = {k: v for k, v in coords.items() if k in fields and np.ndim(v) == 0}
+    if cell:
+        params = params.replace(**{k: np.asarray(v.values, np.asarray(getattr(params, k)).dtype)
+                                   for k, v in cell.items()})
+        env.validate_params(params)
+    return env, params
+
+
+def _tuples(value):
+    """JSON lists back to tuples (spec dataclasses are hashable)."""
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _tuples(v) for k, v in value.items()}
+    return value
 
 
 def chunk_plan(num_agents: int, chunk_agents: int) -> int:

@@ -8,12 +8,25 @@ Layout of a batch (speed only; no result depends on it): agents are ordered
 by horizon T, cut into tiles of a few hundred agents that each run their own
 step loop until their last agent finishes (:func:`device_batch`), and the
 tiles are dealt round-robin to the local devices (``shard_map``).
+
+One compile per sweep: everything that sets the compiled program (the
+static code paths :class:`~jaxqnav.hparams.Variant`, the tile, the devices,
+and the number of agents in one program call) is a :class:`BatchPlan`,
+decided once for a whole batch or sweep (:func:`plan_batch`) and passed to
+every call; the agents of a call are padded to ``call_agents``. So a ragged
+last chunk, the blocks inside a chunk, worker shares and resumed runs all
+reuse one program (``tests/test_sweeping.py`` counts the traces).
+
+Memory: :func:`bytes_per_agent` sizes one agent from ``jax.eval_shape`` of
+its carried state (Q-table, average-table correction, Q(lambda) traces,
+episode metrics, the environment's state) and of its outputs.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 import jax
@@ -22,10 +35,55 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from ._devices import compiler_options
 from . import rng
-from .hparams import HPARAM_FIELDS, HParams, hparams_as_arrays, variant_of
-from .training import METRIC_FIELDS, MIN_BATCH, run_agents
+from .hparams import HPARAM_FIELDS, HParams, Variant, hparams_as_arrays
+from .training import METRIC_FIELDS, MIN_BATCH, finish, init_agent, run_agents
 
-__all__ = ["run_local", "device_batch", "compiled_runner", "bytes_per_agent"]
+__all__ = ["BatchPlan", "plan_batch", "run_local", "device_batch", "compiled_runner", "bytes_per_agent"]
+
+
+class BatchPlan(NamedTuple):
+    """Everything that sets the compiled program of a batch (hashable, static).
+
+    Attributes:
+      variant: the static code paths (:class:`~jaxqnav.hparams.Variant`).
+      tile: agents per tile (a tile's agents step in lockstep).
+      n_devices: local devices the tiles are dealt to.
+      call_agents: agents per program call, a multiple of ``n_devices * tile``;
+        the agents of every call are padded to it (padding agents run 0
+        episodes).
+      block_steps: steps per loop iteration.
+    """
+
+    variant: Variant
+    tile: int
+    n_devices: int
+    call_agents: int
+    block_steps: int
+
+
+def plan_batch(env, params, num_episodes: int, variant: Variant, *, max_agents: int, tile: int,
+               devices: int | None, block_steps: int, budget: int) -> BatchPlan:
+    """The :class:`BatchPlan` for calls of at most ``max_agents`` agents each.
+
+    Args:
+      env, params, num_episodes: what the agents run (sizes the memory).
+      variant: the static code paths of every agent of the batch or sweep.
+      max_agents: the most agents any one ``run_local`` call will get.
+      tile: the wanted tile (capped so that one call fills the devices).
+      devices: local devices to use (None: all).
+      block_steps: steps per loop iteration.
+      budget: bytes one program call may use (a call holds at least one
+        tile per device).
+    """
+    n_local = len(jax.local_devices())
+    n_dev = n_local if devices is None else max(1, min(int(devices), n_local))
+    tile = max(MIN_BATCH, min(tile, math.ceil(max_agents / n_dev)))
+    group = n_dev * tile
+    per_agent = bytes_per_agent(env, num_episodes, variant.q_mean, params=params, variant=variant)
+    fit = max(1, budget // (per_agent * group))
+    call_agents = min(fit, math.ceil(max_agents / group)) * group
+    return BatchPlan(variant=variant, tile=int(tile), n_devices=int(n_dev), call_agents=int(call_agents),
+                     block_steps=int(block_steps))
 
 
 def device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_episodes, variant,
@@ -66,29 +124,53 @@ def compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices):
     return jax.jit(fn, compiler_options=compiler_options()), NamedSharding(mesh, batched)
 
 
-def bytes_per_agent(env, num_episodes, q_mean: bool = True) -> int:
-    table = env.num_states * env.num_actions * 4
-    return (2 if q_mean else 1) * table + num_episodes * 16 + 256
+def bytes_per_agent(env, num_episodes: int, keep_q: bool = True, *, params=None, variant: Variant | None = None) -> int:
+    """Bytes one agent of a batch needs: an upper bound, from ``jax.eval_shape``.
+
+    Counts the agent's inputs (its hyperparameters, key words, episode limit
+    and a copy of ``params``), twice its carried state (the loop's state and
+    the tables and traces a step writes beside it: Q-table, the average
+    table's correction, Q(lambda) traces when ``variant.traces``, packed
+    episode metrics, the environment's state), its outputs (Q, mean Q,
+    metrics) and their copy on the host. ``tests/test_runner.py`` checks it
+    against XLA's own accounting of the compiled program.
+
+    Args:
+      env, num_episodes: what the agent runs.
+      keep_q: the tables are returned (and the average table tracked).
+      params: the env's params (None: ``env.default_params()``).
+      variant: the code paths (None: every path, traces included).
+    """
+    variant = Variant() if variant is None else variant
+    variant = variant._replace(q_mean=bool(keep_q))
+    if params is None:
+        params = env.default_params()
+    hp = hparams_as_arrays(HParams())
+    key = rng.words_key(jnp.uint32(0), jnp.uint32(0))
+    state = jax.eval_shape(lambda p, h, k: init_agent(env, p, h, k, num_episodes, variant), params, hp, key)
+    out = jax.eval_shape(lambda st: finish(st, num_episodes), state)
+
+    def nbytes(tree):
+        return sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
+
+    inputs = nbytes(hp) + 8 + 4 + nbytes(jax.tree.map(np.asarray, params))
+    host = num_episodes * (4 + 4 + 1 + 4) + (2 * env.num_states * env.num_actions * 4 if keep_q else 0)
+    return inputs + 2 * nbytes(state) + nbytes(out) + host
 
 
-def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, budget, tile,
-               block_steps, devices) -> dict:
-    """Run agents in this process on its devices (also a worker's entry point:
+def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan: BatchPlan) -> dict:
+    """Run agents in this process on its devices, in calls of
+    ``plan.call_agents`` agents (also a worker's entry point:
     ``"jaxqnav.runner:run_local"``)."""
     n_agents = len(limits)
     params = jax.tree.map(jnp.asarray, params)
-    variant = variant_of(HParams(**stacked))._replace(q_mean=keep_q)
     # Order by horizon so that tiles are homogeneous in cost.
     order = np.argsort(stacked["max_steps"], kind="stable")
-    n_dev = len(jax.local_devices()) if devices is None else int(devices)
-    n_dev = max(1, min(n_dev, len(jax.local_devices())))
-    tile = max(MIN_BATCH, min(tile, math.ceil(n_agents / n_dev)))
-    per_agent = bytes_per_agent(env, num_episodes, keep_q)
-    group = n_dev * tile
-    chunk_tiles = max(1, budget // (per_agent * group))
-    chunk = min(chunk_tiles, math.ceil(n_agents / group)) * group
+    n_dev, tile, chunk = plan.n_devices, plan.tile, plan.call_agents
+    if n_dev > len(jax.local_devices()):
+        raise ValueError(f"plan: {n_dev} devices planned, this process has {len(jax.local_devices())}")
 
-    runner, sharding = compiled_runner(env, num_episodes, variant, block_steps, tile, n_dev)
+    runner, sharding = compiled_runner(env, num_episodes, plan.variant, plan.block_steps, tile, n_dev)
     results = {k: np.zeros((n_agents, num_episodes), dtype=d) for k, d in
                (("return", np.float32), ("length", np.int32), ("success", bool), ("collisions", np.int32))}
     if keep_q:

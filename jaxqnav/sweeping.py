@@ -37,8 +37,9 @@ import jax
 import jax.numpy as jnp
 
 from . import rng
-from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams
-from .runner import bytes_per_agent, run_local
+from .envs.contract import params_fields, used_params
+from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams, variant_of
+from .runner import BatchPlan, bytes_per_agent, plan_batch, run_local
 from .training import DEFAULT_BLOCK_STEPS, validate_run_args
 
 __all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE"]
@@ -90,8 +91,10 @@ def _grid_values(name: str, values) -> list:
     if name in CODE_FIELDS:
         table = CODE_FIELDS[name]
         for v in values:
-            if v not in table:
+            if not isinstance(v, str) or v not in table:
                 raise ValueError(f"grid[{name!r}]: unknown kind {v!r}; valid: {sorted(table)}")
+        if len(set(values)) != len(values):
+            raise ValueError(f"grid[{name!r}]: values repeat: {values}")
         return values
     for v in values:
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -109,8 +112,10 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
       base: HParams for the fields not in the grid.
       params: the env's params (names the sweepable env fields; without it
         only ``SWEEPABLE_PARAMS``).
-      env: when given with ``params``, every swept env value is checked by
-        ``env.validate_params`` (one field at a time) before anything runs.
+      env: when given with ``params``, a swept env field the env never reads
+        (``env.used_params()``) is refused, and every swept env value is
+        checked by ``env.validate_params`` (one field at a time) before
+        anything runs.
 
     Returns:
       ``(names, values, hp_list, param_updates)``: grid keys in order, their
@@ -129,6 +134,8 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
                 f"grid: unknown key {name!r}; valid keys: HParams fields {list(HPARAM_FIELDS)} "
                 f"and scalar env params {list(env_fields)}"
             )
+    if env is not None and params is not None:
+        _check_read(env, params, [n for n in names if n not in HPARAM_FIELDS], "grid[{}]")
     values = [_grid_values(n, grid[n]) for n in names]
     hps, updates = [], []
     for combo in itertools.product(*values):
@@ -162,6 +169,48 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
                 except ValueError as err:
                     raise ValueError(f"grid[{name!r}] = {v}: {err}") from None
     return names, values, hps, updates
+
+
+def _check_layout(tile, block_steps) -> None:
+    for name, value in (("tile", tile), ("block_steps", block_steps)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+
+
+def _check_read(env, params, names, label: str) -> None:
+    """``ValueError`` for a params field ``env`` accepts but never reads: a
+    sweep over it would give one run under several labels."""
+    reads = used_params(env, params)
+    for name in names:
+        if name not in reads:
+            raise ValueError(f"{label.format(repr(name))}: {getattr(env, 'name', type(env).__name__)} never reads "
+                             f"{name!r} with its spec {getattr(env, 'spec', None)}, so every value would give the "
+                             f"same run; the fields it reads: {sorted(reads)}")
+
+
+def _validate_swept_rows(env, params, swept: dict, n_agents: int) -> None:
+    """Each agent's params (``params`` with its row of ``swept``) checked by
+    ``env.validate_params`` like :func:`jaxqnav.make`'s, once per distinct row."""
+    fields = params_fields(params)
+    for name, v in swept.items():
+        if name not in fields:
+            raise ValueError(f"swept_params: unknown field {name!r} of {type(params).__name__}; fields: {list(fields)}")
+        if v.shape[:1] != (n_agents,):
+            raise ValueError(f"swept_params[{name!r}]: leading axis must be {n_agents}, got shape {v.shape}")
+        if v.shape[1:] != np.shape(getattr(params, name)):
+            raise ValueError(f"swept_params[{name!r}]: each agent's value must have the shape of params.{name} "
+                             f"{np.shape(getattr(params, name))}, got {v.shape[1:]}")
+    if not swept:
+        return
+    _check_read(env, params, list(swept), "swept_params[{}]")
+    rows = np.concatenate([np.ascontiguousarray(v).reshape(n_agents, -1).view(np.uint8).reshape(n_agents, -1)
+                           for v in swept.values()], axis=1)
+    _, first = np.unique(rows, axis=0, return_index=True)
+    for i in np.sort(first):
+        try:
+            env.validate_params(params.replace(**{n: v[i] for n, v in swept.items()}))
+        except ValueError as err:
+            raise ValueError(f"swept_params: agent {int(i)}: {err}") from None
 
 
 def _default_budget() -> int:
@@ -227,8 +276,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
       ``q_mean`` ``[B, num_states, num_actions]``.
     """
     validate_run_args(env, num_episodes)
-    if isinstance(tile, bool) or not isinstance(tile, int) or tile < 1:
-        raise ValueError(f"tile: must be an integer >= 1, got {tile!r}")
+    _check_layout(tile, block_steps)
     validate_hparams(hp)
     stacked = {f: np.asarray(getattr(hp, f)) for f in HPARAM_FIELDS}
     n_agents = max(np.size(v) for v in stacked.values())
@@ -238,15 +286,14 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     if tuple(keys.shape) != expected:
         raise ValueError(f"keys: expected {n_agents} keys (one per agent), got shape {tuple(keys.shape)}")
     swept = {n: np.asarray(v) for n, v in (swept_params or {}).items()}
-    for n, v in swept.items():
-        if v.shape[:1] != (n_agents,):
-            raise ValueError(f"swept_params[{n!r}]: leading axis must be {n_agents}, got shape {v.shape}")
+    _validate_swept_rows(env, params, swept, n_agents)
     limits = np.full(n_agents, num_episodes, np.int32) if episode_limits is None else \
         np.asarray(episode_limits, np.int32)
     if limits.shape != (n_agents,) or limits.min() < 0 or limits.max() > num_episodes:
         raise ValueError(f"episode_limits: expected {n_agents} integers in [0, {num_episodes}]")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = bytes_per_agent(env, num_episodes, keep_q)
+    variant = variant_of(HParams(**stacked))._replace(q_mean=bool(keep_q))
+    per_agent = bytes_per_agent(env, num_episodes, keep_q, params=params, variant=variant)
     if budget < per_agent:
         raise ValueError(
             f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)"
@@ -256,13 +303,30 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         np.asarray(keys, np.uint32)
 
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
-    args = dict(env=env, num_episodes=num_episodes, keep_q=keep_q, tile=tile, block_steps=block_steps)
+    plan = _plan(env, params, num_episodes, variant, n_agents, n_workers, tile, devices, block_steps, budget)
+    return _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan, n_workers)
+
+
+def _plan(env, params, num_episodes, variant, max_block, n_workers, tile, devices, block_steps, budget) -> BatchPlan:
+    """The plan of calls of at most ``max_block`` agents, in this process or
+    shared among ``n_workers`` single-device workers."""
+    if n_workers:
+        return plan_batch(env, params, num_episodes, variant, max_agents=math.ceil(max_block / n_workers),
+                          tile=tile, devices=1, block_steps=block_steps, budget=budget // n_workers)
+    return plan_batch(env, params, num_episodes, variant, max_agents=max_block, tile=tile, devices=devices,
+                      block_steps=block_steps, budget=budget)
+
+
+def _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan: BatchPlan,
+                 n_workers: int) -> dict:
+    """Run validated agent arrays with ``plan``, here or on the worker pool."""
+    args = dict(env=env, num_episodes=num_episodes, keep_q=keep_q, plan=plan)
     if n_workers == 0:
-        return run_local(params=params, stacked=stacked, key_words=key_words, swept=swept, limits=limits,
-                          budget=budget, devices=devices, **args)
+        return run_local(params=params, stacked=stacked, key_words=key_words, swept=swept, limits=limits, **args)
 
     from ._workers import get_pool
 
+    n_agents = len(limits)
     pool = get_pool(n_workers)
     # Deal horizon-ordered tiles round-robin so that workers get equal work.
     order = np.argsort(stacked["max_steps"], kind="stable")
@@ -270,11 +334,11 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     host_params = jax.tree.map(np.asarray, params)
     tasks = [("jaxqnav.runner:run_local", dict(params=host_params, stacked={f: v[idx] for f, v in stacked.items()},
                                  key_words=key_words[idx], swept={n: v[idx] for n, v in swept.items()},
-                                 limits=limits[idx], budget=budget // n_workers, devices=1, **args))
-             for idx in share]
+                                 limits=limits[idx], **args))
+             for idx in share if len(idx)]
     parts = pool.map(tasks)
     results = {k: np.empty((n_agents,) + v.shape[1:], v.dtype) for k, v in parts[0].items()}
-    for idx, part in zip(share, parts):
+    for idx, part in zip([idx for idx in share if len(idx)], parts):
         for k, v in part.items():
             results[k][idx] = v
     return results
@@ -393,6 +457,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     validate_run_args(env, num_episodes)
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ValueError(f"num_seeds: must be an integer >= 1, got {num_seeds!r}")
+    _check_layout(tile, block_steps)
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
@@ -407,7 +472,11 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if process_count > 1 and out is None:
         raise ValueError("out: a sweep split over several processes needs an output folder (out=...)")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = bytes_per_agent(env, num_episodes, keep_q)
+    # Flat agent arrays in (config, seed) order.
+    stacked = {f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds) for f in HPARAM_FIELDS}
+    # The code paths of the whole sweep (not of one chunk): one program for all.
+    variant = variant_of(HParams(**stacked))._replace(q_mean=bool(keep_q))
+    per_agent = bytes_per_agent(env, num_episodes, keep_q, params=params, variant=variant)
     if budget < per_agent:
         raise ValueError(f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)")
     if chunk_agents is not None and (isinstance(chunk_agents, bool) or not isinstance(chunk_agents, (int, np.integer))
@@ -417,9 +486,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
 
     base = HParams() if hp is None else hp
     attrs = {
-        "env": getattr(env, "name", type(env).__name__),
-        "env_spec": _json(dataclasses.asdict(env.spec)) if hasattr(env, "spec") else "",
-        "env_params": _json({f.name: getattr(params, f.name) for f in dataclasses.fields(params)}),
+        **store_lib.env_attrs(env, params),
         "base_hparams": _json({f: getattr(base, f) for f in HPARAM_FIELDS}),
         "num_episodes": num_episodes,
         "num_seeds": num_seeds,
@@ -443,20 +510,25 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         chunk = int(manifest["chunk_agents"])
     num_chunks = int(manifest["num_chunks"])
 
-    # Flat agent arrays in (config, seed) order.
-    stacked = {f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds) for f in HPARAM_FIELDS}
     swept = {n: np.repeat(np.array([u[n] for u in updates], np.asarray(getattr(params, n)).dtype), num_seeds)
              for n in names if n not in HPARAM_FIELDS}
     keys = seed_words(key, num_seeds)[np.tile(np.arange(num_seeds), n_configs)]
-    # One decision about worker processes for the whole sweep (not per chunk).
+    # One decision about worker processes for the whole sweep (not per chunk),
+    # and one plan: sized for the largest block of any chunk, done or not, so
+    # a resumed run compiles the program of an uninterrupted one.
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    limits = np.full(n_agents, num_episodes, np.int32)
+
+    def size(i):
+        return min(n_agents, (i + 1) * chunk) - i * chunk
+
+    largest = max(stop - start for i in {0, num_chunks - 1}
+                  for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)))
+    plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget)
 
     mine = store_lib.my_chunks(num_chunks, process_index, process_count)
     todo = [i for i in mine if store is None or not store.is_done(i, repair=True)]
     collected = {}
-    def size(i):
-        return min(n_agents, (i + 1) * chunk) - i * chunk
-
     bar = _progress_bar(sum(size(i) for i in mine), sum(size(i) for i in mine if i not in todo), progress)
     steps, seconds = 0, 0.0
     try:
@@ -464,11 +536,9 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
             blocks = []
             for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)):
                 t0 = time.perf_counter()
-                blocks.append(run_batch(env, params, HParams(**{f: v[start:stop] for f, v in stacked.items()}),
-                                        keys[start:stop], num_episodes,
-                                        swept_params={n: v[start:stop] for n, v in swept.items()}, keep_q=keep_q,
-                                        memory_budget=budget, tile=tile, block_steps=block_steps, devices=devices,
-                                        workers=n_workers))
+                blocks.append(_run_planned(env, params, {f: v[start:stop] for f, v in stacked.items()},
+                                           keys[start:stop], {n: v[start:stop] for n, v in swept.items()},
+                                           limits[start:stop], num_episodes, keep_q, plan, n_workers))
                 seconds += time.perf_counter() - t0
                 steps += int(blocks[-1]["length"].sum(dtype=np.int64))
                 bar.set_postfix_str(f"chunk {i + 1}/{num_chunks}, {steps / max(seconds, 1e-9) / 1e6:.1f} M "

@@ -42,6 +42,7 @@ from __future__ import annotations
 import functools
 from typing import Any
 
+import numpy as np
 import jax
 import jax.numpy as jnp
 
@@ -49,6 +50,7 @@ from ._devices import compiler_options
 from ._fusion import materialize
 from ._pytree import pytree_dataclass
 from . import rng
+from .envs.contract import AutoResetOutput, check_environment
 from .hparams import TRACE_CUTS, TRACE_KINDS, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
 from .learning import exploration as explore
 from .learning.q_lambda import mark_trace, trace_update
@@ -123,8 +125,9 @@ class AgentState:
 
 
 def validate_run_args(env, num_episodes) -> None:
-    if not hasattr(env, "reset") or not hasattr(env, "step"):
-        raise TypeError(f"env: expected an environment object, got {type(env).__name__}")
+    """``TypeError`` unless ``env`` satisfies :class:`jaxqnav.envs.Environment`;
+    ``ValueError`` unless ``num_episodes`` is an integer >= 1."""
+    check_environment(env)
     if isinstance(num_episodes, bool) or not isinstance(num_episodes, int) or num_episodes < 1:
         raise ValueError(f"num_episodes: must be an integer >= 1, got {num_episodes!r}")
 
@@ -180,8 +183,9 @@ def step_autoreset(env, key, reset_key, env_state, action, params, truncate):
     else ``env.step`` and ``env.reset`` selected by ``terminated | truncate``.
 
     Returns:
-      ``(obs, next_obs, next_state, reward, terminated, info)``: ``obs`` after
-      the step (for the update), ``next_obs``/``next_state`` to act from.
+      :class:`~jaxqnav.envs.contract.AutoResetOutput` ``(obs, next_obs,
+      next_state, reward, terminated, info)``: ``obs`` after the step (for
+      the update), ``next_obs``/``next_state`` to act from.
     """
     if hasattr(env, "step_autoreset"):
         return env.step_autoreset(key, reset_key, env_state, action, params, truncate)
@@ -189,7 +193,7 @@ def step_autoreset(env, key, reset_key, env_state, action, params, truncate):
     reset_obs, reset_state = env.reset(reset_key, params)
     done = terminated | truncate
     next_obs, next_state = _tree_where(done, (reset_obs, reset_state), (obs, stepped))
-    return obs, next_obs, next_state, reward, terminated, info
+    return AutoResetOutput(obs, next_obs, next_state, reward, terminated, info)
 
 
 def _pick(values, index):
@@ -472,7 +476,8 @@ def record_episode(env, params, hp: HParams, key: jax.Array, episode: int, max_s
 
     Args:
       env, params, hp, key: as for :func:`train` (scalars).
-      episode: static index of the episode to record.
+      episode: index of the episode to record (an integer >= 0; traced, so
+        recording other episodes reuses the compiled program).
       max_steps: static length of the record (at least the episode's length
         to see all of it; the horizon ``hp.max_steps`` ends it anyway).
 
@@ -482,24 +487,35 @@ def record_episode(env, params, hp: HParams, key: jax.Array, episode: int, max_s
       ``env.reset`` of the episode) and bool ``[max_steps]``, True while the
       episode is still running.
     """
+    check_environment(env)
     validate_hparams(hp)
-    fn = functools.partial(_record_impl, env, episode=episode, max_steps=max_steps, variant=variant_of(hp))
-    return jax.jit(fn)(params, hparams_as_arrays(hp), key)
+    if isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or episode < 0:
+        raise ValueError(f"episode: must be an integer >= 0, got {episode!r}")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise ValueError(f"max_steps: must be an integer >= 1, got {max_steps!r}")
+    fn = _compiled_record(env, int(max_steps), variant_of(hp))
+    return fn(params, hparams_as_arrays(hp), key, jnp.int32(episode))
 
 
-def _record_impl(env, params, hp, key, *, episode, max_steps, variant):
-    num_episodes = episode + 1
-    state = init_agent(env, params, hp, key, num_episodes, variant, limit=episode)
+@functools.lru_cache(maxsize=16)
+def _compiled_record(env, max_steps, variant):
+    return jax.jit(functools.partial(_record_impl, env, max_steps=max_steps, variant=variant))
+
+
+def _record_impl(env, params, hp, key, episode, *, max_steps, variant):
+    # A one-slot metrics buffer: the episodes' metrics are not recorded here
+    # (their writes fall outside it and are dropped), so ``episode`` can be traced.
+    state = init_agent(env, params, hp, key, 1, variant, limit=episode)
     state = jax.lax.while_loop(lambda s: ~agent_done(s),
-                               lambda s: _agent_step(env, params, hp, num_episodes, variant, s), state)
-    state = state.replace(limit=jnp.int32(num_episodes))
+                               lambda s: _agent_step(env, params, hp, 1, variant, s), state)
+    state = state.replace(limit=episode + 1)
 
     def body(s, _):
         live = s.episode == episode
         # the state the step reaches, before any automatic reset
         action, env_key, _ = _decide(s, hp, variant)
-        _, reached, *_ = env.step(env_key, s.env_state, action, params)
-        s = _agent_step(env, params, hp, num_episodes, variant, s)
+        reached = env.step(env_key, s.env_state, action, params).state
+        s = _agent_step(env, params, hp, 1, variant, s)
         return s, (reached, live)
 
     _, (states, live) = jax.lax.scan(body, state, None, length=max_steps)

@@ -94,50 +94,191 @@ class RefGrid:
         return self.robot, reward, terminated, collision, success
 
 
-def ref_train(env: RefGrid, num_episodes, alpha, gamma, epsilon, max_steps, rng):
-    """Tabular Q-learning with epsilon-greedy (ties broken at random).
+# --------------------------------------------------------------- hash32 in NumPy
+# An independent transcription of the stream construction documented in
+# jaxqnav.rng (uint64 arithmetic, masked to 32 bits), so that the references
+# below can draw exactly the random words jaxqnav's trainer draws.
+_M32 = np.uint64(0xFFFFFFFF)
+_WEYL, _FOLD_MUL, _FOLD_SALT, _CHILD_SALT = 0x9E3779B9, 0x85EBCA77, 0x27D4EB2F, 0x165667B1
 
-    Returns ``(q, q_mean, metrics)`` with ``q_mean`` the mean of the tables
-    saved after each episode, computed directly.
+
+def np_mix32(x):
+    """lowbias32 (C. Wellons): xorshift 16, * 0x21F0AAAD, xorshift 15, * 0x735A2D97, xorshift 15."""
+    x = np.asarray(x, np.uint64) & _M32
+    x ^= x >> np.uint64(16)
+    x = (x * np.uint64(0x21F0AAAD)) & _M32
+    x ^= x >> np.uint64(15)
+    x = (x * np.uint64(0x735A2D97)) & _M32
+    x ^= x >> np.uint64(15)
+    return x
+
+
+def np_keyed_mix32(x, k):
+    """Wellons' triple32 with ``k`` XORed in after the first multiply."""
+    x = np.asarray(x, np.uint64) & _M32
+    for shift, mult in ((17, 0xED5AD4BB), (11, 0xAC4C1B51), (15, 0x31848BAB)):
+        x ^= x >> np.uint64(shift)
+        x = (x * np.uint64(mult)) & _M32
+        if mult == 0xED5AD4BB:
+            x ^= np.asarray(k, np.uint64) & _M32
+    x ^= x >> np.uint64(14)
+    return x
+
+
+def np_fold(k0, k1, data):
+    """fold_in on a key's two words: t = mix32(k1 ^ (d * M + C1)), a = mix32(k0 + t), b = mix32(t ^ a ^ C2)."""
+    d = np.asarray(data, np.uint64) & _M32
+    t = np_mix32(np.asarray(k1, np.uint64) ^ ((d * np.uint64(_FOLD_MUL) + np.uint64(_FOLD_SALT)) & _M32))
+    a = np_mix32((np.asarray(k0, np.uint64) + t) & _M32)
+    b = np_mix32(t ^ a ^ np.uint64(_CHILD_SALT))
+    return a, b
+
+
+def np_words(k0, k1, n, start=0):
+    """Words start..start+n-1 of a key's stream: keyed_mix32(k0 + i * W, k1), uint64 [n]."""
+    i = np.arange(start, start + n, dtype=np.uint64)
+    return np_keyed_mix32((np.uint64(k0) + i * np.uint64(_WEYL)) & _M32, k1)
+
+
+def np_unit(word) -> np.float32:
+    """A word as a float32 in [0, 1) on a grid of 2**-24: (w >> 8) * 2**-24."""
+    return np.float32((int(word) >> 8) * 2.0**-24)
+
+
+def np_index(word, n) -> int:
+    """A word as an index in [0, n): floor(w * n / 2**32)."""
+    return (int(word) * int(n)) >> 32
+
+
+# ------------------------------------------------------------ samplers in NumPy
+def np_epsilon_greedy(words, q_values, epsilon) -> int:
+    """With probability epsilon (word 0) any action, else a greedy one, chosen
+    by word 1 among the candidates in index order."""
+    q = np.asarray(q_values, np.float32)
+    explore = np_unit(words[0]) < np.float32(epsilon)
+    candidates = np.arange(len(q)) if explore else np.flatnonzero(q == q.max())
+    return int(candidates[np_index(words[1], len(candidates))])
+
+
+def np_boltzmann(word, q_values, temperature):
+    """Softmax sampling by inversion: weights exp((q - max q) / tau) (the best
+    exactly 1), u = unit(word) * total, the first action whose running sum
+    exceeds u. Returns ``(action, margin)``: margin is the smallest distance
+    from u to a running sum, relative to the total (float32 rounding of exp
+    may move an action's boundary by about 1e-7 of the total)."""
+    q = np.asarray(q_values, np.float32)
+    best = q.max()
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        weights = np.where(q == best, np.float32(1.0), np.exp((q - best) / np.float32(temperature))).astype(np.float32)
+    cumulative = np.cumsum(weights, dtype=np.float32)
+    u = np_unit(word) * cumulative[-1]
+    above = np.flatnonzero(u < cumulative)
+    action = int(above[0]) if len(above) else len(q) - 1
+    return action, float(np.min(np.abs(cumulative - u)) / cumulative[-1])
+
+
+def np_schedule(kind, init, end, decay, decay_episodes, count) -> float:
+    """constant: init; exponential: max(end, init * decay**count); linear:
+    init + (end - init) * min(count / decay_episodes, 1)."""
+    if kind == "constant":
+        return float(init)
+    if kind == "exponential":
+        return max(float(end), float(init) * float(decay) ** count)
+    if kind == "linear":
+        return float(init) + (float(end) - float(init)) * min(count / float(decay_episodes), 1.0)
+    raise ValueError(kind)
+
+
+# --------------------------------------------------------- Watkins' Q(lambda)
+def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam, max_steps, exploration,
+                     epsilon=0.1, temperature=1.0, schedule=("constant", None, None, None), traces="replacing",
+                     cut=True, choose_before_update=False):
+    """Sutton & Barto (1998), Figure 7.14, "Tabular version of Watkins's Q(lambda)", written out::
+
+        Initialize Q(s, a) = 0 and e(s, a) = 0 for all s, a
+        Repeat (for each episode):
+            Initialize s, a
+            Repeat (for each step of episode):
+                Take action a, observe r, s'
+                Choose a' from s' using policy derived from Q (e.g., epsilon-greedy)
+                a* <- argmax_b Q(s', b) (if a' ties for the max, then a* <- a')
+                delta <- r + gamma Q(s', a*) - Q(s, a)      (Q(terminal, .) = 0)
+                e(s, a) <- e(s, a) + 1                     (replacing traces: <- 1)
+                For all s, a:
+                    Q(s, a) <- Q(s, a) + alpha delta e(s, a)
+                    If a' = a*, then e(s, a) <- gamma lambda e(s, a)
+                                else e(s, a) <- 0
+                s <- s'; a <- a'
+            until s is terminal (or the horizon: max_steps steps)
+
+    ``lam = 0`` is one-step Q-learning. Options: ``traces`` replacing or
+    accumulating; ``cut=False`` never cuts (seed 000's form);
+    ``choose_before_update``: True chooses ``a'`` from Q before this step's
+    update, as the box is printed; False chooses it after the update, as
+    one-step Q-learning's box (Figure 6.12) chooses every action, and as
+    jaxqnav does (so that its lambda = 0 is exactly one-step Q-learning).
+    The two orders differ only when the update touched ``Q(s', .)``.
+
+    Randomness is jaxqnav's key layout, drawn with the NumPy hash32 above:
+    agent key ``key_words``; episode ``e`` key ``E = fold(agent, e)``; the
+    action at step ``t`` from words 0-1 of ``fold(E, 2t + 1)`` (the
+    environment is static: it draws nothing). ``schedule``: ``(kind, end,
+    decay, decay_episodes)`` of epsilon or the temperature, per episode.
+
+    Returns:
+      ``(q, lengths, returns)``: float32 ``[S, A]``, episode lengths and returns.
     """
-    n_states = env.h * env.w
-    n_actions = len(env.moves)
-    q = np.zeros((n_states, n_actions))
-    q_sum = np.zeros_like(q)
-    metrics = {k: np.zeros(num_episodes) for k in ("return", "length", "success", "collisions")}
+    n_states, n_actions = env.h * env.w, len(env.moves)
+    q = np.zeros((n_states, n_actions), np.float32)
+    f32 = np.float32
+    kind, end, decay, decay_episodes = schedule
+    lengths, returns = [], []
+
+    def choose(s, row, e, t):
+        words = np_words(*np_fold(*episode_key, 2 * t + 1), 2)
+        if exploration == "epsilon_greedy":
+            eps = np_schedule(kind, epsilon, end, decay, decay_episodes, e)
+            return np_epsilon_greedy(words, row, f32(eps))
+        tau = np_schedule(kind, temperature, end, decay, decay_episodes, e)
+        return np_boltzmann(words[1], row, f32(tau))[0]
+
     for e in range(num_episodes):
+        episode_key = np_fold(*key_words, e)
+        trace = np.zeros_like(q)
         cell = env.reset()
         s = cell[0] * env.w + cell[1]
-        ret = 0.0
-        collisions = 0
-        for t in range(1, max_steps + 1):
-            if rng.random() < epsilon:
-                a = int(rng.integers(n_actions))
-            else:
-                best = np.flatnonzero(q[s] == q[s].max())
-                a = int(rng.choice(best))
-            cell, r, terminated, collision, success = env.step(a)
+        a = choose(s, q[s], e, 0)
+        t, ret = 0, f32(0.0)
+        while True:
+            cell, r, terminated, _, _ = env.step(a)
             s2 = cell[0] * env.w + cell[1]
-            target = r + (0.0 if terminated else gamma * q[s2].max())
-            q[s, a] += alpha * (target - q[s, a])
-            ret += r
-            collisions += collision
-            s = s2
-            if terminated or t == max_steps:
+            t += 1
+            ret = f32(ret + f32(r))
+            last = terminated or t >= max_steps
+            if choose_before_update and not last:
+                a2 = choose(s2, q[s2].copy(), e, t)
+                greedy = q[s2, a2] == q[s2].max()
+            delta = f32(f32(r) + (f32(0.0) if terminated else f32(gamma) * q[s2].max()) - q[s, a])
+            trace[s, a] = f32(1.0) if traces == "replacing" else trace[s, a] + f32(1.0)
+            q = (q + f32(alpha) * (delta * trace)).astype(np.float32)
+            if last:
                 break
-        q_sum += q
-        metrics["return"][e] = ret
-        metrics["length"][e] = t
-        metrics["success"][e] = success
-        metrics["collisions"][e] = collisions
-    return q, q_sum / num_episodes, metrics
+            if not choose_before_update:
+                a2 = choose(s2, q[s2], e, t)
+                greedy = q[s2, a2] == q[s2].max()
+            trace = trace * f32(gamma * lam) if (greedy or not cut) else np.zeros_like(trace)
+            s, a = s2, a2
+        lengths.append(t)
+        returns.append(float(ret))
+    return q, np.array(lengths), np.array(returns, np.float32)
 
 
 def ref_train_batch(num_agents, height, width, n_obstacles, num_episodes, alpha, gamma, epsilon,
                     max_steps, rng, motion="teleport", start=(0, 0), goal=None, obstacle_map=None,
                     reward_goal=1.0, reward_collision=-0.1, reward_step=-0.01):
-    """``num_agents`` independent runs of ``ref_train`` (4 actions, teleport or
-    static obstacles), stepped side by side in NumPy arrays for speed.
+    """``num_agents`` independent runs of one-step Q-learning with epsilon-greedy
+    (ties broken at random; 4 actions, teleport or static obstacles), stepped
+    side by side in NumPy arrays for speed.
 
     Returns dict of per-episode arrays ``[num_agents, num_episodes]``.
     """

@@ -6,8 +6,9 @@ import jax.numpy as jnp
 import pytest
 from scipy import stats
 
+import jaxqnav as jq
 from jaxqnav.envs import blocked_probability
-from jaxqnav.evaluation import epsilon_greedy_policy, evaluate
+from jaxqnav.evaluation import epsilon_greedy_policy, evaluate, rollout
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 
@@ -40,11 +41,47 @@ def test_teleport_straight_path_matches_negative_binomial(teleport, horizon):
         assert float(res.collisions) == pytest.approx(mean - 18, rel=0.05)
 
 
+def _shortest_path_q(env, params):
+    """A table whose greedy policy follows a shortest path to the goal, from an
+    independent Dijkstra (planning.shortest_path run from the goal: moves are
+    symmetric): Q(s, a) = -(cost of a + distance from its target to the goal),
+    -inf off the grid and into walls."""
+    from jaxqnav.planning import shortest_path
+
+    omap = np.asarray(params.obstacle_map, bool)
+    h, w = omap.shape
+    to_goal = shortest_path(omap, np.asarray(params.goal), np.asarray(params.start), 8).distance
+    q = np.full((h * w, 8), -np.inf)
+    for r in range(h):
+        for c in range(w):
+            for a, (dr, dc) in enumerate(env.action_deltas.tolist()):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and not omap[rr, cc]:
+                    q[r * w + c, a] = -(np.hypot(dr, dc) + to_goal[rr, cc])
+    return jnp.asarray(np.maximum(q, -1e6), jnp.float32)
+
+
 def test_static_shortest_path_policy_is_deterministic(static20):
+    """On the static map a shortest-path policy succeeds in every trial, in
+    exactly the moves of the Dijkstra path (25: 11 diagonal + 14 straight),
+    without a collision, whatever the key; its path is 29.56 long."""
+    from jaxqnav.planning import shortest_path
+
     env, params = static20
-    q = jnp.zeros((400, 8))
-    res = evaluate(env, params, q, jax.random.key(0), 50, 5)
-    assert float(res.success) == 0.0 and np.isnan(float(res.steps))  # 5 steps cannot reach the goal
+    best = shortest_path(params.obstacle_map, params.start, params.goal, 8)
+    moves = len(best.path) - 1
+    assert moves == 25 and best.length == pytest.approx(11 * np.sqrt(2) + 14)
+    q = _shortest_path_q(env, params)
+    for k in range(3):
+        res = evaluate(env, params, q, jax.random.key(k), 40, 100)
+        assert (float(res.success), float(res.steps), float(res.collisions)) == (1.0, moves, 0.0), k
+        path = rollout(env, params, q, jax.random.key(k), 40)
+        cells = np.asarray(path.cells)[: int(path.length) + 1]
+        rows, cols = np.divmod(cells, 20)
+        assert int(path.length) == moves and bool(path.success)
+        assert np.hypot(np.diff(rows), np.diff(cols)).sum() == pytest.approx(best.length, rel=1e-6)
+    # 24 moves cannot reach the goal
+    assert float(evaluate(env, params, q, jax.random.key(0), 20, moves - 1).success) == 0.0
 
 
 def test_vmap_over_goals_and_tables(teleport):
@@ -59,10 +96,50 @@ def test_vmap_over_goals_and_tables(teleport):
 
 
 def test_results_do_not_depend_on_batching(teleport):
+    """64 trials in one batch equal the same trials run as two batches of 32
+    (first_trial 0 and 32), with an exploring policy (the environment and the
+    policy both draw random numbers)."""
     env, params = teleport
-    a = evaluate(env, params, _edge_path_q(), jax.random.key(5), 300, 30, policy=epsilon_greedy_policy(0.2))
-    b = evaluate(env, params, _edge_path_q(), jax.random.key(5), 300, 30, policy=epsilon_greedy_policy(0.2))
-    assert float(a.success) == float(b.success) and float(a.collisions) == float(b.collisions)
+    q, policy = _edge_path_q(), epsilon_greedy_policy(0.2)
+    key = jax.random.key(5)
+    whole = evaluate(env, params, q, key, 64, 30, policy=policy)
+    halves = [evaluate(env, params, q, key, 32, 30, policy=policy, first_trial=first) for first in (0, 32)]
+    successes = [round(float(h.success) * 32) for h in halves]
+    assert round(float(whole.success) * 64) == sum(successes)
+    assert 0 < sum(successes) < 64  # not two constant results
+    success_steps = sum(float(h.steps) * n for h, n in zip(halves, successes) if n)
+    assert float(whole.steps) * sum(successes) == pytest.approx(success_steps, rel=1e-6)
+    assert float(whole.collisions) * 64 == pytest.approx(sum(float(h.collisions) * 32 for h in halves), rel=1e-6)
+    # and the second half is not a copy of the first
+    assert (float(halves[0].success), float(halves[0].collisions)) != (float(halves[1].success),
+                                                                       float(halves[1].collisions))
+
+
+def test_evaluate_and_rollout_do_not_recompile(teleport, monkeypatch):
+    """Other epsilons, keys, horizons and first trials reuse one program."""
+    import chex
+    from jaxqnav import evaluation
+
+    env, params = teleport
+    chex.clear_trace_counter()
+    monkeypatch.setattr(evaluation, "_evaluate_impl", chex.assert_max_traces(evaluation._evaluate_impl, n=1))
+    monkeypatch.setattr(evaluation, "_rollout_impl", chex.assert_max_traces(evaluation._rollout_impl, n=1))
+    evaluation._compiled.cache_clear()
+    evaluation._compiled_rollout.cache_clear()
+    q = _edge_path_q()
+    rates = [float(evaluate(env, params, q, jax.random.key(i), 400, 25 + i, policy=epsilon_greedy_policy(eps),
+                            first_trial=7 * i).success) for i, eps in enumerate((0.0, 0.5, 1.0))]
+    assert rates[0] > rates[1] > rates[2]  # epsilon reached the program: more exploring, fewer successes
+    for i, eps in enumerate((0.0, 0.3)):
+        rollout(env, params, q, jax.random.key(i), 30, policy=epsilon_greedy_policy(eps))
+    evaluation._compiled.cache_clear()
+    evaluation._compiled_rollout.cache_clear()
+
+
+def test_epsilon_greedy_policy_bad_epsilon():
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="epsilon: must be in"):
+            epsilon_greedy_policy(bad)
 
 
 def test_bad_input(teleport):
@@ -102,6 +179,10 @@ def test_rollout_records_the_path_and_matches_evaluate(teleport):
 def test_rollout_bad_input(teleport):
     from jaxqnav.evaluation import rollout
 
+    for env_id in ("PointRobot-Lidar", "StreetGraph-Irregular"):
+        env, params = jq.make(env_id)
+        with pytest.raises(TypeError, match=r"env: rollout records grid-world paths .* has no obstacle_cells"):
+            rollout(env, params, jnp.zeros((env.num_states, env.num_actions)), jax.random.key(0), 5)
     env, params = teleport
     with pytest.raises(ValueError, match="max_steps"):
         rollout(env, params, _edge_path_q(), jax.random.key(0), 0)

@@ -65,6 +65,26 @@ def test_static_moves_collisions_and_rewards(small_static):
     assert (int(obs), float(r), bool(term), bool(info.success)) == (11, 8.5, True, True)
 
 
+def test_diagonal_reward_follows_a_changed_reward_step():
+    """reward_diagonal_step left unset is sqrt(2) * reward_step at use, so a
+    replaced (or swept) reward_step moves it, in the dynamics and the planner."""
+    from jaxqnav import planning
+
+    env = GridWorld(GridSpec(height=3, width=4, n_obstacles=0, connectivity=8, motion="static"))
+    params = env.make_params(start=(0, 0), goal=(2, 3), reward_step=-1.0)
+    for step_reward in (-1.0, -2.0):
+        p = params.replace(reward_step=jnp.float32(step_reward))
+        _, state = env.reset(_key(0), p)
+        r = env.step(_key(1), state, DOWN_RIGHT, p).reward
+        assert float(r) == pytest.approx(step_reward * np.sqrt(2), rel=1e-6)
+        model = planning.cell_model(env, p)
+        assert float(model.reward_move[0, DOWN_RIGHT]) == pytest.approx(step_reward * np.sqrt(2), rel=1e-6)
+        assert float(model.reward_move[0, RIGHT]) == pytest.approx(step_reward)
+    fixed = params.replace(reward_diagonal_step=jnp.float32(-1.5), reward_step=jnp.float32(-2.0))
+    _, state = env.reset(_key(0), fixed)
+    assert float(env.step(_key(1), state, DOWN_RIGHT, fixed).reward) == -1.5
+
+
 def test_blocked_mask_bits_static(small_static):
     env, params = small_static
     _, state = env.reset(_key(0), params)
@@ -289,7 +309,7 @@ def test_static_map_matches_reference_step_by_step(static20):
     ref = RefGrid(20, 20, 0, "static", connectivity=8, start=(0, 1), goal=(18, 19), obstacle_map=omap,
                   reward_goal=float(params.reward_goal), reward_collision=float(params.reward_collision),
                   reward_step=float(params.reward_step),
-                  reward_diagonal_step=float(params.reward_diagonal_step))
+                  reward_diagonal_step=None)  # derived: sqrt(2) * reward_step
     actions = np.random.default_rng(0).integers(0, 8, size=400)
     _, state = env.reset(_key(0), params)
     ref.reset()

@@ -207,3 +207,49 @@ def test_expected_steps_and_epsilon_greedy_policy(teleport):
     exact = float(planning.success_probability_policy(model, pol, 40)[0])
     res = evaluate(env, params, vi.q, jax.random.key(7), 4000, 40, policy=epsilon_greedy_policy(0.2))
     assert abs(float(res.success) - exact) < 4 * math.sqrt(exact * (1 - exact) / 4000) + 1e-6
+
+
+POCKET = """
+.....
+.###.
+.#.#.
+.###.
+.....
+"""
+
+
+def test_value_iteration_masks_pockets_the_goal_cannot_be_reached_from():
+    """At gamma = 1 a walled-off cell has no finite value (its return falls
+    without bound): it is masked, the rest converges to minus the shortest
+    path cost (an independent Dijkstra)."""
+    env = GridWorld(GridSpec(height=5, width=5, n_obstacles=0, connectivity=8, motion="static"))
+    params = env.make_params(start=(0, 0), goal=(4, 4), obstacle_map=POCKET, reward_goal=0.0, reward_step=-1.0,
+                             reward_collision=-1.0)
+    model = planning.cell_model(env, params)
+    res = planning.value_iteration(model, 1.0, tol=1e-6)
+    masked = np.asarray(res.masked).reshape(5, 5)
+    assert bool(res.converged) and int(res.iterations) < 50
+    expected = np.zeros((5, 5), bool)
+    expected[2, 2] = True  # the pocket; wall cells can step out, so they are not masked
+    assert np.array_equal(masked, expected)
+    assert np.isneginf(np.asarray(res.v)[12]) and np.isneginf(np.asarray(res.q)[12]).all()
+    np.testing.assert_allclose(np.asarray(res.policy).sum(axis=1), 1.0, rtol=1e-6)
+    omap = parse_ascii_map(POCKET)
+    to_goal = planning.shortest_path(omap, (4, 4), (0, 0), 8).distance  # moves are symmetric
+    free = ~omap & ~expected
+    np.testing.assert_allclose(np.asarray(res.v).reshape(5, 5)[free], -to_goal[free], rtol=1e-5)
+    # gamma < 1: a contraction, nothing masked, the pocket's value is finite
+    res = planning.value_iteration(model, 0.9)
+    assert not np.asarray(res.masked).any() and np.isfinite(np.asarray(res.v)).all()
+    assert float(res.v[12]) == pytest.approx(-1.0 / (1 - 0.9), rel=1e-4)  # it collides forever
+
+
+def test_value_iteration_without_a_fixed_point_raises_or_reports():
+    """Positive step rewards at gamma = 1: loops pay, values grow without
+    bound. Called directly it raises; under jit it reports converged False."""
+    env, params = jq.make("TeleportGrid-10x10", height=3, width=3, n_obstacles=1, reward_step=0.1)
+    model = planning.cell_model(env, params)
+    with pytest.raises(ValueError, match="value_iteration: no fixed point after 200 iterations"):
+        planning.value_iteration(model, 1.0, max_iterations=200)
+    res = jax.jit(lambda m: planning.value_iteration(m, 1.0, max_iterations=200))(model)
+    assert not bool(res.converged) and int(res.iterations) == 200

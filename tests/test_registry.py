@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import jaxqnav as jq
+from jaxqnav.envs import diagonal_step_reward
 from jaxqnav.envs.maps import STATIC_20X20, parse_ascii_map
 
 
@@ -27,7 +28,18 @@ def test_static_defaults_seed002():
     assert env.spec.connectivity == 8 and env.num_actions == 8
     assert tuple(np.asarray(params.start)) == (0, 1) and tuple(np.asarray(params.goal)) == (18, 19)
     assert np.array_equal(np.asarray(params.obstacle_map), parse_ascii_map(STATIC_20X20))
-    assert float(params.reward_diagonal_step) == pytest.approx(np.sqrt(2) * float(params.reward_step))
+    assert np.isnan(float(params.reward_diagonal_step))  # not set: derived where it is used
+    assert float(diagonal_step_reward(params)) == pytest.approx(np.sqrt(2) * float(params.reward_step))
+
+
+def test_derived_diagonal_reward_follows_reward_step_unless_set():
+    _, params = jq.make("StaticGrid-20x20", reward_step=-0.05)
+    assert float(diagonal_step_reward(params)) == pytest.approx(-0.05 * np.sqrt(2))
+    # a swept reward_step (params.replace, as a sweep does) moves it too
+    assert float(diagonal_step_reward(params.replace(reward_step=np.float32(-1.0)))) == pytest.approx(-np.sqrt(2))
+    _, params = jq.make("StaticGrid-20x20", reward_step=-0.05, reward_diagonal_step=-0.3)
+    assert float(diagonal_step_reward(params)) == pytest.approx(-0.3)
+    assert float(diagonal_step_reward(params.replace(reward_step=np.float32(-1.0)))) == pytest.approx(-0.3)
 
 
 def test_overrides_spec_and_params():

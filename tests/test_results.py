@@ -159,7 +159,9 @@ def test_memory_budget_sets_chunk_size(teleport, tmp_path):
     env, params = teleport
     from jaxqnav.runner import bytes_per_agent
 
-    per_agent = bytes_per_agent(env, EPISODES, False)
+    from jaxqnav.hparams import variant_of
+
+    per_agent = bytes_per_agent(env, EPISODES, False, params=params, variant=variant_of(jq.HParams()))
     _sweep(teleport, tmp_path / "s", chunk_agents=None, memory_budget=per_agent * 30)
     manifest = jq.load(tmp_path / "s")  # loads fine
     assert manifest.sizes["seed"] == SEEDS

@@ -53,14 +53,66 @@ def test_seeds_differ(small):
 
 def test_compiles_once_across_chunks_and_horizons(teleport, monkeypatch):
     env, params = teleport
-    chex.clear_trace_counter()
-    monkeypatch.setattr(runner, "device_batch", chex.assert_max_traces(runner.device_batch, n=1))
-    runner.compiled_runner.cache_clear()
+    _count_traces(monkeypatch)
     per_agent = runner.bytes_per_agent(env, 7)
     ds = jq.sweep(env, params, grid={"alpha": [0.1, 0.3, 0.5], "max_steps": [10, 30]}, num_seeds=9,
                   num_episodes=7, memory_budget=per_agent * 8, tile=4)
     assert ds["length"].shape == (3, 2, 9, 7)
     runner.compiled_runner.cache_clear()
+
+
+def _count_traces(monkeypatch):
+    """Count the traces of the per-device program; ``chex.assert_max_traces``
+    raises on a second one."""
+    chex.clear_trace_counter()
+    monkeypatch.setattr(runner, "device_batch", chex.assert_max_traces(runner.device_batch, n=1))
+    runner.compiled_runner.cache_clear()
+    jax.clear_caches()
+
+
+# The issue's sweep, measured to compile 3 times before BatchPlan: a grid that
+# mixes exploration kinds and lambda, chunks that cut through configurations
+# (so each chunk alone would select other code paths) and a ragged last chunk.
+# Run in full by hand (1,250 seeds, chunk_agents=2048: one trace); here the
+# same shape at 1/50 the size: 8 configurations x 25 seeds, chunks of 41
+# (4 full, the last of 36) and 2 episodes.
+ISSUE_GRID = {"alpha": [0.1, 0.5], "exploration": ["epsilon_greedy", "boltzmann"], "lam": [0.0, 0.5]}
+
+
+def test_a_mixed_ragged_sweep_and_its_resume_compile_once(teleport, monkeypatch, tmp_path):
+    env, params = teleport
+    _count_traces(monkeypatch)
+    hp = jq.HParams(max_steps=5)
+    kw = dict(num_seeds=25, num_episodes=2, hp=hp, chunk_agents=41, workers=0)
+    whole = jq.sweep(env, params, ISSUE_GRID, out=tmp_path / "s", **kw)
+    # interrupted after chunk 0: the remaining chunks select other code paths
+    # (boltzmann only, then a ragged last chunk) but reuse the program
+    for name in ("chunk-00001.nc", "chunk-00002.nc", "chunk-00003.nc", "chunk-00004.nc"):
+        for suffix in ("", ".sha256"):
+            (tmp_path / "s" / "chunks" / (name + suffix)).unlink()
+    resumed = jq.sweep(env, params, ISSUE_GRID, out=tmp_path / "s", **kw)
+    assert resumed.identical(whole)
+    runner.compiled_runner.cache_clear()
+
+
+def test_blocks_inside_chunks_share_one_plan(teleport, monkeypatch):
+    from jaxqnav import sweeping
+
+    env, params = teleport
+    plans = []
+    real = sweeping._run_planned
+
+    def spy(*args):
+        plans.append(args[8])
+        return real(*args)
+
+    monkeypatch.setattr(sweeping, "_run_planned", spy)
+    monkeypatch.setattr(sweeping, "PROGRESS_MIN_AGENTS", 5)  # chunks 23, 23, 14 run as 4, 4, 2 blocks
+    jq.sweep(env, params, {"alpha": [0.1, 0.2, 0.3]}, num_seeds=20, num_episodes=2, chunk_agents=23,
+             hp=jq.HParams(max_steps=5), workers=0)
+    assert len(plans) == 10 and len(set(plans)) == 1
+    plan = plans[0]  # one call holds the largest block (6 agents), padded to a whole number of tiles
+    assert plan.call_agents % (plan.n_devices * plan.tile) == 0 and plan.call_agents >= 6
 
 
 def test_chunking_and_devices_do_not_change_results(teleport):
@@ -100,6 +152,9 @@ def test_sweep_exploration_kinds_and_env_params(teleport):
         ({"alpha": [0.0, 0.5]}, r"grid\['alpha'\]: alpha: 0.0 is outside the allowed range \(0, 1\]"),
         ({"max_steps": [10, 2.5]}, "max_steps: 2.5 is outside"),
         ({"exploration": ["greedy"]}, "unknown kind 'greedy'"),
+        ({"exploration": ["boltzmann", "epsilon_greedy", "boltzmann"]}, r"grid\['exploration'\]: values repeat"),
+        ({"traces": [0, 1]}, "unknown kind 0"),
+        ({"reward_diagonal_step": [-0.1, -0.2]}, r"grid\['reward_diagonal_step'\]: TeleportGrid-10x10 never reads"),
         ({"move_probability": [1.5]}, "move_probability"),
     ],
 )
@@ -144,6 +199,44 @@ def test_worker_processes_give_identical_results(teleport):
     pooled = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12, workers=2, keep_q=True)
     for k in ("return", "length", "success", "collisions", "q", "q_mean"):
         assert np.array_equal(local[k].values, pooled[k].values), k
+
+
+def test_run_batch_validates_every_row_of_swept_params(static20):
+    env, params = static20
+    hp = jq.HParams(**{f: np.full(4, getattr(jq.HParams(max_steps=5), f)) for f in jq.HParams.__dataclass_fields__})
+    keys = jax.random.split(jax.random.key(0), 4)
+    goals = np.array([[18, 19], [0, 5], [4, 5], [18, 19]])  # (4, 5) is a wall of STATIC_20X20
+    with pytest.raises(ValueError, match=r"swept_params: agent 2: goal: \(4, 5\) is on a static obstacle"):
+        jq.run_batch(env, params, hp, keys, 2, swept_params={"goal": goals})
+    with pytest.raises(ValueError, match=r"swept_params: agent 1: goal: must differ from start"):
+        jq.run_batch(env, params, hp, keys, 2, swept_params={"goal": np.array([[18, 19], [0, 1]] * 2)})
+    with pytest.raises(ValueError, match=r"swept_params: agent 0: reward_step: must be finite"):
+        jq.run_batch(env, params, hp, keys, 2, swept_params={"reward_step": np.full(4, np.inf, np.float32)})
+    with pytest.raises(ValueError, match=r"swept_params\['goal'\]: each agent's value must have the shape"):
+        jq.run_batch(env, params, hp, keys, 2, swept_params={"goal": np.zeros(4, np.int32)})
+    with pytest.raises(ValueError, match="swept_params: unknown field 'speed'"):
+        jq.run_batch(env, params, hp, keys, 2, swept_params={"speed": np.zeros(4)})
+    teleport_env, teleport_params = jq.make("TeleportGrid-10x10")
+    with pytest.raises(ValueError, match=r"swept_params\['obstacle_map'\]: TeleportGrid-10x10 never reads"):
+        jq.run_batch(teleport_env, teleport_params, hp, keys, 2,
+                     swept_params={"obstacle_map": np.zeros((4, 10, 10), bool)})
+
+
+def test_a_swept_field_the_env_never_reads_is_refused():
+    """Each is accepted by make, but the spec never reads it: a sweep over it
+    would label copies of one run as different results."""
+    cases = [("TeleportGrid-10x10", {}, "reward_diagonal_step"),            # 4-connected
+             ("StaticGrid-20x20", {}, "move_probability"),                  # nothing moves
+             ("TeleportGrid-10x10", {"obstacle_sampling": "marginal"}, "move_probability")]  # must be 1, unread
+    for env_id, spec, name in cases:
+        env, params = jq.make(env_id, **spec)
+        with pytest.raises(ValueError, match=rf"grid\['{name}'\]: {env_id} never reads '{name}'"):
+            jq.sweep(env, params, {name: [0.5, 1.0] if name == "move_probability" else [-0.1, -0.2]},
+                     num_seeds=2, num_episodes=2)
+    env, params = jq.make("StaticGrid-20x20")  # 8-connected: the diagonal reward is read
+    ds = jq.sweep(env, params, {"reward_diagonal_step": [-0.1, -0.2]}, num_seeds=1, num_episodes=1,
+                  hp=jq.HParams(max_steps=3))
+    assert ds.sizes["reward_diagonal_step"] == 2
 
 
 def test_bad_workers(teleport):

@@ -1,6 +1,7 @@
 """Pure-functional environments and the registry."""
 
-from .grid import GridParams, GridSpec, GridState, GridWorld, StepInfo, blocked_probability
+from .contract import AutoResetOutput, Environment, ResetOutput, StepInfo, StepOutput
+from .grid import GridParams, GridSpec, GridState, GridWorld, blocked_probability, diagonal_step_reward
 from .maps import STATIC_20X20, parse_ascii_map
 from .point_robot import (PointRobot, PointRobotParams, PointRobotSpec, PointRobotState, feasible_layouts,
                           layout_is_feasible, random_layout)
@@ -8,7 +9,8 @@ from .registry import make, register, registered
 from .street_graph import (StreetGraph, StreetGraphParams, StreetGraphSpec, StreetGraphState, random_street_graph,
                            graph_from_edges, validate_graph)
 
-__all__ = ["GridParams", "GridSpec", "GridState", "GridWorld", "StepInfo", "blocked_probability",
+__all__ = ["Environment", "ResetOutput", "StepOutput", "AutoResetOutput", "StepInfo",
+           "GridParams", "GridSpec", "GridState", "GridWorld", "blocked_probability", "diagonal_step_reward",
            "STATIC_20X20", "parse_ascii_map", "make", "register", "registered",
            "PointRobot", "PointRobotParams", "PointRobotSpec", "PointRobotState", "random_layout",
            "feasible_layouts", "layout_is_feasible",

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import jax
@@ -25,6 +25,7 @@ from .._pytree import pytree_dataclass
 from .. import rng
 from .._fusion import materialize
 from . import maps
+from .contract import AutoResetOutput, ResetOutput, StepInfo, StepOutput
 from .maps import parse_ascii_map
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "GridState",
     "GridWorld",
     "blocked_probability",
+    "diagonal_step_reward",
 ]
 
 # Actions: name -> (d_row, d_col). Order is the action index.
@@ -159,9 +161,11 @@ class GridParams:
         (instead of the move's reward; the robot stays; in ``wander`` mode the
         episode ends, as in MiniGrid).
       reward_step: reward of an orthogonal move.
-      reward_diagonal_step: reward of a diagonal move (8-connected);
-        ``sqrt(2) * reward_step`` with ``gamma = 1`` makes the return of a
-        path ``reward_goal + reward_step * (its Euclidean length)``, so
+      reward_diagonal_step: reward of a diagonal move (8-connected). NaN
+        (the default) means ``sqrt(2) * reward_step``, derived where it is
+        used (:func:`diagonal_step_reward`), so it follows a changed or swept
+        ``reward_step``; with ``gamma = 1`` it makes the return of a path
+        ``reward_goal + reward_step * (its Euclidean length)``, so
         return-maximising paths are the shortest ones.
       move_probability: ``teleport``: probability that the whole layout is
         re-drawn after a step (1 = seed 003, 0 = one random layout per episode);
@@ -175,7 +179,7 @@ class GridParams:
     reward_goal: Any = 1.0
     reward_collision: Any = -0.1
     reward_step: Any = -0.01
-    reward_diagonal_step: Any = -0.01 * math.sqrt(2.0)
+    reward_diagonal_step: Any = math.nan
     move_probability: Any = 1.0
 
 
@@ -204,16 +208,12 @@ class GridState:
     blocked: Any
 
 
-class StepInfo(NamedTuple):
-    """Extra outputs of :meth:`GridWorld.step`.
-
-    Attributes:
-      collision: bool, the move hit an obstacle or the grid boundary.
-      success: bool, the robot reached the goal on this step.
-    """
-
-    collision: jax.Array
-    success: jax.Array
+def diagonal_step_reward(params: GridParams) -> jax.Array:
+    """The reward of a diagonal move: ``params.reward_diagonal_step``, or
+    ``sqrt(2) * params.reward_step`` where it is NaN (the default, so the
+    diagonal cost follows a changed or swept ``reward_step``)."""
+    diagonal = jnp.asarray(params.reward_diagonal_step, jnp.float32)
+    return jnp.where(jnp.isnan(diagonal), jnp.float32(math.sqrt(2.0)) * params.reward_step, diagonal)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -356,9 +356,13 @@ class GridWorld:
         if tuple(int(v) for v in out["start"]) == tuple(int(v) for v in out["goal"]):
             raise ValueError(f"goal: must differ from start, both are {tuple(int(v) for v in out['start'])}")
         defaults = GridParams(start=None, goal=None, obstacle_map=None)
-        for name in ("reward_goal", "reward_collision", "reward_step", "reward_diagonal_step"):
+        for name in ("reward_goal", "reward_collision", "reward_step"):
             value = values.get(name, getattr(defaults, name))
             out[name] = _finite_float(name, value)
+        diagonal = values.get("reward_diagonal_step")
+        is_nan = diagonal is not None and np.ndim(diagonal) == 0 and _is_nan(diagonal)
+        out["reward_diagonal_step"] = (np.float32(np.nan) if diagonal is None or is_nan
+                                       else _finite_float("reward_diagonal_step", diagonal))
         p = _finite_float("move_probability", values.get("move_probability", defaults.move_probability))
         if not 0.0 <= p <= 1.0:
             raise ValueError(f"move_probability: must be in [0, 1], got {p}")
@@ -390,6 +394,21 @@ class GridWorld:
         if np.ndim(params.start) != 1 or np.ndim(params.goal) != 1:
             return  # a batch of params: checked where it was built
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
+
+    def used_params(self) -> frozenset[str]:
+        """The :class:`GridParams` fields ``reset``/``step`` read for this spec:
+        ``obstacle_map`` only for ``static`` maps, ``reward_diagonal_step`` only
+        with 8-connectivity, ``move_probability`` only for ``wander`` and full
+        ``teleport`` sampling (``marginal`` requires it to be 1 and never
+        reads it)."""
+        used = {"start", "goal", "reward_goal", "reward_collision", "reward_step"}
+        if self.spec.motion == "static":
+            used.add("obstacle_map")
+        if self.spec.connectivity == 8:
+            used.add("reward_diagonal_step")
+        if self.spec.motion == "wander" or self._has_layout:
+            used.add("move_probability")
+        return frozenset(used)
 
     # --------------------------------------------------------------- helpers
     def _cell_index(self, rc: jax.Array) -> jax.Array:
@@ -575,7 +594,7 @@ class GridWorld:
         cell = materialize(jnp.where(collision, state.cell, target))
         success = cell == goal_cell
         if spec.connectivity == 8:
-            move_reward = jnp.where(action >= 4, params.reward_diagonal_step, params.reward_step)
+            move_reward = jnp.where(action >= 4, diagonal_step_reward(params), params.reward_step)
         else:
             move_reward = params.reward_step
         reward = jnp.where(collision, params.reward_collision,
@@ -608,10 +627,11 @@ class GridWorld:
           params: :class:`GridParams`.
 
         Returns:
-          ``(obs, state)``: int32 observation and :class:`GridState`.
+          :class:`~jaxqnav.envs.contract.ResetOutput` ``(obs, state)``: int32
+          observation and :class:`GridState`.
         """
         state = self._state(*self._initial_layout(key, params), params)
-        return self._observation(state), state
+        return ResetOutput(self._observation(state), state)
 
     def step(self, key: jax.Array, state: GridState, action: jax.Array, params: GridParams):
         """Take one action (see the class docstring for the order of events).
@@ -623,12 +643,13 @@ class GridWorld:
           params: :class:`GridParams`.
 
         Returns:
-          ``(obs, state, reward, terminated, truncated, info)`` with int32 obs,
-          float32 reward, bool flags and :class:`StepInfo` info.
+          :class:`~jaxqnav.envs.contract.StepOutput` ``(obs, state, reward,
+          terminated, truncated, info)`` with int32 obs, float32 reward, bool
+          flags and :class:`StepInfo` info.
         """
         moved, reward, terminated, info = self._move_robot(key, state, action, params)
         new_state = self._state(*moved, params)
-        return self._observation(new_state), new_state, reward, terminated, jnp.bool_(False), info
+        return StepOutput(self._observation(new_state), new_state, reward, terminated, jnp.bool_(False), info)
 
     def step_autoreset(self, key, reset_key, state: GridState, action, params: GridParams, truncate):
         """``step``, then ``reset(reset_key)`` if the episode ended, in one pass.
@@ -643,7 +664,8 @@ class GridWorld:
           truncate: bool, the caller's time limit was reached.
 
         Returns:
-          ``(obs, next_obs, next_state, reward, terminated, info)``: ``obs`` is
+          :class:`~jaxqnav.envs.contract.AutoResetOutput` ``(obs, next_obs,
+          next_state, reward, terminated, info)``: ``obs`` is
           the observation after the step (for learning); ``next_obs`` and
           ``next_state`` are where to continue (after the reset when done).
         """
@@ -656,7 +678,7 @@ class GridWorld:
             obs = moved[0]
         else:
             obs = self._observation(self._state(*moved, params))
-        return obs, self._observation(next_state), next_state, reward, terminated, info
+        return AutoResetOutput(obs, self._observation(next_state), next_state, reward, terminated, info)
 
     # ----------------------------------------------------------- inspection
     def obstacle_cells(self, state: GridState, params: GridParams) -> jax.Array:
@@ -680,12 +702,6 @@ class GridWorld:
         grid = jnp.zeros((self.spec.num_cells,), bool).at[cells].set(True)
         return grid.reshape(self.spec.height, self.spec.width)
 
-    def cell_of_observation(self, obs: jax.Array) -> jax.Array:
-        """Robot cell index of an observation."""
-        if self.spec.observation == "cell+neighbours":
-            return obs // 16
-        return obs
-
 
 def _tree_select(pred, on_true, on_false):
     return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
@@ -698,6 +714,13 @@ def _pick(values, index):
     for i, v in enumerate(values[1:], start=1):
         out = jnp.where(index == i, v, out)
     return out
+
+
+def _is_nan(value) -> bool:
+    try:
+        return math.isnan(float(value))
+    except (TypeError, ValueError):
+        return False
 
 
 def _finite_float(name: str, value) -> np.float32:

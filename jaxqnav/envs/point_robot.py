@@ -83,7 +83,7 @@ import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass
 from .._fusion import materialize, materialize_nonnegative
-from .grid import StepInfo
+from .contract import ResetOutput, StepInfo, StepOutput
 
 __all__ = [
     "PointRobotSpec",
@@ -469,7 +469,7 @@ class PointRobot:
         ranges = _rays(x, y, c, s, self.ray_angles, params.centers, params.radii, params.arena, params.sensor_range)
         state = PointRobotState(x=x, y=y, theta=theta, cos_theta=c, sin_theta=s, prev_action=jnp.int32(-1),
                                 ranges=ranges)
-        return self._observe(x, y, c, s, ranges, params), state
+        return ResetOutput(self._observe(x, y, c, s, ranges, params), state)
 
     def _motion(self, state, action, params):
         """New pose ``(x, y, theta, cos theta, sin theta)``.
@@ -558,7 +558,7 @@ class PointRobot:
         new_state = PointRobotState(x=nx, y=ny, theta=nth, cos_theta=nc, sin_theta=ns,
                                     prev_action=jnp.asarray(action, jnp.int32), ranges=ranges)
         info = StepInfo(collision=collision, success=success)
-        return obs, new_state, reward.astype(jnp.float32), terminated, jnp.bool_(False), info
+        return StepOutput(obs, new_state, reward.astype(jnp.float32), terminated, jnp.bool_(False), info)
 
     def _nearest_class(self, ranges, params):
         """The class of the nearest reading (0 far, 1 middle, 2 near)."""

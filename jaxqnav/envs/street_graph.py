@@ -31,7 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import pytree_dataclass
-from .grid import StepInfo, _finite_float
+from .contract import AutoResetOutput, ResetOutput, StepInfo, StepOutput
+from .grid import _finite_float
 
 __all__ = [
     "IRREGULAR_MAP",
@@ -334,6 +335,12 @@ class StreetGraph:
             return
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
 
+    def used_params(self) -> frozenset[str]:
+        """The params fields ``reset``/``step`` read: all of them, for both
+        views (the goal schedule ``next_goals``/``goal_period`` drives the goal
+        of every episode; the rewards every move)."""
+        return frozenset(f.name for f in dataclasses.fields(StreetGraphParams))
+
     # ------------------------------------------------------------- dynamics
     def choose_street(self, params: StreetGraphParams, node, action) -> jax.Array:
         """int32 neighbour slot the robot takes from ``node`` with heading ``action``."""
@@ -390,7 +397,7 @@ class StreetGraph:
           ``(obs, state)``: int32 observation and :class:`StreetGraphState`.
         """
         state = self._fresh(params, 0)
-        return self.observation(params, state), state
+        return ResetOutput(self.observation(params, state), state)
 
     def step(self, key: jax.Array, state: StreetGraphState, action: jax.Array, params: StreetGraphParams):
         """Take heading ``action`` (int32 in ``[0, n_headings)``) to the next intersection.
@@ -401,7 +408,7 @@ class StreetGraph:
         """
         new_state, reward, success = self._move(state, action, params)
         info = StepInfo(collision=jnp.bool_(False), success=success)
-        return self.observation(params, new_state), new_state, reward, success, jnp.bool_(False), info
+        return StepOutput(self.observation(params, new_state), new_state, reward, success, jnp.bool_(False), info)
 
     def step_autoreset(self, key, reset_key, state: StreetGraphState, action, params: StreetGraphParams,
                        truncate):
@@ -417,7 +424,7 @@ class StreetGraph:
         fresh = self._fresh(params, state.episode + 1)
         next_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, moved)
         info = StepInfo(collision=jnp.bool_(False), success=success)
-        return obs, self.observation(params, next_state), next_state, reward, success, info
+        return AutoResetOutput(obs, self.observation(params, next_state), next_state, reward, success, info)
 
 
 # --------------------------------------------------------------------- graphs

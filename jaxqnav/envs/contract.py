@@ -1,0 +1,151 @@
+"""The environment contract: what the trainer, the sweeps, the planners and the
+evaluators need from a world, and the NamedTuples its functions return.
+
+A world plugs into jaxqnav by satisfying :class:`Environment` (checked with
+``isinstance`` at every public entry point), not by a branch in the trainer.
+``tests/test_contract.py`` runs one contract test over every registered id:
+shapes and dtypes of ``reset``/``step``, observations in ``[0, num_states)``,
+the same key giving the same result, ``jit`` and ``vmap`` over params, and
+``validate_params`` refusing bad values with the field's name.
+
+Signatures (gymnax style, keys and params always explicit)::
+
+    env.reset(key, params) -> ResetOutput(obs, state)
+    env.step(key, state, action, params)
+        -> StepOutput(obs, state, reward, terminated, truncated, info)
+
+``obs`` is an int32 scalar in ``[0, env.num_states)``, ``reward`` a float32
+scalar, ``terminated``/``truncated`` bool scalars and ``info`` a
+:class:`StepInfo`. Only ``terminated`` stops the bootstrap; the horizon T
+belongs to the caller, so a world's own ``truncated`` is normally False.
+
+Optional members, used when present:
+
+* ``step_autoreset(key, reset_key, state, action, params, truncate) ->
+  AutoResetOutput`` (a fused step-then-reset; otherwise the trainer calls
+  ``step`` and ``reset`` and selects);
+* ``used_params() -> frozenset[str]``: the params fields ``reset``/``step``
+  read for this spec. A sweep over a field the env accepts but never reads
+  is refused (it would repeat one run under several labels); an env without
+  the method is taken to read every field.
+
+Static settings (``spec``) and the env object are hashable (frozen
+dataclasses): they are compile-time constants and cache keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import jax
+
+__all__ = ["Environment", "ResetOutput", "StepOutput", "AutoResetOutput", "StepInfo", "params_fields",
+           "used_params", "check_environment"]
+
+
+class StepInfo(NamedTuple):
+    """Extra outputs of a step.
+
+    Attributes:
+      collision: bool, the move hit an obstacle or a wall (False where a world
+        has none).
+      success: bool, the robot reached its goal on this step.
+    """
+
+    collision: jax.Array
+    success: jax.Array
+
+
+class ResetOutput(NamedTuple):
+    """``env.reset``: the first observation (int32) and the state."""
+
+    obs: jax.Array
+    state: Any
+
+
+class StepOutput(NamedTuple):
+    """``env.step``: observation after the step (int32), new state, reward
+    (float32), ``terminated`` and ``truncated`` (bool) and :class:`StepInfo`."""
+
+    obs: jax.Array
+    state: Any
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    info: StepInfo
+
+
+class AutoResetOutput(NamedTuple):
+    """``env.step_autoreset``: ``obs`` after the step (what the update learns
+    from), ``next_obs``/``next_state`` to act from (after the reset when the
+    episode ended), the step's ``reward``, ``terminated`` and ``info``."""
+
+    obs: jax.Array
+    next_obs: jax.Array
+    next_state: Any
+    reward: jax.Array
+    terminated: jax.Array
+    info: StepInfo
+
+
+@runtime_checkable
+class Environment(Protocol):
+    """What jaxqnav needs from a world (see the module docstring).
+
+    Attributes:
+      name: the registry id (or the class name).
+      spec: the static, hashable settings.
+      num_states: observations are int32 in ``[0, num_states)``.
+      num_actions: actions are int32 in ``[0, num_actions)``.
+      action_names: one name per action, in index order.
+    """
+
+    name: str
+    spec: Any
+
+    @property
+    def num_states(self) -> int: ...
+
+    @property
+    def num_actions(self) -> int: ...
+
+    @property
+    def action_names(self) -> tuple[str, ...]: ...
+
+    def make_params(self, **values) -> Any:
+        """Validated params from Python values (``ValueError`` naming the field)."""
+
+    def validate_params(self, params) -> None:
+        """Re-check concrete params (``ValueError`` naming the field)."""
+
+    def reset(self, key: jax.Array, params) -> ResetOutput:
+        """Start an episode."""
+
+    def step(self, key: jax.Array, state, action: jax.Array, params) -> StepOutput:
+        """Take one action."""
+
+
+def check_environment(env, what: str = "env") -> None:
+    """Raise ``TypeError`` unless ``env`` satisfies :class:`Environment`,
+    naming the members it lacks."""
+    if isinstance(env, Environment):
+        return
+    members = ("name", "spec", "num_states", "num_actions", "action_names", "make_params", "validate_params",
+               "reset", "step")
+    missing = [m for m in members if not hasattr(env, m)]
+    raise TypeError(f"{what}: expected an environment (jaxqnav.envs.Environment), got {type(env).__name__} "
+                    f"lacking {missing}")
+
+
+def params_fields(params) -> tuple[str, ...]:
+    """The field names of a params dataclass, in order."""
+    return tuple(f.name for f in dataclasses.fields(params))
+
+
+def used_params(env, params) -> frozenset[str]:
+    """The params fields ``env`` reads: ``env.used_params()`` when it has the
+    method, else every field of ``params``."""
+    if hasattr(env, "used_params"):
+        return frozenset(env.used_params())
+    return frozenset(params_fields(params))

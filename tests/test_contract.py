@@ -1,0 +1,135 @@
+"""The environment contract (jaxqnav.envs.contract), checked on every registered id:
+shapes and dtypes, observations in range, same key same result, jit and vmap
+over params, used_params, step_autoreset = step then reset, validate_params."""
+
+import functools
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jaxqnav as jq
+from jaxqnav.envs import AutoResetOutput, Environment, ResetOutput, StepInfo, StepOutput
+from jaxqnav.envs.contract import check_environment, params_fields, used_params
+
+IDS = sorted(jq.registered())
+
+
+@functools.lru_cache(maxsize=None)
+def _made(env_id):
+    return jq.make(env_id)
+
+
+def _scalar_float_fields(params, names):
+    return [n for n in names
+            if np.ndim(getattr(params, n)) == 0 and np.issubdtype(np.asarray(getattr(params, n)).dtype, np.floating)]
+
+
+def _keys(i):
+    key = jax.random.fold_in(jax.random.key(17), i)
+    return jax.random.fold_in(key, 0), jax.random.fold_in(key, 1), jax.random.fold_in(key, 2)
+
+
+def _transition(env, params, i):
+    """reset, one step and one fused step of env under keys named by i (traced)."""
+    k_reset, k_step, k_next = _keys(i)
+    action = (i % env.num_actions).astype(jnp.int32)
+    first = env.reset(k_reset, params)
+    stepped = env.step(k_step, first.state, action, params)
+    fused = env.step_autoreset(k_step, k_next, first.state, action, params, i % 2 == 0) \
+        if hasattr(env, "step_autoreset") else None
+    return first, stepped, fused
+
+
+@functools.lru_cache(maxsize=None)
+def _run(env_id):
+    env, _ = _made(env_id)
+    return jax.jit(functools.partial(_transition, env))
+
+
+
+
+def _equal(a, b):
+    return all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def _close(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        x, y = np.asarray(x), np.asarray(y)
+        if np.issubdtype(x.dtype, np.floating):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+        elif not np.array_equal(x, y):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_registered_env_satisfies_the_contract(env_id):
+    env, params = _made(env_id)
+    assert isinstance(env, Environment)
+    hash(env)  # a compile-time constant and cache key
+    assert len(env.action_names) == env.num_actions >= 1 and env.num_states >= 1
+    assert used_params(env, params) <= set(params_fields(params))
+    env.validate_params(params)  # the registered params are valid
+
+    run = _run(env_id)
+    for i in range(3):
+        first, stepped, fused = run(params, jnp.int32(i))
+        assert isinstance(first, ResetOutput) and isinstance(stepped, StepOutput)
+        assert isinstance(stepped.info, StepInfo)
+        for obs in (first.obs, stepped.obs):
+            assert obs.shape == () and obs.dtype == jnp.int32
+            assert 0 <= int(obs) < env.num_states
+        assert stepped.reward.shape == () and stepped.reward.dtype == jnp.float32
+        for flag in (stepped.terminated, stepped.truncated, stepped.info.collision, stepped.info.success):
+            assert flag.shape == () and flag.dtype == jnp.bool_
+        assert not bool(stepped.truncated)  # the horizon belongs to the caller
+        # same key, same result (nothing random outside the keys)
+        assert _equal(run(params, jnp.int32(i)), (first, stepped, fused))
+        if fused is not None:
+            # step_autoreset: the step's outputs, then the next episode's start
+            # where it ended (the state may carry what a world counts across
+            # episodes, e.g. the street graph's episode index: its own tests)
+            assert isinstance(fused, AutoResetOutput)
+            _, _, k_next = _keys(i)
+            done = bool(stepped.terminated) or i % 2 == 0
+            assert _close(fused.next_obs, env.reset(k_next, params).obs if done else stepped.obs)
+            assert jax.tree.structure(fused.next_state) == jax.tree.structure(stepped.state)
+            assert _close((fused.obs, fused.reward, fused.terminated, fused.info),
+                          (stepped.obs, stepped.reward, stepped.terminated, stepped.info))
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_jit_and_vmap_over_params(env_id):
+    """Under jit, a batch of two params (a read scalar field changed) gives,
+    row by row, the unbatched results (floats to rounding: XLA may fuse a
+    batched program differently)."""
+    env, params = _made(env_id)
+    field = sorted(_scalar_float_fields(params, used_params(env, params)))[0]
+    value = np.asarray(getattr(params, field)) * 0.5 + 0.25
+    other = params.replace(**{field: jnp.float32(value)})
+    env.validate_params(other)
+    batch = jax.tree.map(lambda a, b: jnp.stack([jnp.asarray(a), jnp.asarray(b)]), params, other)
+    batched = jax.jit(jax.vmap(lambda p: _transition(env, p, jnp.int32(1))))(batch)
+    for row, p in enumerate((params, other)):
+        assert _close(jax.tree.map(lambda x: x[row], batched), _run(env_id)(p, jnp.int32(1))), (field, row)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_validate_params_names_the_field(env_id):
+    env, params = _made(env_id)
+    for field in _scalar_float_fields(params, params_fields(params)):
+        with pytest.raises(ValueError, match=f"^{field}: "):
+            env.validate_params(params.replace(**{field: jnp.float32(np.inf)}))
+
+
+def test_what_is_not_an_environment_is_refused_by_name():
+    with pytest.raises(TypeError, match=r"env: expected an environment .* lacking \['name', 'spec'"):
+        check_environment(object())
+    env, params = _made("TeleportGrid-10x10")
+    with pytest.raises(TypeError, match="env: expected an environment"):
+        jq.train(params, params, jq.HParams(), jax.random.key(0), 2)
+    with pytest.raises(TypeError, match="env: expected an environment"):
+        jq.evaluate("TeleportGrid-10x10", params, jnp.zeros((100, 4)), jax.random.key(0), 2, 5)
