@@ -94,3 +94,46 @@ def test_samplers_jit_and_plain_agree():
     plain = [int(ex.epsilon_greedy_action(wi, q, 0.5)) for wi in w]
     jitted = np.asarray(jax.jit(jax.vmap(lambda wi: ex.epsilon_greedy_action(wi, q, 0.5)))(w))
     assert plain == jitted.tolist()
+
+
+# --------------------------------------------- against the NumPy samplers
+def _random_rows(n, num_actions, seed):
+    """Q rows with ties (values on a coarse grid) and without."""
+    gen = np.random.default_rng(seed)
+    rows = gen.normal(size=(n, num_actions)).astype(np.float32)
+    rows[: n // 2] = np.round(rows[: n // 2])  # many exact ties
+    return rows
+
+
+@pytest.mark.parametrize("num_actions", [3, 4, 8])
+def test_epsilon_greedy_equals_the_numpy_sampler(num_actions):
+    """The action for given words equals tests/reference.py's epsilon-greedy
+    (explore when unit(word 0) < epsilon, then the index(word 1)-th candidate)."""
+    from reference import np_epsilon_greedy
+
+    n = 4000
+    rows = _random_rows(n, num_actions, num_actions)
+    words = np.asarray(_words(n, salt=num_actions))
+    eps = np.random.default_rng(0).choice([0.0, 0.1, 0.5, 1.0], n).astype(np.float32)
+    ours = np.asarray(jax.jit(jax.vmap(ex.epsilon_greedy_action))(jnp.asarray(words), jnp.asarray(rows),
+                                                                     jnp.asarray(eps)))
+    ref = np.array([np_epsilon_greedy(w, r, e) for w, r, e in zip(words, rows, eps)])
+    assert np.array_equal(ours, ref)
+
+
+@pytest.mark.parametrize("tau", [0.05, 1.0, 20.0])
+def test_boltzmann_equals_the_numpy_sampler(tau):
+    """The action for a given word equals tests/reference.py's inversion
+    sampler, except where u falls within 1e-6 of the total from an action's
+    boundary (exp rounding in float32 can move a boundary that little)."""
+    from reference import np_boltzmann
+
+    n = 4000
+    rows = _random_rows(n, 4, 7)
+    words = np.asarray(_words(n, salt=3))[:, 1]
+    ours = np.asarray(jax.jit(jax.vmap(lambda w, q: ex.boltzmann_action(w, q, tau)))(jnp.asarray(words),
+                                                                                   jnp.asarray(rows)))
+    ref = [np_boltzmann(w, r, tau) for w, r in zip(words, rows)]
+    clear = np.array([margin > 1e-6 for _, margin in ref])
+    assert clear.mean() > 0.99
+    assert np.array_equal(ours[clear], np.array([a for a, _ in ref])[clear])

@@ -48,7 +48,29 @@ def test_bootstrap_matches_reference_loop(statistic, strata):
         flat = scores[c].reshape(-1)
         expected = flat.mean() if statistic == "mean" else iqm(flat)
         np.testing.assert_allclose(est[c], expected, rtol=1e-12)
-        assert low[c] <= est[c] <= high[c] or statistic == "iqm"
+        assert low[c] < high[c]
+        if statistic == "mean":
+            # the sample mean is the mean of the bootstrap means, so it lies
+            # inside their central interval (no such guarantee for the IQM)
+            assert low[c] <= est[c] <= high[c]
+
+
+@pytest.mark.parametrize("statistic", ["mean", "iqm"])
+def test_unstratified_bootstrap_equals_scipy(statistic):
+    """With one stratum the stratified bootstrap is scipy.stats.bootstrap's
+    percentile method: the same resampling draws from the same generator
+    (rng.integers(0, n, (reps, n))) and the same linear-interpolation
+    quantiles, hence the same interval."""
+    from scipy import stats as sps
+
+    gen = np.random.default_rng(5)
+    scores = gen.exponential(size=(1, 37, 1))
+    _, low, high = stratified_bootstrap(scores, statistic, reps=999, confidence=0.9, seed=11)
+    fn = np.mean if statistic == "mean" else (lambda x, axis: sps.trim_mean(x, 0.25, axis=axis))
+    ref = sps.bootstrap((scores[0, :, 0],), fn, n_resamples=999, confidence_level=0.9, method="percentile",
+                        rng=np.random.default_rng(11), vectorized=True)
+    np.testing.assert_allclose([low[0], high[0]], [ref.confidence_interval.low, ref.confidence_interval.high],
+                               rtol=1e-12)
 
 
 def test_stratified_resampling_keeps_strata_apart():

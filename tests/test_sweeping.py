@@ -115,17 +115,31 @@ def test_blocks_inside_chunks_share_one_plan(teleport, monkeypatch):
     assert plan.call_agents % (plan.n_devices * plan.tile) == 0 and plan.call_agents >= 6
 
 
-def test_chunking_and_devices_do_not_change_results(teleport):
+GRID_2x2 = {"alpha": [0.2, 0.4], "max_steps": [15, 30]}
+
+
+@pytest.fixture(scope="module")
+def whole_2x2(teleport):
     env, params = teleport
-    grid = {"alpha": [0.2, 0.4], "max_steps": [15, 30]}
-    whole = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12)
+    return jq.sweep(env, params, grid=GRID_2x2, num_seeds=10, num_episodes=12, workers=0)
+
+
+def test_chunking_and_tiles_do_not_change_results(teleport, whole_2x2):
+    env, params = teleport
     per_agent = runner.bytes_per_agent(env, 12)
-    chunked = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12, memory_budget=per_agent * 6,
-                       tile=3)
-    one_device = jq.sweep(env, params, grid=grid, num_seeds=10, num_episodes=12, devices=1, tile=7)
-    for other in (chunked, one_device):
-        for k in ("return", "length", "success", "collisions"):
-            assert np.array_equal(whole[k].values, other[k].values), k
+    chunked = jq.sweep(env, params, grid=GRID_2x2, num_seeds=10, num_episodes=12, memory_budget=per_agent * 6,
+                       tile=3, workers=0)
+    for k in ("return", "length", "success", "collisions"):
+        assert np.array_equal(whole_2x2[k].values, chunked[k].values), k
+
+
+def test_device_count_does_not_change_results(teleport, whole_2x2):
+    if len(jax.local_devices()) < 2:
+        pytest.skip("one JAX device: the default run already uses devices=1, there is nothing to compare")
+    env, params = teleport
+    one_device = jq.sweep(env, params, grid=GRID_2x2, num_seeds=10, num_episodes=12, devices=1, tile=7, workers=0)
+    for k in ("return", "length", "success", "collisions"):
+        assert np.array_equal(whole_2x2[k].values, one_device[k].values), k
 
 
 def test_sweep_exploration_kinds_and_env_params(teleport):

@@ -13,9 +13,10 @@ import jaxqnav as jq
 from jaxqnav import rng
 from jaxqnav.evaluation import evaluate
 from jaxqnav.learning import exploration as ex
+from jaxqnav.envs.maps import parse_ascii_map
 from jaxqnav.learning.q_learning import q_learning_update
 
-from reference import ref_train_batch
+from reference import RefGrid, ref_train_batch, watkins_q_lambda
 
 
 @functools.lru_cache(maxsize=None)
@@ -24,7 +25,11 @@ def _jitted(env):
 
 
 def replay(env, params, alpha, gamma, epsilon, max_steps, key, num_episodes):
-    """The trainer's algorithm as written in its docstring, one Python step at a time."""
+    """The trainer's algorithm as written in its docstring, one Python step at a
+    time. Built from the library's own pieces (env.step, its sampler, its
+    update rule and key functions), it checks the loop around them (keys,
+    resets, metrics, the average table), not the pieces: the independent
+    check is ``test_trainer_equals_the_numpy_watkins_box``."""
     reset, step = _jitted(env)
     agent = rng.key_words(key)
     q = jnp.zeros((env.num_states, env.num_actions))
@@ -111,7 +116,9 @@ def test_agrees_with_numpy_reference():
         assert abs(stats.ttest_ind(a, b, equal_var=False).statistic) < 4, (window, a.mean(), b.mean())
         a = ours_suc[:, window].mean(axis=1)
         b = ref["success"][:, window].mean(axis=1)
-        if a.std() + b.std() > 0:
+        if a.std() + b.std() == 0:  # no test statistic: both constant, so they must be the same constant
+            assert a.mean() == b.mean(), (window, a.mean(), b.mean())
+        else:
             assert abs(stats.ttest_ind(a, b, equal_var=False).statistic) < 4, (window, a.mean(), b.mean())
 
 
@@ -192,7 +199,10 @@ def test_marginal_mode_learns_like_the_full_simulation():
 
 
 def replay_q_lambda(env, params, hp, key, num_episodes):
-    """Watkins' Q(lambda) as documented in jaxqnav.learning.q_lambda, step by step."""
+    """Watkins' Q(lambda) as documented in jaxqnav.learning.q_lambda, step by
+    step. Its sampler and keys are the library's own; the independent check
+    (a NumPy transcription of Sutton & Barto's box, its own hash32 and
+    samplers) is ``test_trainer_equals_the_numpy_watkins_box``."""
     reset, step = _jitted(env)
     agent = rng.key_words(key)
     q = np.zeros((env.num_states, env.num_actions), np.float32)
@@ -251,3 +261,90 @@ def test_presets():
     assert jq.HParams.preset("seed001_softmax", alpha=0.3).alpha == 0.3
     with pytest.raises(ValueError, match="preset: unknown name"):
         jq.HParams.preset("seed999")
+
+
+WALLS = """
+.....
+.##..
+...#.
+.#...
+"""
+
+
+@pytest.mark.parametrize("case", [
+    dict(lam=0.0, exploration="epsilon_greedy", epsilon=0.4, schedule=("exponential", 0.05, 0.8, None)),
+    dict(lam=0.8, exploration="epsilon_greedy", epsilon=0.3, schedule=("linear", 0.0, None, 6)),
+    dict(lam=0.8, exploration="epsilon_greedy", epsilon=0.3, traces="accumulating"),
+    dict(lam=0.7, exploration="epsilon_greedy", epsilon=0.3, cut=False),
+    dict(lam=0.6, exploration="boltzmann", temperature=2.0, schedule=("exponential", 0.05, 0.7, None)),
+    dict(lam=0.0, exploration="boltzmann", temperature=0.02),
+], ids=["q-eps-exp", "watkins-eps-linear", "accumulating", "no-cut", "watkins-boltzmann-exp", "q-boltzmann"])
+def test_trainer_equals_the_numpy_watkins_box(case):
+    """jq.train against Sutton & Barto's Watkins Q(lambda) box written out in
+    NumPy (tests/reference.py: its own grid world, hash32, samplers and
+    schedules; nothing imported from jaxqnav), step for step on a static map
+    where the environment draws no random numbers: the same episode lengths,
+    returns and final table. lam = 0 is one-step Q-learning."""
+    env = jq.GridWorld(jq.GridSpec(height=4, width=5, n_obstacles=0, connectivity=4, motion="static"))
+    params = env.make_params(start=(0, 0), goal=(3, 4), obstacle_map=WALLS)
+    kind, end, decay, decay_episodes = case.get("schedule", ("constant", None, None, None))
+    traces, cut = case.get("traces", "replacing"), case.get("cut", True)
+    hp_values = dict(alpha=0.5, gamma=0.9, lam=case["lam"], max_steps=30, exploration=case["exploration"],
+                     traces=traces, trace_cut="watkins" if cut else "none")
+    prefix = "epsilon" if case["exploration"] == "epsilon_greedy" else "temperature"
+    hp_values[prefix] = case.get(prefix)
+    hp_values[prefix + "_schedule"] = kind
+    for name, value in (("_end", end), ("_decay", decay), ("_decay_episodes", decay_episodes)):
+        if value is not None:
+            hp_values[prefix + name] = value
+    words = (np.uint32(0x2545F491), np.uint32(0x9E3779B9))
+    key = rng.words_key(jnp.uint32(words[0]), jnp.uint32(words[1]))
+    out = jq.train(env, params, jq.HParams(**hp_values), key, num_episodes=12)
+    ref_env = RefGrid(4, 5, 0, "static", start=(0, 0), goal=(3, 4), obstacle_map=parse_ascii_map(WALLS))
+    q, lengths, returns = watkins_q_lambda(
+        ref_env, words, 12, alpha=0.5, gamma=0.9, lam=case["lam"], max_steps=30, exploration=case["exploration"],
+        epsilon=case.get("epsilon", 0.1), temperature=case.get("temperature", 1.0), schedule=(kind, end, decay,
+                                                                                               decay_episodes),
+        traces=traces, cut=cut)
+    assert np.array_equal(np.asarray(out.metrics["length"]), lengths)
+    assert len(set(lengths.tolist())) > 2  # the runs learn: lengths change
+    np.testing.assert_allclose(np.asarray(out.metrics["return"]), returns, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.q), q, rtol=1e-5, atol=1e-6)
+
+
+def test_the_box_as_printed_chooses_the_next_action_before_the_update():
+    """The box chooses a' from Q before the step's update; jaxqnav chooses each
+    action at its own step from the current Q (seed 000's Steps 2-6, and what
+    makes lam = 0 one-step Q-learning). The two orders part as soon as an
+    update touches Q(s', .) (here: a collision, s' = s, in the first episode);
+    this shows the reference's option is not idle."""
+    ref_env = RefGrid(4, 5, 0, "static", start=(0, 0), goal=(3, 4), obstacle_map=parse_ascii_map(WALLS))
+    words = (np.uint32(0x2545F491), np.uint32(0x9E3779B9))
+    kw = dict(alpha=0.5, gamma=0.9, lam=0.8, max_steps=30, exploration="epsilon_greedy", epsilon=0.3)
+    _, after, _ = watkins_q_lambda(ref_env, words, 12, **kw)
+    _, before, _ = watkins_q_lambda(ref_env, words, 12, choose_before_update=True, **kw)
+    assert not np.array_equal(after, before)
+
+
+def test_record_episode_replays_training_and_reuses_its_program(teleport, monkeypatch):
+    """Recording episodes 0, 3 and 5 is one compile (the episode is traced),
+    and each recorded episode is that episode of train(): its length, and
+    its last state on the goal exactly when it succeeded."""
+    import chex
+    from jaxqnav import training
+
+    env, params = teleport
+    chex.clear_trace_counter()
+    monkeypatch.setattr(training, "_record_impl", chex.assert_max_traces(training._record_impl, n=1))
+    training._compiled_record.cache_clear()
+    hp = jq.HParams(alpha=0.5, epsilon=0.2, max_steps=40)
+    key = jax.random.key(8)
+    out = jq.train(env, params, hp, key, 6)
+    for episode in (0, 3, 5):
+        states, live = training.record_episode(env, params, hp, key, episode, 40)
+        length = int(out.metrics["length"][episode])
+        assert int(np.sum(np.asarray(live))) == length
+        assert (int(states.cell[length - 1]) == 99) == bool(out.metrics["success"][episode])
+    training._compiled_record.cache_clear()
+    with pytest.raises(ValueError, match="episode: must be an integer >= 0"):
+        training.record_episode(env, params, hp, key, -1, 40)
