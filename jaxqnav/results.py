@@ -33,11 +33,14 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import warnings
 from typing import Sequence
 
 import numpy as np
+
+# The atomic writers live in jaxqnav.files; they are re-exported here for the
+# scripts and the CLI (jaxqnav.results.save_netcdf, write_atomic).
+from .files import create_exclusive, save_netcdf, write_atomic
 
 __all__ = ["FORMAT", "ENV_ATTRS", "SweepStore", "assemble_dataset", "chunk_plan", "load", "make_from", "my_chunks",
            "save_netcdf", "write_atomic"]
@@ -73,73 +76,6 @@ def config_digest(manifest: dict) -> str:
     file, so a chunk of another sweep is never taken for one of this one."""
     keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")}
     return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()
-
-
-def _written_temp(path: str, write) -> str:
-    """``write(tmp)`` on a new temporary file beside ``path``, flushed to disk
-    and given the usual permissions; returns its name (removed on error)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    try:
-        write(tmp)
-        _fsync(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-    except BaseException:
-        os.remove(tmp)
-        raise
-    return tmp
-
-
-def write_atomic(path: str, write) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it
-    to ``path``. On any error the temporary file is removed and the error
-    re-raised (``path`` is never left half-written)."""
-    tmp = _written_temp(path, write)
-    try:
-        os.replace(tmp, path)
-        _fsync(os.path.dirname(os.path.abspath(path)))
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def save_netcdf(ds, path: str, compress: bool = True) -> None:
-    """Write an ``xarray.Dataset`` to ``path`` (netCDF4, zlib level 4 when
-    ``compress``) atomically."""
-    encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars} if compress else None
-    write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
-
-
-def _fsync(path: str) -> None:
-    """Flush a file's (or a folder's) data to disk, where the OS allows it."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _create_exclusive(path: str, write) -> bool:
-    """Write ``path`` atomically unless it exists; False if another process
-    created it first (a hard link never replaces an existing file)."""
-    tmp = _written_temp(path, write)
-    try:
-        try:
-            os.link(tmp, path)
-        except FileExistsError:
-            return False
-        _fsync(os.path.dirname(os.path.abspath(path)))
-        return True
-    finally:
-        os.remove(tmp)
 
 
 def _read_manifest(path: str) -> dict:
@@ -222,7 +158,7 @@ class SweepStore:
                         os.path.isdir(chunks) and any(not n.startswith(".tmp-") for n in os.listdir(chunks))):
                     raise ValueError(f"out: {folder!r} holds sweep results without a jaxqnav manifest; use another "
                                      "folder or overwrite (--overwrite) to replace them")
-                _create_exclusive(path, lambda p: _write_json(p, manifest))
+                create_exclusive(path, lambda p: _write_json(p, manifest))
             # Whoever created it (this process or another one sharing the
             # folder), the manifest on disk is the plan every process follows.
             try:
@@ -308,16 +244,6 @@ class SweepStore:
                                 f"{getattr(err, 'strerror', None) or err}; the {self.num_chunks - len(self.missing())} "
                                      "finished chunks are kept: fix the cause and run the same sweep again "
                                      "to resume") from None
-
-    def read_chunk(self, i: int) -> dict:
-        """The arrays of chunk ``i``, after checking it (``ValueError`` if
-        missing or corrupt)."""
-        if not self.is_done(i):
-            if os.path.exists(self.chunk_path(i)) and os.path.exists(self.chunk_path(i) + ".sha256"):
-                raise ValueError(f"{self.chunk_path(i)}: checksum mismatch (corrupt chunk, or a chunk of "
-                                 "another sweep); run the same sweep again to compute it anew")
-            raise ValueError(f"{self.folder}: chunk {i} is missing")
-        return self._read(i)
 
     def _read(self, i: int) -> dict:
         import xarray as xr

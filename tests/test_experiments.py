@@ -92,3 +92,13 @@ def test_make_docs_figures_quick(tmp_path, capsys):
     assert _load("make_docs_figures").main(["--quick", "--out", str(tmp_path)]) == 0
     for name in ("heatmap.png", "learning_curves.png", "grid_path.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_rng_battery_quick(capsys):
+    """The battery passes hash32's streams and fails a bare Weyl sequence (it can fail)."""
+    battery = _load("rng_battery")
+    assert battery.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "10 of 10 p-values in" in out and "as the trainer derives them" in out
+    assert battery.main(["--quick", "--broken"]) == 1
+    assert "<- outside" in capsys.readouterr().out

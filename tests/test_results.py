@@ -219,6 +219,48 @@ def test_two_local_processes_share_one_folder(teleport, tmp_path):
         np.testing.assert_array_equal(merged[k].values, expected[k].values)
 
 
+_DISTRIBUTED = """
+import sys
+import jax
+jax.distributed.initialize(coordinator_address=sys.argv[1], num_processes=2, process_id=int(sys.argv[2]))
+assert (jax.process_index(), jax.process_count()) == (int(sys.argv[2]), 2)
+from jaxqnav.cli import main
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_jax_distributed_processes_share_one_folder(teleport, tmp_path):
+    """Two processes joined by jax.distributed.initialize (CPU, a localhost
+    coordinator) run `jaxqnav sweep --out DIR` with no share flags: each takes
+    the chunks of its jax.process_index(), and the merged Dataset is the
+    single-process run's, bit for bit."""
+    out = tmp_path / "shared"
+    address = f"localhost:{_free_port()}"
+    env = dict(os.environ, JAX_NUM_CPU_DEVICES="1", JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)
+    argv = _cli(out, "--chunk-agents", "20")[3:]  # after [python, -c, code]
+    procs = [subprocess.Popen([sys.executable, "-c", _DISTRIBUTED, address, str(i), *argv], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    written = sorted(n for n in os.listdir(out / "chunks") if n.endswith(".nc"))
+    assert written == [f"chunk-{i:05d}.nc" for i in range(5)]  # 96 agents in chunks of 20
+    merged = jq.load(out)
+    expected = _reference_cli(teleport)
+    for k in ("return", "length", "success", "collisions"):
+        np.testing.assert_array_equal(merged[k].values, expected[k].values)
+    assert merged.identical(expected)
+
+
 def test_kill_9_mid_run_then_resume_is_bit_identical(teleport, tmp_path):
     out = tmp_path / "killed"
     # 96 agents in 24 chunks of 4: enough chunks that the kill lands mid-run.
@@ -370,3 +412,51 @@ def test_blocks_inside_a_chunk_do_not_change_results(teleport, reference, tmp_pa
     from jaxqnav import sweeping as sweep_module
     monkeypatch.setattr(sweep_module, "PROGRESS_MIN_AGENTS", 7)  # chunks of 20 run as blocks of 10
     assert _sweep(teleport, tmp_path / "s").identical(reference)
+
+
+def _same_params(a, b):
+    return all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+@pytest.mark.parametrize("env_id", sorted(jq.registered()))
+def test_make_from_rebuilds_every_registered_env(env_id):
+    env, params = jq.make(env_id)
+    rebuilt_env, rebuilt = jq.make_from(results.env_attrs(env, params))
+    assert rebuilt_env == env and _same_params(rebuilt, params)
+
+
+def test_make_from_a_sweep_dataset_and_its_cells(teleport, tmp_path):
+    """From the Dataset (in memory and loaded from disk): the env and params
+    the sweep ran, not just the registry id; a selected cell of an env-param
+    sweep gives that cell's params. An unregistered env comes back through
+    its class."""
+    from jaxqnav.envs import GridSpec, GridWorld
+
+    env, params = jq.make("TeleportGrid-10x10", n_obstacles=7, goal=(3, 8), reward_goal=2.0)
+    ds = jq.sweep(env, params, {"reward_step": [-0.01, -0.05]}, num_seeds=1, num_episodes=1,
+                  hp=jq.HParams(max_steps=3), out=tmp_path / "s", workers=0)
+    results.save_netcdf(ds, str(tmp_path / "one.nc"))
+    for source in (ds, jq.load(tmp_path / "s"), jq.load(tmp_path / "one.nc")):
+        rebuilt_env, rebuilt = jq.make_from(source)
+        assert rebuilt_env == env and _same_params(rebuilt, params)
+    _, cell = jq.make_from(ds.sel(reward_step=-0.05))
+    assert float(cell.reward_step) == np.float32(-0.05) and float(cell.reward_goal) == 2.0
+    custom = GridWorld(GridSpec(height=4, width=6, n_obstacles=0, connectivity=8, motion="static"), name="mine")
+    custom_params = custom.make_params(start=(0, 0), goal=(3, 5), obstacle_map="......\n.##...\n......\n......")
+    attrs = results.env_attrs(custom, custom_params)
+    assert attrs["env_class"] == "jaxqnav.envs.grid:GridWorld"
+    rebuilt_env, rebuilt = jq.make_from(attrs)
+    assert rebuilt_env == custom and _same_params(rebuilt, custom_params)
+
+
+def test_make_from_refuses_what_cannot_be_rebuilt():
+    env, params = jq.make("TeleportGrid-10x10")
+    attrs = results.env_attrs(env, params)
+    with pytest.raises(ValueError, match=r"attributes \['env_spec'\] are missing"):
+        jq.make_from({k: v for k, v in attrs.items() if k != "env_spec"})
+    with pytest.raises(ValueError, match="env_class: 'nowhere.module:World' is in module 'nowhere.module', which "
+                                         "is not imported"):
+        jq.make_from(dict(attrs, env_class="nowhere.module:World"))
+    with pytest.raises(ValueError, match="env_spec/env_params: they do not rebuild"):
+        jq.make_from(dict(attrs, env_spec='{"height": 1}'))

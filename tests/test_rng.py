@@ -8,6 +8,8 @@ from scipy import stats
 
 from jaxqnav import rng
 
+from reference import np_fold, np_mix32, np_words
+
 
 def test_mix32_is_a_bijection_on_a_sample():
     x = jnp.arange(1 << 16, dtype=jnp.uint32) * jnp.uint32(65537)
@@ -126,23 +128,8 @@ def test_uniform_unit_range():
 
 
 # ------------------------------------------------- related keys (the stream's construction)
-def _np_mix32_keyed(x, k):
-    """NumPy transcription of the documented construction: Wellons' triple32
-    with ``k`` XORed in after the first multiply (uint64 arithmetic, masked)."""
-    m = np.uint64(0xFFFFFFFF)
-    x = x.astype(np.uint64) & m
-    for shift, mult in ((17, 0xED5AD4BB), (11, 0xAC4C1B51), (15, 0x31848BAB)):
-        x ^= x >> np.uint64(shift)
-        x = (x * np.uint64(mult)) & m
-        if mult == 0xED5AD4BB:
-            x ^= np.asarray(k, np.uint64)
-    x ^= x >> np.uint64(14)
-    return x.astype(np.uint32)
-
-
 def _np_stream(k0, k1, n):
-    i = np.arange(n, dtype=np.uint64)
-    return _np_mix32_keyed((np.uint64(k0) + i * np.uint64(0x9E3779B9)) & np.uint64(0xFFFFFFFF), k1)
+    return np_words(k0, k1, n).astype(np.uint32)
 
 
 def _stream(k0, k1, n=64):
@@ -150,8 +137,16 @@ def _stream(k0, k1, n=64):
 
 
 def test_stream_equals_an_independent_numpy_transcription():
+    """tests/reference.py's NumPy hash32 (which the NumPy trainer reference
+    draws from) equals the library's words, fold_in and mix32."""
     for k0, k1 in ((0, 0), (1, 2), (0xDEADBEEF, 0x12345678), (0xFFFFFFFF, 0x80000000)):
         assert np.array_equal(_stream(k0, k1), _np_stream(k0, k1, 64))
+        data = np.array([0, 1, 7, 2**31, 2**32 - 1], np.uint32)
+        a, b = rng.fold_words(jnp.uint32(k0), jnp.uint32(k1), jnp.asarray(data))
+        ra, rb = np_fold(k0, k1, data)
+        assert np.array_equal(np.asarray(a), ra.astype(np.uint32)) and np.array_equal(np.asarray(b), rb.astype(np.uint32))
+    x = np.random.default_rng(0).integers(0, 2**32, 1000, dtype=np.uint64)
+    assert np.array_equal(np.asarray(rng.mix32(jnp.asarray(x, jnp.uint32))), np_mix32(x).astype(np.uint32))
 
 
 def test_keys_sharing_a_word_do_not_give_related_streams():

@@ -2,7 +2,6 @@
 budgeted, checked against XLA's own accounting of the compiled program."""
 
 import numpy as np
-import jax
 import jax.numpy as jnp
 import pytest
 
