@@ -21,8 +21,12 @@ Tests (p-values; under a good generator each is uniform on [0, 1]):
   a tail);
 * birthday spacings (Marsaglia): 512 birthdays in a year of 2**24 days (the
   top 24 bits, and separately the low 24 bits) per block of 512 consecutive
-  words of a stream; the number of repeated spacings is Poisson(2); chi-square
-  of its histogram (0..7 and a tail).
+  words of a stream, and the histogram of the number of repeated spacings
+  (0..7 and a tail) against the same histogram from as many blocks of JAX's
+  threefry2x32 generator (a chi-square test of homogeneity). Its usual
+  reference, Poisson(m^3 / 4n) = Poisson(2), is only an approximation: at
+  2.3 million blocks NumPy's PCG64 fails it too (mean 1.985, not 2), so the
+  battery compares with a trusted generator instead.
 
 Run: ``python experiments/rng_battery.py`` (about 10 minutes on 2 cores);
 ``--quick`` for a toy size. Writes nothing; prints a table and exits 0 when
@@ -111,14 +115,16 @@ def _programs(episodes, steps, broken=False):
         counted = u & (prev >= 0)
         out["gaps"] = jnp.bincount(jnp.where(counted, jnp.minimum(gap, GAP_BINS), GAP_BINS + 1).ravel(),
                                    length=GAP_BINS + 2)[:GAP_BINS + 1]
-        # birthday spacings on blocks of 512 words
+        # birthday spacings on blocks of 512 words, and as many blocks of threefry
         n_blocks = w.shape[1] // BIRTHDAYS
         blocks = w[:, :n_blocks * BIRTHDAYS].reshape(-1, BIRTHDAYS)
-        for name, days in (("bday_top", blocks >> (32 - DAY_BITS)), ("bday_low", blocks & ((1 << DAY_BITS) - 1))):
-            b = jnp.sort(days, axis=1)
-            spacing = jnp.sort(jnp.concatenate([b[:, :1], jnp.diff(b, axis=1)], axis=1), axis=1)
-            repeats = jnp.sum(jnp.diff(spacing, axis=1) == 0, axis=1)
-            out[name] = jnp.bincount(jnp.minimum(repeats, BIRTHDAY_BINS), length=BIRTHDAY_BINS + 1)
+        reference = jax.random.bits(jax.random.fold_in(jax.random.key(20240601), seeds[0]), blocks.shape, jnp.uint32)
+        for source, words in (("", blocks), ("_threefry", reference)):
+            for name, days in (("bday_top", words >> (32 - DAY_BITS)), ("bday_low", words & ((1 << DAY_BITS) - 1))):
+                b = jnp.sort(days, axis=1)
+                spacing = jnp.sort(jnp.concatenate([b[:, :1], jnp.diff(b, axis=1)], axis=1), axis=1)
+                repeats = jnp.sum(jnp.diff(spacing, axis=1) == 0, axis=1)
+                out[name + source] = jnp.bincount(jnp.minimum(repeats, BIRTHDAY_BINS), length=BIRTHDAY_BINS + 1)
         return out
 
     return jax.jit(stats), length
@@ -137,6 +143,14 @@ def _chi2(observed, expected):
     observed, expected = np.asarray(observed, np.float64), np.asarray(expected, np.float64)
     stat = float(((observed - expected) ** 2 / expected).sum())
     return stat, float(stats.chi2.sf(stat, len(observed) - 1))
+
+
+def _merge_sparse(table, minimum=10):
+    """Merge the right-most columns of a 2 x K table until every column sum is >= minimum."""
+    table = np.asarray(table, np.float64)
+    while table.shape[1] > 2 and table[:, -1].sum() < minimum:
+        table = np.concatenate([table[:, :-2], table[:, -2:].sum(axis=1, keepdims=True)], axis=1)
+    return table
 
 
 def _normal(z):
@@ -182,12 +196,10 @@ def main(argv=None) -> int:
     k = np.arange(GAP_BINS)
     expected = gaps.sum() * np.append(GAP_P * (1 - GAP_P) ** k, (1 - GAP_P) ** GAP_BINS)
     rows.append(("gap test, u < 1/8 (gaps 0..39, 40+)", int(gaps.sum()), *_chi2(gaps, expected)))
-    lam = BIRTHDAYS ** 3 / (4.0 * 2 ** DAY_BITS)
     for name, label in (("bday_top", "top 24 bits"), ("bday_low", "low 24 bits")):
-        counts = total[name]
-        probs = np.append(stats.poisson.pmf(np.arange(BIRTHDAY_BINS), lam), stats.poisson.sf(BIRTHDAY_BINS - 1, lam))
-        rows.append((f"birthday spacings, {label} (512 in 2^24)", int(counts.sum()),
-                     *_chi2(counts, counts.sum() * probs)))
+        table = _merge_sparse(np.stack([total[name], total[name + "_threefry"]]))
+        chi2, p, _, _ = stats.chi2_contingency(table, correction=False)
+        rows.append((f"birthday spacings, {label}, vs threefry", int(total[name].sum()), float(chi2), float(p)))
 
     print(f"{'broken (bare Weyl) stream' if args.broken else 'hash32'} battery: {n_words:,} words ({n_words / 1e9:.2f}e9) from {args.seeds:,} seed keys x "
           f"{args.episodes} episodes x {args.steps} steps x {ENV_WORDS + POLICY_WORDS} words, as the trainer "

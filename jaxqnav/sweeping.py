@@ -14,7 +14,11 @@ Layout of a batch (speed only; no result depends on it):
   Q-tables stay in the core's cache;
 * tiles are dealt round-robin to the devices (``shard_map`` over all local
   devices; on a CPU one device per core, see :mod:`jaxqnav._devices`);
-* a sweep larger than the memory budget runs in equal chunks (one compile).
+* a sweep larger than the memory budget runs in chunks (and a long chunk in
+  blocks); one :class:`~jaxqnav.runner.BatchPlan` for the whole sweep (its
+  code paths, tile and call size, decided from every configuration and the
+  largest block) makes every chunk, block, worker share and resumed run one
+  compiled program.
 
 Seed ``s`` of every configuration uses ``seed_key(key, s) =
 jax.random.fold_in(key, s)``, so ``ds.sel(alpha=..., seed=s)`` equals

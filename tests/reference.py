@@ -1,9 +1,13 @@
-"""A plain NumPy reference of the grid world and the Q-learning trainer.
+"""Plain NumPy references: the grid world, Q-learning, Watkins' Q(lambda), the
+samplers, the schedules and the hash32 stream.
 
 Written for clarity, not speed: obstacles are explicit cell lists drawn with
 NumPy's generator, collisions are membership tests, every agent of a batch
-is stepped by the same straightforward code. It shares no code (and no
-random stream) with jaxqnav, so agreement is statistical.
+is stepped by the same straightforward code. Nothing here imports jaxqnav.
+Where the references draw from NumPy's generator, agreement with jaxqnav is
+statistical; where a test needs jaxqnav's own random words (the trainer
+checked step for step on a static map), they are drawn with the NumPy
+transcription of hash32 below, itself checked against jaxqnav.rng.
 """
 
 from __future__ import annotations

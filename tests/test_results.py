@@ -224,8 +224,17 @@ import sys
 import jax
 jax.distributed.initialize(coordinator_address=sys.argv[1], num_processes=2, process_id=int(sys.argv[2]))
 assert (jax.process_index(), jax.process_count()) == (int(sys.argv[2]), 2)
+from jaxqnav import results
 from jaxqnav.cli import main
-sys.exit(main(sys.argv[3:]))
+write_chunk = results.SweepStore.write_chunk
+
+def logged(self, i, arrays):  # which chunks this process computed
+    with open(sys.argv[3], "a") as f:
+        f.write(f"{i}\\n")
+    return write_chunk(self, i, arrays)
+
+results.SweepStore.write_chunk = logged
+sys.exit(main(sys.argv[4:]))
 """
 
 
@@ -247,13 +256,14 @@ def test_jax_distributed_processes_share_one_folder(teleport, tmp_path):
     env = dict(os.environ, JAX_NUM_CPU_DEVICES="1", JAX_PLATFORMS="cpu")
     env.pop("XLA_FLAGS", None)
     argv = _cli(out, "--chunk-agents", "20")[3:]  # after [python, -c, code]
-    procs = [subprocess.Popen([sys.executable, "-c", _DISTRIBUTED, address, str(i), *argv], env=env,
+    logs = [tmp_path / f"process-{i}.txt" for i in range(2)]
+    procs = [subprocess.Popen([sys.executable, "-c", _DISTRIBUTED, address, str(i), str(logs[i]), *argv], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
     for p in procs:
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-    written = sorted(n for n in os.listdir(out / "chunks") if n.endswith(".nc"))
-    assert written == [f"chunk-{i:05d}.nc" for i in range(5)]  # 96 agents in chunks of 20
+    # 96 agents in 5 chunks of 20: process p computed the chunks i % 2 == p, and only those
+    assert [log.read_text().split() for log in logs] == [["0", "2", "4"], ["1", "3"]]
     merged = jq.load(out)
     expected = _reference_cli(teleport)
     for k in ("return", "length", "success", "collisions"):

@@ -85,11 +85,11 @@ def test_a_mixed_ragged_sweep_and_its_resume_compile_once(teleport, monkeypatch,
     hp = jq.HParams(max_steps=5)
     kw = dict(num_seeds=25, num_episodes=2, hp=hp, chunk_agents=41, workers=0)
     whole = jq.sweep(env, params, ISSUE_GRID, out=tmp_path / "s", **kw)
-    # interrupted after chunk 0: the remaining chunks select other code paths
-    # (boltzmann only, then a ragged last chunk) but reuse the program
-    for name in ("chunk-00001.nc", "chunk-00002.nc", "chunk-00003.nc", "chunk-00004.nc"):
-        for suffix in ("", ".sha256"):
-            (tmp_path / "s" / "chunks" / (name + suffix)).unlink()
+    # interrupted before the last chunk: alone, its 36 agents (alpha 0.5,
+    # Boltzmann only) would select other code paths and another call size,
+    # but the resumed run reuses the program
+    for suffix in ("", ".sha256"):
+        (tmp_path / "s" / "chunks" / ("chunk-00004.nc" + suffix)).unlink()
     resumed = jq.sweep(env, params, ISSUE_GRID, out=tmp_path / "s", **kw)
     assert resumed.identical(whole)
     runner.compiled_runner.cache_clear()

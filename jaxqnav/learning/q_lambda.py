@@ -15,6 +15,15 @@ In Watkins' form the traces are cut to zero whenever ``a_t`` is exploratory
 (not greedy for ``Q(s_t, .)``), because the return that follows no longer
 belongs to the greedy policy; seed 000 writes the update without that cut
 (``cut=False`` here). Traces also start from zero at each episode.
+
+When the next action is chosen: Sutton & Barto's box (Figure 7.14) chooses
+``a'`` from Q *before* the step's update; the trainer chooses every action
+at its own step from the current Q, as seed 000's Steps 2-6 and the
+one-step Q-learning box (Figure 6.12) do, so that ``lambda = 0`` is exactly
+one-step Q-learning. The two orders differ only when an update touches
+``Q(s', .)``. ``tests/reference.py`` writes the box out in NumPy with both
+orders, and ``tests/test_training.py`` checks the trainer against it step
+for step.
 """
 
 from __future__ import annotations
