@@ -24,9 +24,9 @@ Tests (p-values; under a good generator each is uniform on [0, 1]):
   words of a stream, and the histogram of the number of repeated spacings
   (0..7 and a tail) against the same histogram from as many blocks of JAX's
   threefry2x32 generator (a chi-square test of homogeneity). Its usual
-  reference, Poisson(m^3 / 4n) = Poisson(2), is only an approximation: at
-  2.3 million blocks NumPy's PCG64 fails it too (mean 1.985, not 2), so the
-  battery compares with a trusted generator instead.
+  reference, Poisson(m^3 / 4n) = Poisson(2), is only an approximation:
+  ``--poisson-control 400000`` shows NumPy's PCG64 failing it at 400,000
+  blocks, so the battery compares with a trusted generator instead.
 
 Run: ``python experiments/rng_battery.py`` (about 10 minutes on 2 cores);
 ``--quick`` for a toy size. Writes nothing; prints a table and exits 0 when
@@ -57,6 +57,8 @@ def _parse(argv):
     p.add_argument("--quick", action="store_true", help="toy size (48 seeds x 4 episodes x 24 steps)")
     p.add_argument("--broken", action="store_true",
                    help="replace the finaliser by x ^ k1 (a bare Weyl sequence): the battery must fail it")
+    p.add_argument("--poisson-control", type=int, default=0, metavar="BLOCKS",
+                   help="only test BLOCKS birthday-spacings blocks of NumPy's PCG64 against Poisson(2)")
     args = p.parse_args(argv)
     if args.quick:
         args.seeds, args.episodes, args.steps, args.block = 48, 4, 24, 48
@@ -159,8 +161,32 @@ def _normal(z):
     return float(2 * stats.norm.sf(abs(z)))
 
 
+def poisson_control(blocks: int, seed: int = 1) -> tuple[float, float, float]:
+    """Birthday spacings of NumPy's PCG64 against the Poisson(2) law:
+    ``(chi-square, p-value, mean number of repeated spacings)``."""
+    from scipy import stats
+
+    gen = np.random.default_rng(seed)
+    counts, repeats_total = np.zeros(BIRTHDAY_BINS + 1), 0
+    for start in range(0, blocks, 20_000):
+        b = np.sort(gen.integers(0, 2 ** DAY_BITS, size=(min(20_000, blocks - start), BIRTHDAYS)), axis=1)
+        spacing = np.sort(np.concatenate([b[:, :1], np.diff(b, axis=1)], axis=1), axis=1)
+        repeats = (np.diff(spacing, axis=1) == 0).sum(axis=1)
+        counts += np.bincount(np.minimum(repeats, BIRTHDAY_BINS), minlength=BIRTHDAY_BINS + 1)
+        repeats_total += int(repeats.sum())
+    lam = BIRTHDAYS ** 3 / (4.0 * 2 ** DAY_BITS)
+    probs = np.append(stats.poisson.pmf(np.arange(BIRTHDAY_BINS), lam), stats.poisson.sf(BIRTHDAY_BINS - 1, lam))
+    chi2, p = _chi2(counts, blocks * probs)
+    return chi2, p, repeats_total / blocks
+
+
 def main(argv=None) -> int:
     args = _parse(argv)
+    if args.poisson_control:
+        chi2, p, mean = poisson_control(args.poisson_control)
+        print(f"PCG64 birthday spacings vs Poisson(2), {args.poisson_control:,} blocks of 512 in 2^24: "
+              f"chi-square {chi2:.2f} (8 dof), p = {p:.3g}, mean repeated spacings {mean:.4f}")
+        return 0
     import jaxqnav as jq
 
     jq.use_cpu_cores()

@@ -194,16 +194,15 @@ def _check_read(env, params, names, label: str) -> None:
 
 def _validate_swept_rows(env, params, swept: dict, n_agents: int) -> None:
     """Each agent's params (``params`` with its row of ``swept``) checked by
-    ``env.validate_params`` like :func:`jaxqnav.make`'s, once per distinct row."""
+    ``env.validate_params`` like :func:`jaxqnav.make`'s, once per distinct row
+    (a row may change a field's shape, e.g. a goal schedule ``next_goals``
+    where the base params have none; the env checks it)."""
     fields = params_fields(params)
     for name, v in swept.items():
         if name not in fields:
             raise ValueError(f"swept_params: unknown field {name!r} of {type(params).__name__}; fields: {list(fields)}")
         if v.shape[:1] != (n_agents,):
             raise ValueError(f"swept_params[{name!r}]: leading axis must be {n_agents}, got shape {v.shape}")
-        if v.shape[1:] != np.shape(getattr(params, name)):
-            raise ValueError(f"swept_params[{name!r}]: each agent's value must have the shape of params.{name} "
-                             f"{np.shape(getattr(params, name))}, got {v.shape[1:]}")
     if not swept:
         return
     _check_read(env, params, list(swept), "swept_params[{}]")

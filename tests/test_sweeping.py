@@ -226,7 +226,7 @@ def test_run_batch_validates_every_row_of_swept_params(static20):
         jq.run_batch(env, params, hp, keys, 2, swept_params={"goal": np.array([[18, 19], [0, 1]] * 2)})
     with pytest.raises(ValueError, match=r"swept_params: agent 0: reward_step: must be finite"):
         jq.run_batch(env, params, hp, keys, 2, swept_params={"reward_step": np.full(4, np.inf, np.float32)})
-    with pytest.raises(ValueError, match=r"swept_params\['goal'\]: each agent's value must have the shape"):
+    with pytest.raises(ValueError, match=r"swept_params: agent 0: goal: must be a \(row, col\) pair"):
         jq.run_batch(env, params, hp, keys, 2, swept_params={"goal": np.zeros(4, np.int32)})
     with pytest.raises(ValueError, match="swept_params: unknown field 'speed'"):
         jq.run_batch(env, params, hp, keys, 2, swept_params={"speed": np.zeros(4)})

@@ -391,7 +391,7 @@ class GridWorld:
         leaves = jax.tree.leaves(params)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
             return
-        if np.ndim(params.start) != 1 or np.ndim(params.goal) != 1:
+        if np.ndim(params.start) > 1 or np.ndim(params.goal) > 1:
             return  # a batch of params: checked where it was built
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
 
