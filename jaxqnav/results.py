@@ -33,14 +33,17 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import warnings
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["FORMAT", "SweepStore", "assemble_dataset", "chunk_plan", "finished_result", "load", "my_chunks",
-           "save_netcdf", "stored_digest", "write_atomic"]
+# The atomic writers live in jaxqnav.files; they are re-exported here for the
+# scripts and the CLI (jaxqnav.results.save_netcdf, write_atomic).
+from .files import create_exclusive, save_netcdf, write_atomic
+
+__all__ = ["FORMAT", "ENV_ATTRS", "SweepStore", "assemble_dataset", "chunk_plan", "finished_result", "load",
+           "make_from", "my_chunks", "save_netcdf", "stored_digest", "write_atomic"]
 
 FORMAT = "jaxqnav-sweep/1"
 MANIFEST = "sweep.json"
@@ -54,6 +57,12 @@ _LONG_NAMES = {
     "q": "final Q-table",
     "q_mean": "running mean of the per-episode Q-tables",
 }
+# The Dataset attributes that describe its environment (stable: jq.make_from
+# and the CLI rebuild the env from them). "env": the registry id (or the
+# env's name); "env_class": "module:qualname" of the env class; "env_spec":
+# JSON of the spec dataclass; "env_params": JSON of every params field (the
+# base params; swept fields are coordinates).
+ENV_ATTRS = ("env", "env_class", "env_spec", "env_params")
 # Manifest keys that must agree for a folder to be resumed (everything that
 # changes a result).
 CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
@@ -69,73 +78,6 @@ def config_digest(manifest: dict) -> str:
     keyed = {k: manifest.get(k) for k in CONFIG_KEYS + ("chunk_agents", "num_agents")
              if k != "per_seed_params" or manifest.get(k) is not None}
     return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()
-
-
-def _written_temp(path: str, write) -> str:
-    """``write(tmp)`` on a new temporary file beside ``path``, flushed to disk
-    and given the usual permissions; returns its name (removed on error)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    try:
-        write(tmp)
-        _fsync(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-    except BaseException:
-        os.remove(tmp)
-        raise
-    return tmp
-
-
-def write_atomic(path: str, write) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it
-    to ``path``. On any error the temporary file is removed and the error
-    re-raised (``path`` is never left half-written)."""
-    tmp = _written_temp(path, write)
-    try:
-        os.replace(tmp, path)
-        _fsync(os.path.dirname(os.path.abspath(path)))
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def save_netcdf(ds, path: str, compress: bool = True) -> None:
-    """Write an ``xarray.Dataset`` to ``path`` (netCDF4, zlib level 4 when
-    ``compress``) atomically."""
-    encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars} if compress else None
-    write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
-
-
-def _fsync(path: str) -> None:
-    """Flush a file's (or a folder's) data to disk, where the OS allows it."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _create_exclusive(path: str, write) -> bool:
-    """Write ``path`` atomically unless it exists; False if another process
-    created it first (a hard link never replaces an existing file)."""
-    tmp = _written_temp(path, write)
-    try:
-        try:
-            os.link(tmp, path)
-        except FileExistsError:
-            return False
-        _fsync(os.path.dirname(os.path.abspath(path)))
-        return True
-    finally:
-        os.remove(tmp)
 
 
 def _read_manifest(path: str) -> dict:
@@ -218,7 +160,7 @@ class SweepStore:
                         os.path.isdir(chunks) and any(not n.startswith(".tmp-") for n in os.listdir(chunks))):
                     raise ValueError(f"out: {folder!r} holds sweep results without a jaxqnav manifest; use another "
                                      "folder or overwrite (--overwrite) to replace them")
-                _create_exclusive(path, lambda p: _write_json(p, manifest))
+                create_exclusive(path, lambda p: _write_json(p, manifest))
             # Whoever created it (this process or another one sharing the
             # folder), the manifest on disk is the plan every process follows.
             try:
@@ -304,16 +246,6 @@ class SweepStore:
                                 f"{getattr(err, 'strerror', None) or err}; the {self.num_chunks - len(self.missing())} "
                                      "finished chunks are kept: fix the cause and run the same sweep again "
                                      "to resume") from None
-
-    def read_chunk(self, i: int) -> dict:
-        """The arrays of chunk ``i``, after checking it (``ValueError`` if
-        missing or corrupt)."""
-        if not self.is_done(i):
-            if os.path.exists(self.chunk_path(i)) and os.path.exists(self.chunk_path(i) + ".sha256"):
-                raise ValueError(f"{self.chunk_path(i)}: checksum mismatch (corrupt chunk, or a chunk of "
-                                 "another sweep); run the same sweep again to compute it anew")
-            raise ValueError(f"{self.folder}: chunk {i} is missing")
-        return self._read(i)
 
     def _read(self, i: int) -> dict:
         import xarray as xr
@@ -477,6 +409,105 @@ def stored_digest(folder: str | os.PathLike) -> str | None:
         return _read_manifest(os.path.join(os.fspath(folder), MANIFEST)).get("config_digest")
     except ValueError:
         return None
+def env_attrs(env, params) -> dict:
+    """The :data:`ENV_ATTRS` of a run of ``env`` with ``params`` (JSON strings),
+    from which :func:`make_from` rebuilds them."""
+    import dataclasses
+
+    def default(o):
+        if hasattr(o, "tolist"):
+            return o.tolist()
+        return str(o)
+
+    def as_json(obj):
+        return json.dumps(obj, default=default, sort_keys=True)
+
+    return {
+        "env": getattr(env, "name", type(env).__name__),
+        "env_class": f"{type(env).__module__}:{type(env).__qualname__}",
+        "env_spec": as_json(dataclasses.asdict(env.spec)) if dataclasses.is_dataclass(getattr(env, "spec", None))
+        else "",
+        "env_params": as_json({f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)}),
+    }
+
+
+def make_from(ds):
+    """The environment and params a sweep ran, rebuilt from its Dataset.
+
+    Reads the attributes :data:`ENV_ATTRS` (every sweep Dataset and sweep
+    folder manifest carries them): the env class (``env_class``, or the
+    registry's class for the id ``env``), its spec (``env_spec``) and its
+    params (``env_params``, validated again by ``env.make_params``). A scalar
+    coordinate that names a params field (a cell selected with
+    ``ds.sel(reward_step=-0.05)``) replaces that field, so a selected cell
+    gives that cell's params.
+
+    Args:
+      ds: an ``xarray.Dataset`` from :func:`jaxqnav.sweep` or :func:`load`
+        (or a sweep manifest dict).
+
+    Returns:
+      ``(env, params)``, equal to the ones the sweep was given.
+
+    Raises:
+      ValueError: the attributes are missing or do not rebuild an env
+        (naming the attribute), or the env class is neither registered nor
+        in an imported module.
+    """
+    import dataclasses
+    import sys
+
+    attrs = ds if isinstance(ds, dict) else getattr(ds, "attrs", None)
+    if attrs is None:
+        raise ValueError(f"ds: expected a sweep Dataset, got {type(ds).__name__}")
+    missing = [k for k in ("env", "env_spec", "env_params") if not attrs.get(k)]
+    if missing:
+        raise ValueError(f"ds: attributes {missing} are missing, so the environment cannot be rebuilt "
+                         "(not a jaxqnav sweep Dataset?)")
+    from .envs import registry
+
+    env_id = str(attrs["env"])
+    name = attrs.get("env_class")
+    if name:
+        module, _, qualname = str(name).partition(":")
+        if module not in sys.modules:
+            raise ValueError(f"env_class: {name!r} is in module {module!r}, which is not imported; import it "
+                             "first (make_from imports nothing a file names)")
+        env_class = sys.modules[module]
+        for part in qualname.split("."):
+            env_class = getattr(env_class, part, None)
+        if env_class is None:
+            raise ValueError(f"env_class: {name!r} not found")
+    elif env_id in registry.registered():
+        env_class = registry._REGISTRY[env_id][0]
+    else:
+        raise ValueError(f"env: {env_id!r} is not a registered id and the Dataset has no env_class attribute")
+    spec_class = getattr(env_class, "spec_class", None)
+    if spec_class is None:
+        spec_class = type(next(f for f in dataclasses.fields(env_class) if f.name == "spec").default)
+    try:
+        spec = spec_class(**_tuples(json.loads(attrs["env_spec"])))
+        env = env_class(spec, name=env_id)
+        params = env.make_params(**json.loads(attrs["env_params"]))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"env_spec/env_params: they do not rebuild {env_id!r}: {err}") from None
+    coords = getattr(ds, "coords", {})
+    fields = {f.name for f in dataclasses.fields(params)}
+    cell = {k: v for k, v in coords.items() if k in fields and np.ndim(v) == 0}
+    if cell:
+        params = params.replace(**{k: np.asarray(v.values, np.asarray(getattr(params, k)).dtype)
+                                   for k, v in cell.items()})
+        env.validate_params(params)
+    return env, params
+
+
+def _tuples(value):
+    """JSON lists back to tuples (spec dataclasses are hashable)."""
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _tuples(v) for k, v in value.items()}
+    return value
 
 
 def chunk_plan(num_agents: int, chunk_agents: int) -> int:

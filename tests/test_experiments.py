@@ -99,3 +99,11 @@ def test_random_worlds_quick(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "field alpha 0.5" in out and "maze  alpha 0.5" in out and "optimal" in out
     assert (tmp_path / "random_worlds.nc").exists() and (tmp_path / "random_worlds.png").exists()
+def test_rng_battery_quick(capsys):
+    """The battery passes hash32's streams and fails a bare Weyl sequence (it can fail)."""
+    battery = _load("rng_battery")
+    assert battery.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "10 of 10 p-values in" in out and "as the trainer derives them" in out
+    assert battery.main(["--quick", "--broken"]) == 1
+    assert "<- outside" in capsys.readouterr().out

@@ -13,7 +13,7 @@ and actions is one ``vmap`` (``tabular_mdp`` accepts leading batch axes).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import jax
@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass
 from .. import rng
+from .contract import ResetOutput, StepInfo, StepOutput
 
 __all__ = ["TabularSpec", "TabularParams", "TabularState", "TabularMDP", "TabularModel", "TabularStepInfo",
            "tabular_mdp", "frozen_lake", "FROZEN_LAKE_4X4"]
@@ -76,12 +77,10 @@ class TabularState:
     state: Any
 
 
-class TabularStepInfo(NamedTuple):
-    """Extra outputs of :meth:`TabularMDP.step`: ``collision`` (always False:
-    a tabular MDP has none) and ``success`` (the new state is a goal state)."""
-
-    collision: jax.Array
-    success: jax.Array
+# The step info of every env (:class:`jaxqnav.envs.StepInfo`): ``collision``
+# is always False (a tabular MDP has none), ``success`` is "the new state is
+# a goal state". The old name stays for code that imported it.
+TabularStepInfo = StepInfo
 
 
 @pytree_dataclass
@@ -216,21 +215,26 @@ class TabularMDP:
                             valid_move=jnp.ones(p.shape[:-1], bool))
 
     # ------------------------------------------------------------------- API
-    def reset(self, key: jax.Array, params: TabularParams):
-        """``(obs, state)`` with ``s_0 ~ params.start`` (one word of ``key``)."""
+    def used_params(self) -> frozenset[str]:
+        """Every field: reset reads ``start``, step ``transitions``, ``rewards``,
+        ``terminal`` and ``goal``."""
+        return frozenset(f.name for f in dataclasses.fields(TabularParams))
+
+    def reset(self, key: jax.Array, params: TabularParams) -> ResetOutput:
+        """``ResetOutput(obs, state)`` with ``s_0 ~ params.start`` (one word of ``key``)."""
         (word,) = rng.stream_words(*rng.key_words(key), 1)
         s0 = _sample(word, params.start)
-        return s0, TabularState(state=s0)
+        return ResetOutput(s0, TabularState(state=s0))
 
-    def step(self, key: jax.Array, state: TabularState, action: jax.Array, params: TabularParams):
-        """``(obs, state, reward, terminated, truncated, info)``; ``s' ~ transitions[s, a]``."""
+    def step(self, key: jax.Array, state: TabularState, action: jax.Array, params: TabularParams) -> StepOutput:
+        """``StepOutput(obs, state, reward, terminated, truncated, info)``; ``s' ~ transitions[s, a]``."""
         (word,) = rng.stream_words(*rng.key_words(key), 1)
         s = state.state
         nxt = _sample(word, params.transitions[s, action])
         reward = params.rewards[s, action, nxt].astype(jnp.float32)
         terminated = params.terminal[nxt]
-        info = TabularStepInfo(collision=jnp.bool_(False), success=params.goal[nxt])
-        return nxt, TabularState(state=nxt), reward, terminated, jnp.bool_(False), info
+        info = StepInfo(collision=jnp.bool_(False), success=params.goal[nxt])
+        return StepOutput(nxt, TabularState(state=nxt), reward, terminated, jnp.bool_(False), info)
 
 
 def tabular_mdp(transitions, rewards, start, terminal, goal=None, *, name: str = "TabularMDP",
