@@ -13,17 +13,30 @@ import jaxqnav as jq
 from jaxqnav.envs import AutoResetOutput, Environment, ResetOutput, StepInfo, StepOutput
 from jaxqnav.envs.contract import check_environment, params_fields, used_params
 
-IDS = sorted(jq.registered())
+# Every registered id, and a tabular MDP (jaxqnav.envs.tabular_mdp builds
+# worlds that are not in the registry): FrozenLake 4x4, slippery.
+IDS = sorted(jq.registered()) + ["tabular_mdp:FrozenLake-4x4"]
 
 
 @functools.lru_cache(maxsize=None)
 def _made(env_id):
+    if env_id == "tabular_mdp:FrozenLake-4x4":
+        from jaxqnav.envs import frozen_lake
+
+        return frozen_lake()
     return jq.make(env_id)
 
 
 def _scalar_float_fields(params, names):
     return [n for n in names
             if np.ndim(getattr(params, n)) == 0 and np.issubdtype(np.asarray(getattr(params, n)).dtype, np.floating)]
+
+
+def _float_fields(params, names):
+    """The float fields among ``names``: the scalar ones first (a tabular MDP
+    has only arrays: its rewards)."""
+    floats = [n for n in names if np.issubdtype(np.asarray(getattr(params, n)).dtype, np.floating)]
+    return _scalar_float_fields(params, names) or sorted(n for n in floats if n == "rewards")
 
 
 def _keys(i):
@@ -107,9 +120,9 @@ def test_jit_and_vmap_over_params(env_id):
     row by row, the unbatched results (floats to rounding: XLA may fuse a
     batched program differently)."""
     env, params = _made(env_id)
-    field = sorted(_scalar_float_fields(params, used_params(env, params)))[0]
+    field = sorted(_float_fields(params, used_params(env, params)))[0]
     value = np.asarray(getattr(params, field)) * 0.5 + 0.25
-    other = params.replace(**{field: jnp.float32(value)})
+    other = params.replace(**{field: jnp.asarray(value, jnp.float32)})
     env.validate_params(other)
     batch = jax.tree.map(lambda a, b: jnp.stack([jnp.asarray(a), jnp.asarray(b)]), params, other)
     batched = jax.jit(jax.vmap(lambda p: _transition(env, p, jnp.int32(1))))(batch)
@@ -120,9 +133,12 @@ def test_jit_and_vmap_over_params(env_id):
 @pytest.mark.parametrize("env_id", IDS)
 def test_validate_params_names_the_field(env_id):
     env, params = _made(env_id)
-    for field in _scalar_float_fields(params, params_fields(params)):
+    fields = _float_fields(params, params_fields(params))
+    assert fields
+    for field in fields:
+        bad = np.full(np.shape(getattr(params, field)), np.inf, np.float32)
         with pytest.raises(ValueError, match=f"^{field}: "):
-            env.validate_params(params.replace(**{field: jnp.float32(np.inf)}))
+            env.validate_params(params.replace(**{field: jnp.asarray(bad)}))
 
 
 def test_what_is_not_an_environment_is_refused_by_name():
