@@ -21,10 +21,12 @@ from .learning.exploration import EXPLORATION_KINDS
 from .learning.schedules import SCHEDULE_KINDS
 
 __all__ = ["HParams", "Variant", "validate_hparams", "hparams_as_arrays", "variant_of", "CODE_FIELDS",
-           "TRACE_KINDS", "TRACE_CUTS", "PRESETS"]
+           "TRACE_KINDS", "TRACE_CUTS", "TRACE_DECAYS", "TRACE_RESETS", "PRESETS"]
 
 TRACE_KINDS = {"replacing": 0, "accumulating": 1}
 TRACE_CUTS = {"watkins": 0, "none": 1}
+TRACE_DECAYS = {"gamma_lambda": 0, "lambda": 1}
+TRACE_RESETS = {"episode": 0, "never": 1}
 # Fields stored as int codes, with their name -> code tables.
 CODE_FIELDS = {
     "exploration": EXPLORATION_KINDS,
@@ -32,6 +34,8 @@ CODE_FIELDS = {
     "temperature_schedule": SCHEDULE_KINDS,
     "traces": TRACE_KINDS,
     "trace_cut": TRACE_CUTS,
+    "trace_decay": TRACE_DECAYS,
+    "trace_reset": TRACE_RESETS,
 }
 _INT_FIELDS = ("max_steps", "epsilon_decay_episodes", "temperature_decay_episodes")
 
@@ -71,11 +75,19 @@ class HParams:
         ``[q_init_low, q_init_high]``; equal values give a constant table
         (0, 0 = zeros, the default; positive = optimistic).
       lam: lambda of Watkins' Q(lambda), in [0, 1]; 0 (the default) is plain
-        one-step Q-learning.
+        one-step Q-learning. A decay above 1 is refused: the traces would
+        grow geometrically and the update diverge.
       traces: ``"replacing"`` (e(s, a) <- 1, seed 000) or ``"accumulating"``
         (e(s, a) <- e(s, a) + 1) eligibility traces.
       trace_cut: ``"watkins"`` (cut all traces after an exploratory action) or
         ``"none"`` (never cut, as seed 000 writes its algorithm).
+      trace_decay: what the traces are multiplied by at each step:
+        ``"gamma_lambda"`` (``gamma * lam``, Watkins' Q(lambda) as in Sutton &
+        Barto) or ``"lambda"`` (``lam`` alone, so ``lam = 1`` keeps every trace
+        at 1: seed 000's Steps 5-6 as written, ``e(s, a) <- 1`` and no decay).
+      trace_reset: ``"episode"`` (traces start from zero at each episode) or
+        ``"never"`` (only at the start of the run: seed 000 sets ``e = 0`` once,
+        in Step 1, with ``Q = 0``).
     """
 
     alpha: Any = 0.1
@@ -97,6 +109,8 @@ class HParams:
     lam: Any = 0.0
     traces: Any = "replacing"
     trace_cut: Any = "watkins"
+    trace_decay: Any = "gamma_lambda"
+    trace_reset: Any = "episode"
 
     def __post_init__(self):
         # Names -> codes. Unflattening inside jit passes arrays/tracers, which
@@ -168,7 +182,9 @@ def validate_hparams(hp: HParams) -> None:
                "integers >= 1")
     for field in ("q_init_low", "q_init_high"):
         _check(field, getattr(hp, field), finite, "finite numbers")
-    _check("lam", hp.lam, lambda x: finite(x) & (x >= 0) & (x <= 1), "[0, 1]")
+    _check("lam", hp.lam, lambda x: finite(x) & (x >= 0) & (x <= 1),
+           "[0, 1] (the traces decay by gamma * lam or by lam per step; above 1 they would grow "
+           "geometrically and the update diverge)")
     low, high = np.broadcast_arrays(_values("q_init_low", hp.q_init_low), _values("q_init_high", hp.q_init_high))
     if np.any(low > high):
         raise ValueError(
@@ -230,8 +246,22 @@ PRESETS = {
                             temperature_decay=0.95, temperature_end=0.0, alpha=0.5, gamma=0.9, max_steps=300),
     # seed 001's epsilon-greedy comparison (its epsilon is not given: 0.1 chosen here)
     "seed001_egreedy": dict(exploration="epsilon_greedy", epsilon=0.1, alpha=0.5, gamma=0.9, max_steps=300),
-    # seed 000: Boltzmann selection with replacing eligibility traces e(s, a)
-    # (its temperature and lambda are not given: chosen here)
+    # seed 001's epsilon-greedy as it describes it, shrinking over training
+    # (values not given: 1 x 0.95 per epoch, the softmax temperature's rate, floor 0.01, chosen here)
+    "seed001_egreedy_decaying": dict(exploration="epsilon_greedy", epsilon=1.0, epsilon_schedule="exponential",
+                                     epsilon_decay=0.95, epsilon_end=0.01, alpha=0.5, gamma=0.9, max_steps=300),
+    # seed 000 as written (Steps 5-6): Boltzmann selection, e(s, a) <- 1 and
+    # Q <- Q + alpha delta e with no decay, no cut and e = 0 only once (Step 1),
+    # delta without a discount (Step 5: gamma 1); the temperature schedule,
+    # alpha and the steps per cycle are not given (as in "seed000")
+    "seed000_paper": dict(exploration="boltzmann", temperature=1.0, temperature_schedule="exponential",
+                          temperature_decay=0.99, temperature_end=0.05, alpha=0.5, gamma=1.0, lam=1.0,
+                          trace_decay="lambda", traces="replacing", trace_cut="none", trace_reset="never",
+                          max_steps=2000),
+    # seed 000, jaxqnav's variant: Watkins' Q(lambda) (decay gamma * lambda, the
+    # traces cut after an exploratory action and reset per cycle), gamma 0.95;
+    # temperature, alpha, lambda and the steps per cycle chosen here (the
+    # README's departures table)
     "seed000": dict(exploration="boltzmann", temperature=1.0, temperature_schedule="exponential",
                     temperature_decay=0.99, temperature_end=0.05, alpha=0.5, gamma=0.95, lam=0.7,
                     traces="replacing", trace_cut="watkins", max_steps=2000),

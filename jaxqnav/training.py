@@ -49,7 +49,8 @@ from ._devices import compiler_options
 from ._fusion import materialize
 from ._pytree import pytree_dataclass
 from . import rng
-from .hparams import TRACE_CUTS, TRACE_KINDS, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
+from .hparams import (TRACE_CUTS, TRACE_DECAYS, TRACE_KINDS, TRACE_RESETS, HParams, Variant, hparams_as_arrays,
+                      validate_hparams, variant_of)
 from .learning import exploration as explore
 from .learning.q_lambda import mark_trace, trace_update
 from .learning.q_learning import q_learning_td_error
@@ -314,10 +315,12 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
 def _trace_update(state: AgentState, action, td, hp: HParams, active, variant: Variant):
     """Watkins' Q(lambda) (Sutton & Barto 7.6; seed 000's e(s, a), Steps 5-6).
 
-    The traces of the previous step decay by ``gamma * lambda`` now that the
-    action taken after it is known, or are cut to zero when that action was
-    exploratory (``trace_cut="watkins"``; ``"none"`` never cuts, as seed 000
-    writes it) and at the start of an episode. Then ``e(s, a)`` is set to 1
+    The traces of the previous step decay by ``gamma * lambda`` (or by
+    ``lambda`` alone: ``trace_decay="lambda"``) now that the action taken
+    after it is known, or are cut to zero when that action was exploratory
+    (``trace_cut="watkins"``; ``"none"`` never cuts, as seed 000 writes it)
+    and at the start of an episode (unless ``trace_reset="never"``: seed
+    000's e = 0 once, in Step 1). Then ``e(s, a)`` is set to 1
     (replacing traces) or incremented (accumulating), and every entry moves
     by ``alpha * td * e``. With ``lambda = 0`` every trace but ``e(s, a) = 1`` is
     zero, so this is plain Q-learning, value for value (tested).
@@ -327,9 +330,10 @@ def _trace_update(state: AgentState, action, td, hp: HParams, active, variant: V
     """
     q_row = state.row[:, 0]
     greedy = _pick(q_row, action) == jnp.max(q_row)
-    keep = (state.time > 0) & (greedy | (hp.trace_cut == TRACE_CUTS["none"]))
-    e = mark_trace(state.traces, state.obs, action, keep, hp.gamma * hp.lam,
-                   hp.traces == TRACE_KINDS["replacing"])
+    in_episode = (state.time > 0) | (hp.trace_reset == TRACE_RESETS["never"])
+    keep = in_episode & (greedy | (hp.trace_cut == TRACE_CUTS["none"]))
+    decay = jnp.where(hp.trace_decay == TRACE_DECAYS["lambda"], hp.lam, hp.gamma * hp.lam)
+    e = mark_trace(state.traces, state.obs, action, keep, decay, hp.traces == TRACE_KINDS["replacing"])
     q = state.tables[..., 0]
     new_q = trace_update(q, e, td, hp.alpha, active)
     channels = [new_q]

@@ -24,6 +24,22 @@ def test_kind_names_become_codes():
         jq.HParams(exploration="softmax")
 
 
+def test_trace_options_become_codes_and_unknown_ones_are_refused():
+    hp = jq.HParams(trace_decay="lambda", trace_reset="never", trace_cut="none")
+    assert (hp.trace_decay, hp.trace_reset, hp.trace_cut) == (1, 1, 1)
+    assert (jq.HParams().trace_decay, jq.HParams().trace_reset) == (0, 0)
+    for field in ("trace_decay", "trace_reset"):
+        with pytest.raises(ValueError, match=f"{field}: unknown kind 'sometimes'"):
+            jq.HParams(**{field: "sometimes"})
+        with pytest.raises(ValueError, match=f"{field}: 7 is outside the allowed range"):
+            validate_hparams(jq.HParams(**{field: 7}))
+
+
+def test_a_trace_decay_above_one_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match=r"lam: 1.01 is outside the allowed range \[0, 1\] .*grow geometrically"):
+        validate_hparams(jq.HParams(lam=1.01, trace_decay="lambda"))
+
+
 def test_is_a_pytree_that_vmaps():
     hp = hparams_as_arrays(jq.HParams(alpha=np.array([0.1, 0.2, 0.3])))
     out = jax.vmap(lambda h: h.alpha * 2, in_axes=(jq.HParams(**{f: (0 if f == "alpha" else None)

@@ -206,10 +206,11 @@ def replay_q_lambda(env, params, hp, key, num_episodes):
             words = jnp.stack(rng.stream_words(*rng.fold_words(*ep, 2 * t + 1), 2))
             a = int(ex.epsilon_greedy_action(words, jnp.asarray(q[int(obs)]), hp.epsilon))
             greedy = q[int(obs), a] == q[int(obs)].max()
-            if t == 0 or not (greedy or hp.trace_cut == 1):
+            in_run = t > 0 or hp.trace_reset == 1  # "never": traces carry over from the last episode
+            if not in_run or not (greedy or hp.trace_cut == 1):
                 e[:] = 0.0
             else:
-                e *= np.float32(hp.gamma * hp.lam)
+                e *= np.float32(hp.lam if hp.trace_decay == 1 else hp.gamma * hp.lam)
             e[int(obs), a] = 1.0 if hp.traces == 0 else e[int(obs), a] + 1.0
             obs2, state, r, term, _, info = step(rng.words_key(*rng.fold_words(*ep, 2 * t)), state, a, params)
             t += 1
@@ -222,11 +223,15 @@ def replay_q_lambda(env, params, hp, key, num_episodes):
     return q, np.array(lengths)
 
 
-@pytest.mark.parametrize("traces, cut", [("replacing", "watkins"), ("accumulating", "watkins"),
-                                         ("replacing", "none")])
-def test_q_lambda_equals_step_by_step_replay(traces, cut):
+@pytest.mark.parametrize("traces, cut, decay, reset, lam", [
+    ("replacing", "watkins", "gamma_lambda", "episode", 0.8), ("accumulating", "watkins", "gamma_lambda", "episode", 0.8),
+    ("replacing", "none", "gamma_lambda", "episode", 0.8),
+    # seed 000's Steps 5-6 as written: e(s, a) <- 1, no decay, no cut, e = 0 only once
+    ("replacing", "none", "lambda", "never", 1.0), ("accumulating", "watkins", "lambda", "never", 0.6)])
+def test_q_lambda_equals_step_by_step_replay(traces, cut, decay, reset, lam):
     env, params = jq.make("TeleportGrid-10x10", height=4, width=4, n_obstacles=2)
-    hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.3, max_steps=30, lam=0.8, traces=traces, trace_cut=cut)
+    hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.3, max_steps=30, lam=lam, traces=traces, trace_cut=cut,
+                    trace_decay=decay, trace_reset=reset)
     key = jax.random.key(5)
     out = jq.train(env, params, hp, key, num_episodes=5)
     q, lengths = replay_q_lambda(env, params, hp, key, 5)

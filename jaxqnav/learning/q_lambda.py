@@ -14,7 +14,10 @@ and every entry of the table moves along the trace by the step's TD error
 In Watkins' form the traces are cut to zero whenever ``a_t`` is exploratory
 (not greedy for ``Q(s_t, .)``), because the return that follows no longer
 belongs to the greedy policy; seed 000 writes the update without that cut
-(``cut=False`` here). Traces also start from zero at each episode.
+(``keep`` True here), and without any decay: ``e(s_t, a_t) <- 1``, then the
+whole table moves by ``alpha * delta * e`` (``decay = 1``; the trainer's
+``trace_decay="lambda"`` with ``lam = 1``). Traces start from zero at each
+episode (the trainer's ``trace_reset="never"``: once, as seed 000's Step 1).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ def mark_trace(e: jax.Array, s_t, a_t, keep, decay, replacing) -> jax.Array:
       s_t, a_t: int32 scalars, the state and the action taken now.
       keep: bool scalar; False cuts every trace to zero first (an exploratory
         action in Watkins' form, or the first step of an episode).
-      decay: float scalar ``gamma * lambda``.
+      decay: float scalar in [0, 1], ``gamma * lambda`` (Watkins) or ``lambda``.
       replacing: bool scalar; True sets ``e(s_t, a_t) = 1``, False adds 1.
 
     Returns:
