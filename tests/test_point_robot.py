@@ -1,17 +1,19 @@
 """PointRobot: exact sensing vs a ray march, invariants (hypothesis), the two
 discretisers, motion, rewards, layouts and bad input."""
 
+import dataclasses
 import functools
 import math
 
 import numpy as np
 import jax
+import jax.extend
 import jax.numpy as jnp
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import jaxqnav as jq
-from jaxqnav.envs import PointRobot, PointRobotSpec, random_layout
+from jaxqnav.envs import PointRobot, PointRobotParams, PointRobotSpec, random_layout
 from jaxqnav.envs.point_robot import layout_is_feasible, ray_distances
 
 DEG = math.pi / 180
@@ -120,30 +122,103 @@ def test_sectors_discretiser_is_a_bijection_onto_216_states():
     assert sorted(seen) == list(range(216))
 
 
-def test_lidar_discretiser_is_a_bijection_onto_144_states():
+def _lidar_state_reference(degrees, ranges, lidar_range=1.0, near=0.4, middle=0.7):
+    """Seed 001's eqs. (1)-(2) read from the paper, ray by ray in NumPy
+    (float32 comparisons, as the sensor's): per side (left: angle >= 0, right:
+    angle <= 0, the centre ray on both), the distance bin of the closest
+    obstacle within reach (0 up to 40 cm, 1 up to 70 cm, else 2) and the first
+    segment, in priority order, holding any obstacle within reach (0: 0-25
+    degrees from the heading, 1: 25-50, 2: 50-75, 3: none)."""
+    ranges = np.asarray(ranges, np.float32)
+    parts = {}
+    for name_d, name_p, sign in (("x1", "x3", 1), ("x2", "x4", -1)):
+        seen = [i for i, a in enumerate(degrees) if sign * a >= 0 and ranges[i] <= np.float32(lidar_range)]
+        d = min((ranges[i] for i in seen), default=np.float32(np.inf))
+        parts[name_d] = 0 if d <= np.float32(near) else 1 if d <= np.float32(middle) else 2
+        offsets = [abs(degrees[i]) for i in seen]
+        parts[name_p] = (0 if any(o < 25 for o in offsets) else 1 if any(o < 50 for o in offsets)
+                         else 2 if offsets else 3)
+    return parts
+
+
+def _lidar_index(p):
+    return ((p["x1"] * 3 + p["x2"]) * 4 + p["x3"]) * 4 + p["x4"]
+
+
+@functools.lru_cache(maxsize=None)
+def _lidar_observe():
     env, params = _ENVS["PointRobot-Lidar"]
-    angles = env.ray_angles / DEG
-    seen = set()
-    dist_of_bin = {0: 0.3, 1: 0.55, 2: 0.85}
-    segment_of = {0: 10.0, 1: 35.0, 2: 60.0}
-    for x1 in range(3):
-        for x2 in range(3):
-            for x3 in range(4):
-                for x4 in range(4):
-                    ranges = np.full(len(angles), 3.0)
-                    for side, xd, xp in ((1, x1, x3), (-1, x2, x4)):
-                        if xp == 3:
-                            continue  # nothing within reach on that side
-                        target = side * segment_of[xp]
-                        i = int(np.argmin(np.abs(angles - target)))
-                        ranges[i] = dist_of_bin[xd]
-                    obs = int(env._observe(jnp.float32(5.0), jnp.float32(5.0), jnp.float32(1.0), jnp.float32(0.0),
-                                           jnp.asarray(ranges, jnp.float32), params))
-                    expected = (((x1 if x3 < 3 else 2) * 3 + (x2 if x4 < 3 else 2)) * 4 + x3) * 4 + x4
-                    assert obs == expected
-                    seen.add(obs)
-    # with nothing in reach the distance bin is the last one: 3*3*4*4 indices, all in range
-    assert max(seen) < 144 and len(seen) == len({o for o in seen})
+    one = jnp.float32(1.0), jnp.float32(0.0)
+    return jax.jit(jax.vmap(lambda r: env._observe(jnp.float32(5.0), jnp.float32(5.0), *one, r, params)))
+
+
+def _random_readings(n, rays=31, seed=0):
+    """Sparse LIDAR readings: each ray hits with a probability drawn per
+    reading (some sides see nothing), at distances that include the bin edges."""
+    rng = np.random.default_rng(seed)
+    values = np.array([0.13, 0.3, 0.4, 0.41, 0.55, 0.7, 0.71, 0.85, 1.0, 1.01, 2.5], np.float32)
+    p_hit = rng.choice([0.03, 0.1, 0.3, 0.8], size=(n, 1))
+    hit = rng.random((n, rays)) < p_hit
+    return np.where(hit, rng.choice(values, size=(n, rays)), np.float32(3.5)).astype(np.float32)
+
+
+def test_lidar_discretiser_equals_the_papers_rule():
+    env, params = _ENVS["PointRobot-Lidar"]
+    degrees = np.linspace(-75, 75, env.spec.n_rays)
+    readings = _random_readings(3000)
+    got = np.asarray(_lidar_observe()(jnp.asarray(readings)))
+    expected = [_lidar_index(_lidar_state_reference(degrees, r)) for r in readings]
+    assert np.array_equal(got, expected)
+    for index in np.unique(got):
+        assert _lidar_index(env.state_components(int(index))) == index
+
+
+def test_lidar_state_is_mirror_symmetric():
+    """A scene mirrored about the heading swaps x1 <-> x2 and x3 <-> x4 (the
+    centre ray counts for both sides); readings hitting only near the centre
+    are included."""
+    env, _ = _ENVS["PointRobot-Lidar"]
+    readings = _random_readings(2000, seed=1)
+    centre = len(readings[0]) // 2
+    only_centre = np.full((3, len(readings[0])), 3.5, np.float32)
+    only_centre[:, centre] = [0.3, 0.6, 0.9]
+    readings = np.concatenate([readings, only_centre])
+    observe = _lidar_observe()
+    a = np.asarray(observe(jnp.asarray(readings)))
+    b = np.asarray(observe(jnp.asarray(readings[:, ::-1])))
+    for i, j in zip(a, b):
+        pa, pb = env.state_components(int(i)), env.state_components(int(j))
+        assert (pa["x1"], pa["x2"], pa["x3"], pa["x4"]) == (pb["x2"], pb["x1"], pb["x4"], pb["x3"])
+    # the centre ray alone is seen in the first segment of both sides
+    for i, d in zip(a[-3:], (0, 1, 2)):
+        assert env.state_components(int(i)) == {"x1": d, "x2": d, "x3": 0, "x4": 0}
+
+
+def test_lidar_reaches_exactly_100_of_144_states():
+    """Every side reading (a hit in segment 0, 1 or 2 at distance bin 0, 1 or 2,
+    or nothing in reach) on each side gives the 100 indices with
+    (x3 = 3 => x1 = 2) and (x4 = 3 => x2 = 2), counted by hand as 10 x 10; no
+    random reading ever gives one of the other 44."""
+    env, _ = _ENVS["PointRobot-Lidar"]
+    degrees = np.linspace(-75, 75, env.spec.n_rays)
+    ray_in_segment = {0: 10.0, 1: 35.0, 2: 60.0}
+    distance_of_bin = {0: 0.3, 1: 0.55, 2: 0.85}
+    side_readings = [None] + [(s, b) for s in range(3) for b in range(3)]
+    readings = []
+    for left in side_readings:
+        for right in side_readings:
+            r = np.full(len(degrees), 3.5, np.float32)
+            for side, reading in ((1, left), (-1, right)):
+                if reading is not None:
+                    r[int(np.argmin(np.abs(degrees - side * ray_in_segment[reading[0]])))] = \
+                        distance_of_bin[reading[1]]
+            readings.append(r)
+    got = set(np.asarray(_lidar_observe()(jnp.asarray(np.array(readings)))).tolist())
+    by_hand = {((x1 * 3 + x2) * 4 + x3) * 4 + x4 for x1 in range(3) for x2 in range(3) for x3 in range(4)
+               for x4 in range(4) if (x3 < 3 or x1 == 2) and (x4 < 3 or x2 == 2)}
+    assert len(by_hand) == 100 and got == by_hand
+    random = set(np.asarray(_lidar_observe()(jnp.asarray(_random_readings(3000, seed=2)))).tolist())
+    assert random <= by_hand
 
 
 def test_target_sector_matches_arctangent():
@@ -206,23 +281,239 @@ def test_vw3_arc_integration_and_avoid_rewards():
     assert bool(info.collision) and bool(term) and float(r) == -100.0 and float(s2.x) == pytest.approx(9.9)
 
 
+def _lidar_env(centers, radii, **values):
+    env = PointRobot(PointRobotSpec(n_obstacles=len(radii), discretiser="lidar", actions="vw3", task="avoid",
+                                    n_rays=31))
+    return env, env.make_params(arena=(10.0, 10.0), start=(5.0, 5.0), target=(5.0, 5.0), centers=centers,
+                                radii=radii, sensor_range=3.5, d_safe=0.7, d_min=0.4, collision_distance=0.05,
+                                reward_collision=-100.0, **values)
+
+
+@pytest.mark.parametrize("sign, toward, free", [(1.0, 0.2 - 0.2, 0.2 - 0.2), (-1.0, 0.2 + 0.2, 0.2 - 0.2)])
+def test_r2_sign_rewards_moving_away_or_as_printed(sign, toward, free):
+    """r1 + r2 of a forward step, by hand: straight at a circle 0.6 m ahead every
+    reading that hits it shrinks and the rest stay capped at 1 m, so the
+    weighted sum falls (r2 = -0.2 by default, +0.2 with eq. (6)'s printed
+    sign); in free space no reading changes and r2 = -0.2 either way
+    (W Delta d = 0 >= 0)."""
+    env, params = _lidar_env([[5.8, 5.0]], [0.2], r2_sign=sign)
+    _, s = env.reset(jax.random.key(0), params)
+    _, _, r, term, *_ = env.step(jax.random.key(0), s, 0, params)
+    assert not bool(term) and float(r) == pytest.approx(toward, abs=1e-6)
+    env, params = _lidar_env([[1.0, 1.0]], [0.2], r2_sign=sign)
+    _, s = env.reset(jax.random.key(0), params)
+    _, _, r, *_ = env.step(jax.random.key(0), s, 0, params)
+    assert float(r) == pytest.approx(free, abs=1e-6)
+    _, _, r, *_ = env.step(jax.random.key(0), s, 1, params)  # a turn in free space: -0.2 - 0.2
+    assert float(r) == pytest.approx(-0.4, abs=1e-6)
+
+
+def test_goal_rewards_of_a_time_cost_and_of_rotating_in_place():
+    """By hand, facing the target 4 units away, far from the only circle:
+    forward earns R0 * 1 * cos(0) / 3 + reward_step; a 15-degree rotation
+    (still within 45 degrees of the target, class far) earns reward_step +
+    reward_rotate."""
+    env = PointRobot(PointRobotSpec(n_obstacles=1, discretiser="sectors", actions="rotate5", task="goal", n_rays=19))
+    params = env.make_params(arena=(40.0, 20.0), start=(2.0, 10.0), target=(6.0, 10.0), centers=[[30.0, 10.0]],
+                             radii=[1.0], target_radius=0.6, reward_step=-0.05, reward_rotate=-0.3)
+    _, s = env.reset(jax.random.key(0), params)
+    _, _, r, *_ = env.step(jax.random.key(0), s, 2, params)
+    assert float(r) == pytest.approx(5.0 / 3.0 - 0.05, abs=1e-5)
+    _, _, r, *_ = env.step(jax.random.key(0), s, 1, params)
+    assert float(r) == pytest.approx(-0.35, abs=1e-6)
+
+
+def _used_inputs(fn, params):
+    """Which leaves of ``params`` the jaxpr of ``fn(params)`` needs for its
+    outputs: a backward pass over the equations, counting every input of an
+    equation whose output is needed (conservative inside nested jaxprs)."""
+    leaves, treedef = jax.tree.flatten(params)
+    closed = jax.make_jaxpr(lambda *xs: fn(jax.tree.unflatten(treedef, xs)))(*leaves)
+    jaxpr = closed.jaxpr
+    needed = {v for v in jaxpr.outvars if isinstance(v, jax.extend.core.Var)}
+    for eqn in reversed(jaxpr.eqns):
+        if any(v in needed for v in eqn.outvars):
+            needed |= {v for v in eqn.invars if isinstance(v, jax.extend.core.Var)}
+    names = [f.name for f in dataclasses.fields(params)]
+    return {name for name, var in zip(names, jaxpr.invars) if var in needed}
+
+
+@pytest.mark.parametrize("spec", [
+    PointRobotSpec(n_obstacles=2, discretiser="sectors", actions="rotate5", task="goal", n_rays=5),
+    PointRobotSpec(n_obstacles=2, discretiser="lidar", actions="vw3", task="avoid", n_rays=5),
+    PointRobotSpec(n_obstacles=2, discretiser="lidar", actions="rotate5", task="goal", n_rays=5),
+    PointRobotSpec(n_obstacles=2, discretiser="sectors", actions="vw3", task="avoid", n_rays=5),
+])
+def test_used_params_are_exactly_the_fields_reset_and_step_read(spec):
+    env = PointRobot(spec)
+    params = env.make_params(arena=(20.0, 20.0), start=(5.0, 5.0), target=(15.0, 15.0),
+                             centers=[[10.0, 10.0], [3.0, 15.0]], radii=[1.0, 1.5])
+
+    def run(p):
+        obs, state = env.reset(jax.random.key(0), p)
+        outs = [obs, state]
+        for action in range(env.num_actions):
+            outs.append(env.step(jax.random.key(0), state, jnp.int32(action), p))
+        return outs
+
+    assert _used_inputs(run, params) == set(env.used_params())
+    for name in registered_names():
+        env, _ = jq.make(name)
+        assert env.used_params() <= {f.name for f in dataclasses.fields(PointRobotParams)}
+
+
+def registered_names():
+    return [n for n in jq.registered() if n.startswith("PointRobot")]
+
+
 def test_random_layout_keeps_points_clear_and_vmaps():
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(0), i))(jnp.arange(8))
     arena = jnp.array([50.0, 40.0])
     pts = (jnp.array([10.0, 15.0]), jnp.array([42.0, 30.0]))
-    centers, radii = jax.vmap(lambda k: random_layout(k, 30, arena, (1.0, 2.5), pts, clearance=1.5))(keys)
+
+    def layouts(k):
+        return (random_layout(k, 30, arena, (1.0, 2.5), pts, clearance=1.5),
+                random_layout(k, 30, arena, (1.0, 2.5), pts, clearance=1.5, block_segment=pts, n_blocking=0),
+                random_layout(k, 30, arena, (1.0, 2.5), pts, clearance=1.5, block_segment=pts, n_blocking=3))
+
+    (centers, radii), same, (blocked, blocked_r) = jax.jit(jax.vmap(layouts))(keys)
     assert centers.shape == (8, 30, 2) and radii.shape == (8, 30)
     for p in pts:
         gap = np.hypot(np.asarray(centers[..., 0]) - float(p[0]), np.asarray(centers[..., 1]) - float(p[1]))
         assert np.all(gap - np.asarray(radii) > 1.5)
     assert np.all(np.asarray(radii) >= 1.0)
+    # n_blocking = 0 draws the same layout; n_blocking = 3 centres 3 circles on the segment
+    assert np.array_equal(np.asarray(same[0]), np.asarray(centers))
+    s0, s1 = np.array([10.0, 15.0]), np.array([42.0, 30.0])
+    dist = np.asarray([[_point_segment_distance(c, s0, s1) for c in layout] for layout in np.asarray(blocked)])
+    assert np.all(dist[:, :3] < 1e-4) and np.all(np.asarray(blocked_r)[:, :3] >= 1.0)
+    for p in pts:
+        gap = np.hypot(np.asarray(blocked[..., 0]) - float(p[0]), np.asarray(blocked[..., 1]) - float(p[1]))
+        assert np.all(gap - np.asarray(blocked_r) > 1.5)
+    with pytest.raises(ValueError, match="n_blocking: must be an integer in"):
+        random_layout(keys[0], 3, arena, n_blocking=4, block_segment=pts)
+    with pytest.raises(ValueError, match="block_segment: required"):
+        random_layout(keys[0], 3, arena, n_blocking=1)
 
 
-def test_registered_layouts_are_feasible():
+def _point_segment_distance(c, p, q):
+    """Exact distance from point c to the segment p-q (NumPy, float64)."""
+    c, p, q = (np.asarray(v, np.float64) for v in (c, p, q))
+    d = q - p
+    t = np.clip(np.dot(c - p, d) / np.dot(d, d), 0.0, 1.0) if np.dot(d, d) > 0 else 0.0
+    return float(np.hypot(*(p + t * d - c)))
+
+
+def _segment_is_clear(p, q, params):
+    """The segment p-q keeps more than collision_distance from every circle's
+    boundary and from every wall (exact, NumPy)."""
+    clear = float(params.collision_distance)
+    w, h = (float(v) for v in np.asarray(params.arena))
+    if min(p[0], q[0], p[1], q[1], w - max(p[0], q[0]), h - max(p[1], q[1])) <= clear:
+        return False
+    return all(_point_segment_distance(c, p, q) - r > clear
+               for c, r in zip(np.asarray(params.centers), np.asarray(params.radii)))
+
+
+def _witness_path(params, resolution=0.25):
+    """A collision-free polyline from start to target, or None: an 8-connected
+    breadth-first search over grid points at least collision_distance +
+    resolution clear of everything (written here, independent of
+    layout_is_feasible), with every segment of the path, and the links from the
+    start and to the target, then checked exactly by _segment_is_clear."""
+    from collections import deque
+
+    w, h = (float(v) for v in np.asarray(params.arena))
+    xs, ys = np.arange(0.0, w + 1e-9, resolution), np.arange(0.0, h + 1e-9, resolution)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    margin = float(params.collision_distance) + resolution
+    free = (gx > margin) & (gx < w - margin) & (gy > margin) & (gy < h - margin)
+    for (cx, cy), r in zip(np.asarray(params.centers), np.asarray(params.radii)):
+        free &= np.hypot(gx - cx, gy - cy) - r > margin
+    start, target = np.asarray(params.start, np.float64), np.asarray(params.target, np.float64)
+
+    def nearest_free(p):
+        d = np.where(free, np.hypot(gx - p[0], gy - p[1]), np.inf)
+        i = np.unravel_index(np.argmin(d), d.shape)
+        return i if np.isfinite(d[i]) else None
+
+    s, t = nearest_free(start), nearest_free(target)
+    if s is None or t is None:
+        return None
+    parent = {s: None}
+    queue = deque([s])
+    while queue and t not in parent:
+        i, j = queue.popleft()
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                if (di or dj) and 0 <= a < len(xs) and 0 <= b < len(ys) and free[a, b] and (a, b) not in parent:
+                    parent[(a, b)] = (i, j)
+                    queue.append((a, b))
+    if t not in parent:
+        return None
+    cells = [t]
+    while parent[cells[-1]] is not None:
+        cells.append(parent[cells[-1]])
+    path = [start] + [np.array([xs[i], ys[j]]) for i, j in reversed(cells)] + [target]
+    if not all(_segment_is_clear(p, q, params) for p, q in zip(path[:-1], path[1:])):
+        return None
+    return np.array(path)
+
+
+def _arena(centers, radii, target=(42.0, 30.0)):
+    env = PointRobot(PointRobotSpec(n_obstacles=len(radii)))
+    return env.make_params(arena=(50.0, 40.0), start=(10.0, 15.0), target=target, centers=centers, radii=radii)
+
+
+def _wall(x, gap=None):
+    """Circles of radius 1.2 every 2 units along x = const, overlapping each
+    other and within collision_distance of the floor and the ceiling; with a
+    gap, those centred in ``gap`` (y range) are left out."""
+    ys = np.arange(0.5, 40.0, 2.0)
+    if gap is not None:
+        ys = ys[(ys < gap[0]) | (ys > gap[1])]
+    return [[x, y] for y in ys], [1.2] * len(ys)
+
+
+def _ring(center, radius, gap_angle=None):
+    """Circles of radius 1.0 every 20 degrees on a ring (neighbours overlap:
+    their centres are 2 * radius * sin(10 deg) apart < 2); optionally without
+    those within 30 degrees of ``gap_angle``."""
+    angles = np.arange(0, 360, 20.0)
+    if gap_angle is not None:
+        angles = angles[np.abs((angles - gap_angle + 180) % 360 - 180) > 30]
+    return [[center[0] + radius * np.cos(a * DEG), center[1] + radius * np.sin(a * DEG)] for a in angles], \
+        [1.0] * len(angles)
+
+
+def test_feasibility_rejects_blocked_arenas_and_accepts_open_ones():
+    """Arenas built by hand: a wall of circles across the arena and a target
+    enclosed by a ring must be rejected; the same with a gap, and an empty
+    arena, must be accepted, with a collision-free path found independently."""
+    wall, wall_gap = _wall(25.0), _wall(25.0, gap=(19.0, 23.0))
+    ys = [c[1] for c in wall[0]]
+    assert 2.0 < 2 * 1.2 and ys[0] - 1.2 < 0.5 and 40.0 - (ys[-1] + 1.2) < 0.5  # a closed wall
+    ring = _ring((42.0, 30.0), 5.0)
+    assert 2 * 5.0 * np.sin(10 * DEG) < 2 * 1.0  # neighbours overlap: a closed ring
+    rejected = [_arena(*wall), _arena(*ring)]
+    accepted = [_arena(*wall_gap), _arena(*_ring((42.0, 30.0), 5.0, gap_angle=180.0)), _arena([], [])]
+    for params in rejected:
+        assert not layout_is_feasible(params)
+        assert _witness_path(params) is None
+    for params in accepted:
+        assert layout_is_feasible(params)
+        assert _witness_path(params) is not None
+
+
+def test_registered_layouts_are_feasible_and_block_the_straight_route():
     for name in ("PointRobot-Goal-30", "PointRobot-Goal-40"):
         env, params = jq.make(name)
-        assert env.spec.n_obstacles == int(name.split("-")[-1]) and layout_is_feasible(params)
+        assert env.spec.n_obstacles == int(name.split("-")[-1])
         assert env.num_states == 216 and env.num_actions == 5
+        assert _witness_path(params) is not None
+        # as seed 000's figures: circles across the straight route from start to target
+        assert not _segment_is_clear(np.asarray(params.start), np.asarray(params.target), params)
     env, params = jq.make("PointRobot-Lidar")
     assert env.num_states == 144 and env.num_actions == 3
 
@@ -237,11 +528,16 @@ def test_feasible_layouts_are_feasible_keyed_by_index_and_train_per_agent():
     assert centers.shape == (3, 30, 2) and radii.shape == (3, 30)
     for c, r in zip(centers, radii):
         p = params.replace(centers=c, radii=r)
-        assert layout_is_feasible(p)
+        assert _witness_path(p) is not None
         env.validate_params(p)  # start and target clear
     first, _ = feasible_layouts(jax.random.key(3), 1, params)
     assert np.array_equal(first[0], centers[0])
     assert not np.array_equal(centers[0], centers[1])
+    blocked, blocked_r = feasible_layouts(jax.random.key(3), 2, params, n_blocking=2)
+    for c, r in zip(blocked, blocked_r):
+        p = params.replace(centers=c, radii=r)
+        assert _witness_path(p) is not None
+        assert not _segment_is_clear(np.asarray(params.start), np.asarray(params.target), p)
     # agent i of a batch with per-agent layouts equals train() on layout i alone
     hp = jq.HParams.preset("seed000", max_steps=50)
     batch = jq.HParams(**{f: np.full(3, np.asarray(getattr(hp, f))) for f in HPARAM_FIELDS})
@@ -252,6 +548,8 @@ def test_feasible_layouts_are_feasible_keyed_by_index_and_train_per_agent():
     assert np.array_equal(out["return"][2], np.asarray(alone.metrics["return"]))
     with pytest.raises(ValueError, match="count: must be an integer >= 1"):
         feasible_layouts(jax.random.key(3), 0, params)
+    with pytest.raises(ValueError, match="n_blocking: must be an integer in"):
+        feasible_layouts(jax.random.key(3), 1, params, n_blocking=31)
 
 
 def test_record_episode_replays_the_training_episode():
@@ -281,6 +579,13 @@ def test_record_episode_replays_the_training_episode():
     (dict(dt=0.0), "dt: must be > 0"),
     (dict(d_min=6.0), "d_min: must be below d_safe"),
     (dict(centers=[[1.0, 1.0]] * 3, radii=[0.5] * 3), "expected 30 circles"),
+    (dict(r2_sign=0.5), r"r2_sign: must be \+1 .* or -1"),
+    (dict(r2_sign=0.0), "r2_sign: must be"),
+    (dict(lidar_collision_edge_weight=0.5), "lidar_collision_edge_weight: must be >= 1"),
+    (dict(r2_edge_weight=1.5), r"r2_edge_weight: must be in \[0, 1\]"),
+    (dict(r2_edge_weight=-0.1), r"r2_edge_weight: must be in \[0, 1\]"),
+    (dict(reward_step=float("nan")), "reward_step: must be finite"),
+    (dict(reward_rotate="slow"), "reward_rotate: must be a number"),
 ])
 def test_bad_params(override, message):
     with pytest.raises(ValueError, match=message):

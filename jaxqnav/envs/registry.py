@@ -11,7 +11,7 @@ import numpy as np
 
 from .grid import GridParams, GridSpec, GridWorld
 from .maps import STATIC_20X20
-from .point_robot import PointRobot, PointRobotParams, PointRobotSpec, layout_is_feasible, random_layout
+from .point_robot import PointRobot, PointRobotParams, PointRobotSpec, first_feasible_layout
 from .street_graph import IRREGULAR_MAP, StreetGraph, StreetGraphParams, StreetGraphSpec, random_street_graph
 
 __all__ = ["make", "registered", "register"]
@@ -116,24 +116,24 @@ _LIDAR = dict(arena=(10.0, 10.0), start=(5.0, 5.0), start_heading=0.0, target=(5
               dt=0.1, d_safe=0.7, d_min=0.4)
 
 
-@functools.lru_cache(maxsize=None)
-def _feasible_layout(n, arena, start, target, radius_range, clearance, collision_distance):
-    import jax
+# The paper's figures put circles across the straight route from start to
+# target (the first cycle wanders and fails): the registered goal layouts
+# centre GOAL_BLOCKING of their circles on that segment (chosen here).
+GOAL_BLOCKING = 3
 
-    for seed in range(1000):
-        centers, radii = random_layout(jax.random.key(seed), n, np.array(arena), radius_range,
-                                       keep_clear=(np.array(start), np.array(target)), clearance=clearance)
-        params = PointRobotParams(arena=np.array(arena), start=np.array(start), start_heading=0.0,
-                                  target=np.array(target), centers=np.asarray(centers), radii=np.asarray(radii),
-                                  collision_distance=collision_distance)
-        if n == 0 or layout_is_feasible(params):
-            return np.asarray(centers).tolist(), np.asarray(radii).tolist(), seed
-    raise RuntimeError("no feasible layout found")
+
+@functools.lru_cache(maxsize=None)
+def _feasible_layout(n, arena, start, target, radius_range, clearance, collision_distance, n_blocking=0):
+    params = PointRobotParams(arena=np.array(arena), start=np.array(start), start_heading=0.0,
+                              target=np.array(target), centers=np.zeros((n, 2)), radii=np.zeros(n),
+                              collision_distance=collision_distance)
+    centers, radii, seed = first_feasible_layout(params, radius_range, clearance, n_blocking)
+    return centers.tolist(), radii.tolist(), seed
 
 
 def _goal_params(spec):
     centers, radii, _ = _feasible_layout(spec.n_obstacles, _GOAL["arena"], _GOAL["start"], _GOAL["target"],
-                                         (1.0, 2.5), 1.5, 0.5)
+                                         (1.0, 2.5), 1.5, 0.5, min(GOAL_BLOCKING, spec.n_obstacles))
     return dict(_GOAL, centers=centers, radii=radii)
 
 
