@@ -39,19 +39,30 @@ def test_seed000_quick(tmp_path, capsys):
 
     assert _load("seed000_point_robot").main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "30 circles, fixed layout: collision-free path by cycle 237" in out
-    assert "30 circles, random per seed layout" in out
+    assert "paper protocol" in out and "variant" in out and "that reach the target without a collision" in out
+    for layout in ("registered", "old registered (corridor)", "random", "random, blocked"):
+        assert f"circles, {layout} layout" in out
     ds = xr.load_dataset(tmp_path / "seed000.nc")
-    assert ds["first_clean_cycle"].dims == ("obstacles", "layout", "seed")
-    for name in ("paths", "first_cycle", "curves"):
+    assert ds["success"].dims == ("obstacles", "protocol", "layout", "seed", "episode")
+    assert ds["first_clean_cycle"].dims == ("obstacles", "protocol", "layout", "seed")
+    assert list(ds["protocol"].values) == ["paper", "variant"]
+    for name in ("paths", "late", "curves"):
         assert (tmp_path / f"seed000_{name}.png").exists()
 
 
 def test_seed001_quick(tmp_path, capsys):
+    import xarray as xr
+
     assert _load("seed001_lidar_exploration").main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "boltzmann: last epochs" in out and "alpha=0.1" in out and "gamma=0.9" in out
-    for name in ("seed001.nc", "seed001_exploration.png", "seed001_alpha_gamma.png", "seed001_qtable.png"):
+    assert "paper protocol (r2_sign -1)" in out and "variant (r2_sign +1)" in out
+    for label in ("softmax, alpha 0.3", "epsilon decaying, alpha 0.5", "epsilon 0.1, alpha 0.3",
+                  "softmax, gamma 0.7", "extended (", "why softmax circles", "Q(free) ="):
+        assert label in out
+    ds = xr.load_dataset(tmp_path / "seed001.nc")
+    assert ds["strategy_length"].dims == ("strategy", "alpha", "r2_sign", "seed", "episode")
+    for name in ("seed001.nc", "seed001_exploration.png", "seed001_alpha_gamma.png", "seed001_final.png",
+                 "seed001_qtable.png"):
         assert (tmp_path / name).exists()
 
 
