@@ -137,6 +137,20 @@ def run_causes(counts, seeds, cycles, toy, quick):
     return table, late
 
 
+def print_causes(counts, seeds, cycles, toy, quick):
+    """Run :func:`run_causes` and print its table."""
+    t0 = time.perf_counter()
+    table, late = run_causes(counts, seeds, cycles, toy, quick)
+    ks = sorted({k for k, _ in table})
+    print(f"candidate causes of standing still: one feasible random layout per seed, {seeds} seeds, share of "
+          f"cycles {late.start + 1}-{late.stop} reaching the target without a collision (reaching it at all); "
+          f"{time.perf_counter() - t0:.1f} s")
+    for label, _, _ in CAUSES:
+        cells = "   ".join(f"{k} circles {100 * table[k, label][0]:5.1f}% ({100 * table[k, label][1]:5.1f}%)"
+                           for k in ks)
+        print(f"  {label:58} {cells}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="results/seed000", help="output folder")
@@ -146,6 +160,7 @@ def main(argv=None) -> int:
     parser.add_argument("--causes", action="store_true",
                         help="also measure the candidate causes of standing still (CAUSES) on random layouts")
     parser.add_argument("--causes-seeds", type=int, default=50, help="seeds per row of --causes")
+    parser.add_argument("--causes-only", action="store_true", help="run --causes without the main study")
     args = parser.parse_args(argv)
     from jaxqnav import use_cpu_cores
 
@@ -154,6 +169,10 @@ def main(argv=None) -> int:
     toy = {}
     if args.quick:  # toy sizes: 3 seeds, 6 cycles, 6 circles (the program compiles faster)
         args.seeds, args.cycles, counts, toy = 3, 6, (30,), {"n_obstacles": 6}
+
+    if args.causes_only:
+        print_causes(counts, 3 if args.quick else args.causes_seeds, args.cycles, toy, args.quick)
+        return 0
 
     import jax
     import jax.numpy as jnp
@@ -295,17 +314,7 @@ def main(argv=None) -> int:
                              f" | first {median:4.0f}, {100 * np.mean(first <= PAPER_CYCLE):5.1f}% by {PAPER_CYCLE}")
             print(f"  {f'{k} circles, {lay} layout':42} {parts[0]:>46}   {parts[1]:>46}")
     if args.causes:
-        seeds = 3 if args.quick else args.causes_seeds
-        t0 = time.perf_counter()
-        table, late = run_causes(counts, seeds, args.cycles, toy, args.quick)
-        ks = sorted({k for k, _ in table})
-        print(f"candidate causes of standing still: one feasible random layout per seed, {seeds} seeds, share of "
-              f"cycles {late.start + 1}-{late.stop} reaching the target without a collision (reaching it at all); "
-              f"{time.perf_counter() - t0:.1f} s")
-        for label, _, _ in CAUSES:
-            cells = "   ".join(f"{k} circles {100 * table[k, label][0]:5.1f}% ({100 * table[k, label][1]:5.1f}%)"
-                               for k in ks)
-            print(f"  {label:58} {cells}")
+        print_causes(counts, 3 if args.quick else args.causes_seeds, args.cycles, toy, args.quick)
     return 0
 
 

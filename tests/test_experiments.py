@@ -50,6 +50,14 @@ def test_seed000_quick(tmp_path, capsys):
         assert (tmp_path / f"seed000_{name}.png").exists()
 
 
+def test_seed000_causes_quick(capsys):
+    assert _load("seed000_point_robot").main(["--quick", "--causes-only"]) == 0
+    out = capsys.readouterr().out
+    assert "candidate causes of standing still" in out
+    for label in ("previous default", "reward_step -0.1", "temperature floor 0.2", "chosen: alpha 0.1"):
+        assert label in out
+
+
 def test_seed001_quick(tmp_path, capsys):
     import xarray as xr
 
