@@ -14,7 +14,11 @@ and every entry of the table moves along the trace by the step's TD error
 In Watkins' form the traces are cut to zero whenever ``a_t`` is exploratory
 (not greedy for ``Q(s_t, .)``), because the return that follows no longer
 belongs to the greedy policy; seed 000 writes the update without that cut
-(``cut=False`` here). Traces also start from zero at each episode.
+(``keep`` True here), and without any decay: ``e(s_t, a_t) <- 1``, then the
+whole table moves by ``alpha * delta * e`` (``decay = 1``; the trainer's
+``trace_decay="lambda"`` with ``lam = 1``). The trainer starts the traces
+from zero at each episode by default; seed 000's Step 1 sets ``e = 0`` once,
+before the first cycle (the trainer's ``trace_reset="never"``).
 
 When the next action is chosen: Sutton & Barto's box (Figure 7.14) chooses
 ``a'`` from Q *before* the step's update; the trainer chooses every action
@@ -42,7 +46,7 @@ def mark_trace(e: jax.Array, s_t, a_t, keep, decay, replacing) -> jax.Array:
       s_t, a_t: int32 scalars, the state and the action taken now.
       keep: bool scalar; False cuts every trace to zero first (an exploratory
         action in Watkins' form, or the first step of an episode).
-      decay: float scalar ``gamma * lambda``.
+      decay: float scalar in [0, 1], ``gamma * lambda`` (Watkins) or ``lambda``.
       replacing: bool scalar; True sets ``e(s_t, a_t) = 1``, False adds 1.
 
     Returns:
