@@ -68,8 +68,9 @@ distance to the target after the move; ``R0 = 5`` chosen), plus
 a collision gives ``reward_collision`` (-5, chosen) instead, and reaching
 the target adds ``reward_goal`` (+10, chosen). No discrete reward is
 positive: a state the robot can hold by rotating in place is otherwise
-farmed (with ``r_angle[0] = +0.2``, 113 of 200 agents on random layouts
-learned to spin at the start facing the target for +0.2 a step).
+farmed (with ``r_angle[0] = +0.2``, a development run before the current
+random streams found 113 of 200 agents on random layouts spinning at the
+start facing the target for +0.2 a step; not re-measured since).
 
 Rewards (avoid task, seed 001): ``r1 + r2 + r3`` with ``r1 = +0.2`` for the
 straight action, ``-0.2`` for a turn (eq. (5)); ``r2`` (eq. (6)) compares the

@@ -263,7 +263,7 @@ register(
     PointRobot,
     dict(n_obstacles=12, discretiser="lidar", actions="vw3", task="avoid", n_rays=31),
     _lidar_params,
-    "seed 001: obstacle avoidance in a 10x10 m arena with 12 circles, 144 LIDAR states (+-75 deg, 1 m), "
+    "seed 001: obstacle avoidance in a 10x10 m arena with 12 circles, 144 LIDAR state indices of which 100 can occur (+-75 deg, 1 m), "
     "3 (v, w) actions, -100 and the end of the episode on a collision (use max_steps=300)",
 )
 
