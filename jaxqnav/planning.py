@@ -6,8 +6,10 @@ either fixed (``motion="static"``) or re-drawn independently after every step
 ``s`` with action ``a`` to a target cell ``t``
 
 * fails (the robot stays, ``reward_collision``) with probability ``q(s, a)``:
-  1 off the grid or into a static obstacle, ``p = 1 - (1 - 1/(H*W-2))**K``
-  into any non-goal cell of a teleport grid, 0 into the goal;
+  1 off the grid or into a static obstacle, ``p`` into any non-goal cell of a
+  teleport grid (``K / (H*W-2)`` for K distinct obstacle cells,
+  ``1 - (1 - 1/(H*W-2))**K`` for K independent draws: see
+  :func:`jaxqnav.envs.blocked_probability`), 0 into the goal;
 * otherwise reaches ``t`` with the move's step reward, plus ``reward_goal``
   if ``t`` is the goal (terminal).
 
@@ -15,6 +17,10 @@ either fixed (``motion="static"``) or re-drawn independently after every step
 functions of them, vmappable over ``gamma``, the goal (through ``params``)
 and policies. ``wander`` obstacles persist between steps, so the cell alone
 is not Markov there: no exact planner, and :func:`cell_model` says so.
+
+Success probabilities within a horizon T (finite-horizon DP): the optimum
+P*_T, any stationary policy's, and the best over epsilon-greedy policies
+(:func:`success_probability_best_epsilon`, the bound for exploring learners).
 
 Shortest paths on static maps (Dijkstra with unit orthogonal and ``sqrt(2)``
 diagonal steps) are computed on the host with NumPy.
@@ -43,6 +49,9 @@ __all__ = [
     "success_probability_policy",
     "expected_steps_policy",
     "epsilon_greedy_policy_matrix",
+    "success_probability_best_epsilon",
+    "epsilon_greedy_on_q_star",
+    "best_epsilon_greedy_success",
     "epsilon_greedy_optimum",
     "has_exact_model",
     "random_walk_policy",
@@ -113,7 +122,7 @@ def cell_model(env, params) -> CellModel:
     off_grid = jnp.stack(off, axis=1)
     obstacle = params.obstacle_map.reshape(-1)
     if spec.motion == "teleport":
-        p_block = jnp.float32(blocked_probability(h, w, spec.n_obstacles))
+        p_block = jnp.float32(blocked_probability(h, w, spec.n_obstacles, spec.obstacle_overlap))
         fail = jnp.where(target == goal, 0.0, p_block)
     else:
         fail = jnp.where(obstacle[target], 1.0, 0.0)
@@ -325,26 +334,107 @@ def has_exact_model(env, params) -> bool:
     return spec.motion == "teleport" and float(np.min(np.asarray(params.move_probability))) == 1.0
 
 
-def epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
-    """The best an epsilon-greedy learner can show: epsilon-greedy on Q*.
+def _check_epsilon(epsilon) -> None:
+    if isinstance(epsilon, jax.core.Tracer):
+        return
+    values = np.asarray(epsilon, dtype=np.float64)
+    if not np.all(np.isfinite(values) & (values >= 0.0) & (values <= 1.0)):
+        bad = values.ravel()[np.flatnonzero(~(np.isfinite(values) & (values >= 0) & (values <= 1)).ravel())[0]]
+        raise ValueError(f"epsilon: {bad!r} is outside the allowed range [0, 1]")
 
-    The learning curves of a sweep are measured while exploring, so their
-    exact optimum is the behaviour of the epsilon-greedy policy built on the
-    optimal table Q* (value iteration with the same ``gamma``), not the greedy
-    optimum.
+
+def success_probability_best_epsilon(model: CellModel, epsilon, max_steps) -> jax.Array:
+    """The highest probability of reaching the goal within T steps over all
+    epsilon-greedy policies: a bound on what an epsilon-greedy learner shows.
+
+    An epsilon-greedy policy takes, at every step, the action it chose (any
+    rule, which may depend on the time, the whole history and its own
+    learning) with probability ``1 - epsilon`` and a uniformly random action
+    (of all ``A``, as jaxqnav's sampler draws) with probability ``epsilon``.
+    Such a policy is an ordinary policy of the MDP whose "actions" are the
+    mixtures ``(1 - epsilon) [a] + epsilon * uniform``, so its best success
+    probability is the finite-horizon DP
+
+        ``P_{k+1}(s) = (1 - epsilon) max_a R_k(s, a) + epsilon mean_a R_k(s, a)``,
+
+    with ``R_k(s, a) = fail P_k(s) + (1 - fail) P_k(t)`` (the one-step
+    backup of :func:`success_probability_optimal`), ``P_0 = [s = goal]``, the
+    goal absorbing; the maximiser may depend on the steps left. Every
+    epsilon-greedy Q-learner (whatever its table, step size or discount) has
+    a training success at most this in every episode that starts in ``s``;
+    epsilon-greedy on Q* (:func:`epsilon_greedy_on_q_star`, the limit of
+    epsilon-greedy Q-learning) is one such policy and can lie below it, since
+    Q* is optimal for the greedy policy, not for the exploring one. With
+    ``epsilon = 0`` this is :func:`success_probability_optimal`; with
+    ``epsilon = 1`` the uniformly random policy over all actions (tested,
+    with a brute-force enumeration of policies on a tiny grid).
+
+    Args:
+      model: :func:`cell_model` output (may be vmapped, e.g. over goals).
+      epsilon: exploration probability in [0, 1] (may be traced and vmapped).
+      max_steps: horizon T, or a 1-D array of horizons.
+
+    Returns:
+      float32 ``[C]`` (scalar T) or ``[len(T), C]``, as
+      :func:`success_probability_optimal`.
+
+    Raises:
+      ValueError: a concrete ``epsilon`` outside [0, 1].
+    """
+    _check_epsilon(epsilon)
+    eps = jnp.asarray(epsilon, jnp.float32)
+
+    def backup(probs):
+        return (1.0 - eps) * jnp.max(probs, axis=1) + eps * jnp.mean(probs, axis=1)
+
+    return _finite_horizon(model, max_steps, backup)
+
+
+def _start_cell(env, params) -> int:
+    return int(params.start[0]) * env.spec.width + int(params.start[1])
+
+
+def epsilon_greedy_on_q_star(env, params, gamma, epsilon, max_steps):
+    """Epsilon-greedy on Q*: the limit of epsilon-greedy Q-learning.
+
+    A Q-learner with a constant epsilon whose table converges to Q* (value
+    iteration with the same ``gamma``) acts, in the limit, epsilon-greedily
+    on Q*; the learning curves of a sweep are measured while exploring, so
+    this is the line they approach. It is not a bound: another epsilon-greedy
+    policy can do better (:func:`best_epsilon_greedy_success`), and a learner
+    whose table is not Q* can lie above it.
 
     Returns:
       ``(success, length)``: the probability that an episode from the start
       reaches the goal within ``max_steps``, and its expected length
-      ``E[min(tau, T)]`` (floats).
+      ``E[min(tau, T)]`` (floats; exact DP on :func:`cell_model`).
     """
     model = cell_model(env, params)
     vi = value_iteration(model, gamma)
     policy = epsilon_greedy_policy_matrix(vi.q, epsilon)
-    start = int(params.start[0]) * env.spec.width + int(params.start[1])
+    start = _start_cell(env, params)
     success = float(success_probability_policy(model, policy, int(max_steps))[start])
     length = float(expected_steps_policy(model, policy, int(max_steps))[start])
     return success, length
+
+
+def best_epsilon_greedy_success(env, params, epsilon, max_steps) -> float:
+    """:func:`success_probability_best_epsilon` from the start of ``params``
+    (a float): the most an epsilon-greedy learner's training success per
+    episode can be, whatever its step size, discount or table."""
+    model = cell_model(env, params)
+    return float(success_probability_best_epsilon(model, epsilon, int(max_steps))[_start_cell(env, params)])
+
+
+def epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
+    """Deprecated name of :func:`epsilon_greedy_on_q_star` (it is not an
+    optimum: see :func:`best_epsilon_greedy_success` for the bound)."""
+    import warnings
+
+    warnings.warn("planning.epsilon_greedy_optimum is deprecated (it is not an optimum); use "
+                  "planning.epsilon_greedy_on_q_star, and planning.best_epsilon_greedy_success for the bound",
+                  DeprecationWarning, stacklevel=2)
+    return epsilon_greedy_on_q_star(env, params, gamma, epsilon, max_steps)
 
 
 # ------------------------------------------------------------ street graphs

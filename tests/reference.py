@@ -15,11 +15,21 @@ ACTIONS_8 = ACTIONS_4 + [(-1, -1), (-1, 1), (1, -1), (1, 1)]
 
 
 class RefGrid:
-    """One agent's grid world (teleport, static or wander obstacles)."""
+    """One agent's grid world (teleport, static or wander obstacles).
+
+    ``overlap``: teleport obstacles drawn independently (True) or as distinct
+    cells (False). ``wander_rule``: ``"von_neumann"`` (the robot moves, then
+    each obstacle steps to a free 4-neighbour) or ``"minigrid"``, a line-by-
+    line transcription of MiniGrid's ``DynamicObstaclesEnv.step`` with its
+    ``place_obj`` rejection sampling on a grid with a wall ring.
+    """
 
     def __init__(self, height, width, n_obstacles, motion, connectivity=4, start=(0, 0), goal=None,
                  obstacle_map=None, reward_goal=1.0, reward_collision=-0.1, reward_step=-0.01,
-                 reward_diagonal_step=None, move_probability=1.0, rng=None):
+                 reward_diagonal_step=None, move_probability=1.0, rng=None, overlap=False,
+                 wander_rule="minigrid"):
+        self.overlap = overlap
+        self.wander_rule = wander_rule
         self.h, self.w, self.k = height, width, n_obstacles
         self.motion = motion
         self.moves = ACTIONS_8 if connectivity == 8 else ACTIONS_4
@@ -35,14 +45,56 @@ class RefGrid:
         return [(r, c) for r in range(self.h) for c in range(self.w) if (r, c) != robot and (r, c) != self.goal]
 
     def _draw_teleport(self, robot):
-        # Independent uniform draws among the cells other than robot and goal
-        # (two obstacles may share a cell), by rejection.
+        # Uniform draws among the cells other than robot and goal, by
+        # rejection: independent (two obstacles may share a cell) or, without
+        # overlap, each new one also rejected on a cell already taken.
         out = []
         while len(out) < self.k:
             cell = divmod(int(self.rng.integers(self.h * self.w)), self.w)
-            if cell != robot and cell != self.goal:
+            if cell != robot and cell != self.goal and (self.overlap or cell not in out):
                 out.append(cell)
         return out
+
+    def _minigrid_place(self, i):
+        """MiniGrid's ``place_obj(obstacle, top=pos - (1, 1), size=(3, 3),
+        max_tries=100)`` on the grid padded with a wall ring (padded
+        coordinates = ours + 1): uniform tries in the clipped 3x3 box, a try
+        rejected on a wall, an object (obstacles, the goal, the obstacle
+        itself) or the agent; after 101 rejected tries it gives up (stays)."""
+        hp, wp = self.h + 2, self.w + 2
+        r, c = self.obstacles[i][0] + 1, self.obstacles[i][1] + 1
+        top = (max(r - 1, 0), max(c - 1, 0))
+        tries = 0
+        while True:
+            if tries > 100:
+                return
+            tries += 1
+            pos = (int(self.rng.integers(top[0], min(top[0] + 3, hp))),
+                   int(self.rng.integers(top[1], min(top[1] + 3, wp))))
+            cell = (pos[0] - 1, pos[1] - 1)
+            wall = not (0 <= cell[0] < self.h and 0 <= cell[1] < self.w)
+            if wall or cell in self.obstacles or cell == self.goal:
+                continue
+            if cell == self.robot:
+                continue
+            break
+        self.obstacles[i] = cell
+
+    def _minigrid_step(self, action):
+        dr, dc = self.moves[action]
+        target = (self.robot[0] + dr, self.robot[1] + dc)
+        not_clear = self.blocked(target)  # the cell in front, before the obstacles move
+        for i in range(self.k):
+            if self.rng.random() < self.p_move:
+                self._minigrid_place(i)
+        if not self.blocked(target):  # forward: into the cell if it is free now
+            self.robot = target
+        success = self.robot == self.goal
+        if not_clear:
+            reward = self.r_col
+        else:
+            reward = (self.r_diag if action >= 4 else self.r_step) + (self.r_goal if success else 0.0)
+        return self.robot, reward, success or not_clear, not_clear, success
 
     def reset(self):
         self.robot = self.start
@@ -65,6 +117,8 @@ class RefGrid:
         return cell in self.obstacles
 
     def step(self, action):
+        if self.motion == "wander" and self.wander_rule == "minigrid":
+            return self._minigrid_step(action)
         dr, dc = self.moves[action]
         target = (self.robot[0] + dr, self.robot[1] + dc)
         collision = self.blocked(target)
@@ -135,9 +189,11 @@ def ref_train(env: RefGrid, num_episodes, alpha, gamma, epsilon, max_steps, rng)
 
 def ref_train_batch(num_agents, height, width, n_obstacles, num_episodes, alpha, gamma, epsilon,
                     max_steps, rng, motion="teleport", start=(0, 0), goal=None, obstacle_map=None,
-                    reward_goal=1.0, reward_collision=-0.1, reward_step=-0.01):
+                    reward_goal=1.0, reward_collision=-0.1, reward_step=-0.01, overlap=False):
     """``num_agents`` independent runs of ``ref_train`` (4 actions, teleport or
     static obstacles), stepped side by side in NumPy arrays for speed.
+    Teleport layouts: K independent draws (``overlap``) or K distinct cells
+    (the first K of a random ordering of the allowed cells).
 
     Returns dict of per-episode arrays ``[num_agents, num_episodes]``.
     """
@@ -151,6 +207,11 @@ def ref_train_batch(num_agents, height, width, n_obstacles, num_episodes, alpha,
     agents = np.arange(b)
 
     def draw(robot):
+        if not overlap:
+            keys = rng.random((b, h * w))
+            keys[agents, robot] = np.inf
+            keys[:, g] = np.inf
+            return np.argsort(keys, axis=1)[:, :k]
         obs = rng.integers(h * w, size=(b, k))
         bad = (obs == robot[:, None]) | (obs == g)
         while bad.any():

@@ -85,7 +85,7 @@ def test_teleport_layout_avoids_robot_and_goal_and_mask_agrees(teleport):
         _, state = reset(_key(i), params)
         for t in range(5):
             cells = np.asarray(cells_of(state, params))
-            assert cells.shape == (20,)
+            assert cells.shape == (20,) and len(set(cells.tolist())) == 20  # distinct cells (obstacle_overlap=False)
             assert int(state.cell) not in cells and goal not in cells
             assert cells.min() >= 0 and cells.max() < 100
             r, c = divmod(int(state.cell), 10)
@@ -97,14 +97,18 @@ def test_teleport_layout_avoids_robot_and_goal_and_mask_agrees(teleport):
 
 
 def test_blocked_probability_formula():
-    assert blocked_probability(10, 10, 20) == pytest.approx(1 - (97 / 98) ** 20)
+    assert blocked_probability(10, 10, 20, overlap=True) == pytest.approx(1 - (97 / 98) ** 20)
+    assert blocked_probability(10, 10, 20, overlap=False) == pytest.approx(20 / 98)
+    assert blocked_probability(10, 10, 20) == pytest.approx(20 / 98)  # the default: distinct cells
     assert blocked_probability(10, 10, 0) == 0.0
 
 
-def test_teleport_blocked_probability_chi_square(teleport):
+@pytest.mark.parametrize("overlap, p", [(True, 1 - (97 / 98) ** 20), (False, 20 / 98)])
+def test_teleport_blocked_probability_chi_square(overlap, p):
     """From a fixed state, a move to a non-goal cell collides with probability
-    1 - (1 - 1/98)^20 (independent draws), measured through env.step."""
-    env, params = teleport
+    1 - (1 - 1/98)^20 (independent draws) or 20/98 (20 distinct cells),
+    measured through env.step."""
+    env, params = jq.make("TeleportGrid-10x10", obstacle_overlap=overlap)
     _, state0 = env.reset(_key(0), params)
     state0 = state0.replace(cell=jnp.int32(44), layout_anchor=jnp.int32(44))
 
@@ -121,7 +125,6 @@ def test_teleport_blocked_probability_chi_square(teleport):
 
     n = 100_000
     hits = int(np.sum(np.asarray(jax.vmap(collide)(jnp.arange(n)))))
-    p = blocked_probability(10, 10, 20)
     expected = np.array([n * p, n * (1 - p)])
     pvalue = stats.chisquare([hits, n - hits], expected).pvalue
     assert pvalue > 1e-4, (hits / n, p)
@@ -142,6 +145,33 @@ def test_teleport_obstacles_uniform_over_allowed_cells(teleport):
     assert stats.chisquare(counts[1:99]).pvalue > 1e-4
 
 
+def test_distinct_layouts_are_uniform_subsets():
+    """obstacle_overlap=False on a 2x3 grid with K = 2: every layout is 2
+    distinct cells among the 4 other than robot and goal, and all 6 pairs
+    are equally likely (chi-square); with overlap, a shared cell occurs with
+    probability 1/4 (two independent draws among 4 cells)."""
+    counts = {}
+    for overlap in (False, True):
+        env = GridWorld(GridSpec(height=2, width=3, n_obstacles=2, motion="teleport", obstacle_overlap=overlap))
+        params = env.make_params(start=(0, 0), goal=(1, 2))
+        _, state0 = env.reset(_key(0), params)
+
+        @jax.jit
+        def cells(i, env=env, params=params):
+            k0, k1 = rng.key_words(jax.random.fold_in(jax.random.key(17), i))
+            return env.obstacle_cells(state0.replace(layout_key=(k0, k1)), params)
+
+        counts[overlap] = np.sort(np.asarray(jax.vmap(cells)(jnp.arange(12_000))), axis=1)
+    distinct = counts[False]
+    assert np.all(distinct[:, 0] != distinct[:, 1])
+    assert not np.isin(distinct, [0, 5]).any()
+    pairs = [tuple(p) for p in distinct.tolist()]
+    table = np.array([pairs.count(p) for p in sorted(set(pairs))])
+    assert len(table) == 6 and stats.chisquare(table).pvalue > 1e-4
+    shared = np.mean(counts[True][:, 0] == counts[True][:, 1])
+    assert abs(shared - 0.25) < 4 * np.sqrt(0.25 * 0.75 / 12_000)
+
+
 def test_move_probability_zero_keeps_layout(teleport):
     env, _ = teleport
     _, params = jq.make("TeleportGrid-10x10", move_probability=0.0)
@@ -160,6 +190,8 @@ _ENVS = {
     "teleport8_nb": jq.make("TeleportGrid-10x10", connectivity=8, observation="cell+neighbours",
                             n_obstacles=30, move_probability=0.5),
     "wander_dense": jq.make("WanderGrid-10x10", n_obstacles=40, observation="cell"),
+    "wander_vn": jq.make("WanderGrid-10x10", wander_rule="von_neumann"),
+    "teleport_overlap": jq.make("TeleportGrid-10x10", obstacle_overlap=True),
 }
 _LEN = 40
 
@@ -223,8 +255,9 @@ def test_neighbour_observation_bits():
             assert ((bits >> i) & 1) == expected
 
 
-def test_wander_obstacles_move_to_free_neighbours_and_collision_terminates():
-    env, params = jq.make("WanderGrid-10x10", n_obstacles=30, observation="cell")
+@pytest.mark.parametrize("rule", ["minigrid", "von_neumann"])
+def test_wander_obstacles_move_to_free_neighbours_and_collision_terminates(rule):
+    env, params = jq.make("WanderGrid-10x10", n_obstacles=30, observation="cell", wander_rule=rule)
     step = jax.jit(env.step)
     saw_collision = False
     for i in range(20):
@@ -235,7 +268,10 @@ def test_wander_obstacles_move_to_free_neighbours_and_collision_terminates():
             after = np.asarray(state.obstacles)
             rb, cb = np.divmod(before, 10)
             ra, ca = np.divmod(after, 10)
-            assert np.all(np.abs(ra - rb) + np.abs(ca - cb) <= 1)
+            if rule == "von_neumann":
+                assert np.all(np.abs(ra - rb) + np.abs(ca - cb) <= 1)
+            else:
+                assert np.all(np.maximum(np.abs(ra - rb), np.abs(ca - cb)) <= 1)
             assert len(set(after.tolist())) == len(after)
             if bool(info.collision):
                 saw_collision = True
@@ -244,6 +280,88 @@ def test_wander_obstacles_move_to_free_neighbours_and_collision_terminates():
             if bool(term):
                 break
     assert saw_collision
+
+
+def _wander_state(env, params, robot, obstacles):
+    """A hand-built wander state: the robot's cell and the obstacle cells."""
+    _, state = env.reset(_key(0), params)
+    state = state.replace(cell=jnp.int32(robot), obstacles=jnp.asarray(obstacles, jnp.int32))
+    return state.replace(blocked=env._blocked_moves(state.cell, state.layout_key, state.layout_anchor,
+                                                     state.obstacles, params))
+
+
+def _box(cell, rule, h=10, w=10):
+    r, c = divmod(cell, w)
+    deltas = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    if rule == "von_neumann":
+        deltas = [(-1, 0), (1, 0), (0, -1), (0, 1)]
+    return [(r + dr) * w + c + dc for dr, dc in deltas if 0 <= r + dr < h and 0 <= c + dc < w]
+
+
+@pytest.mark.parametrize("rule", ["minigrid", "von_neumann"])
+@pytest.mark.parametrize("start_cell", [44, 98])
+def test_lone_obstacle_moves_uniformly_over_its_free_neighbours(rule, start_cell):
+    """One obstacle, the robot far away in the corner: minigrid moves it to one
+    of the 8 cells of its 3x3 box (von_neumann: 4 neighbours) uniformly, never
+    onto the goal (cell 98 is next to the goal 99): chi-square over the cells."""
+    env, params = jq.make("WanderGrid-10x10", n_obstacles=1, observation="cell", wander_rule=rule)
+    state = _wander_state(env, params, robot=0, obstacles=[start_cell])
+
+    @jax.jit
+    def moved(i):
+        _, new, *_ = env.step(jax.random.fold_in(jax.random.key(23), i), state, UP, params)
+        return new.obstacles[0]
+
+    n = 16_000
+    cells = np.asarray(jax.vmap(moved)(jnp.arange(n)))
+    allowed = sorted(set(_box(start_cell, rule)) - {99})
+    assert set(np.unique(cells).tolist()) == set(allowed)
+    counts = np.array([np.sum(cells == c) for c in allowed])
+    assert stats.chisquare(counts).pvalue > 1e-4, dict(zip(allowed, counts))
+    assert len(allowed) == {("minigrid", 44): 8, ("von_neumann", 44): 4, ("minigrid", 98): 4,
+                            ("von_neumann", 98): 2}[(rule, start_cell)]
+
+
+def test_minigrid_collision_is_judged_before_the_obstacles_move():
+    """The obstacle in front of the robot moves away in the same step: MiniGrid
+    still counts the collision (its not_clear is read before the obstacle loop),
+    ends the episode, and its forward move takes the robot into the freed cell."""
+    env, params = jq.make("WanderGrid-10x10", n_obstacles=1, observation="cell")
+    state = _wander_state(env, params, robot=44, obstacles=[45])
+    _, new, r, term, _, info = jax.jit(jax.vmap(lambda i: env.step(_key(i), state, RIGHT, params)))(jnp.arange(64))
+    assert np.all(np.asarray(info.collision)) and np.all(np.asarray(term))
+    np.testing.assert_allclose(np.asarray(r), float(params.reward_collision))
+    assert np.all(np.asarray(new.cell) == 45)
+    assert set(np.asarray(new.obstacles)[:, 0].tolist()) <= set(_box(45, "minigrid")) - {44}
+    # von_neumann: the robot moves first, so it collides and stays
+    env_vn, params_vn = jq.make("WanderGrid-10x10", n_obstacles=1, observation="cell", wander_rule="von_neumann")
+    _, new, _, term, _, info = env_vn.step(_key(0), _wander_state(env_vn, params_vn, 44, [45]), RIGHT, params_vn)
+    assert bool(info.collision) and bool(term) and int(new.cell) == 44
+
+
+def test_minigrid_obstacles_move_in_index_order_before_the_robot():
+    """Robot at 0 moving right to 1. Obstacle 0 at 11 has one free cell in its
+    box, 1 (0 is the robot's, the rest are taken): it moves there and stops the
+    robot without a collision (the target was free when the step began).
+    Obstacle 1 at 2 sees obstacle 0 at its new cell 1 and the cell it left, 11,
+    free: it must move to 11. (Seeing obstacle 0 still at 11 it would take 1.)"""
+    others = [3, 10, 12, 13, 20, 21, 22]
+    env, params = jq.make("WanderGrid-10x10", n_obstacles=2 + len(others), observation="cell")
+    state = _wander_state(env, params, robot=0, obstacles=[11, 2] + others)
+    assert (int(state.blocked) >> RIGHT) & 1 == 0
+    _, new, r, term, _, info = jax.jit(jax.vmap(lambda i: env.step(_key(i), state, RIGHT, params)))(jnp.arange(64))
+    obstacles = np.asarray(new.obstacles)
+    assert np.all(obstacles[:, 0] == 1) and np.all(obstacles[:, 1] == 11), obstacles[:3]
+    assert np.all(np.asarray(new.cell) == 0) and not np.any(np.asarray(info.collision)) and not np.any(term)
+    np.testing.assert_allclose(np.asarray(r), float(params.reward_step))
+    assert not np.any(obstacles == 0) and all(len(set(row)) == len(row) for row in obstacles.tolist())
+    assert len({tuple(row) for row in obstacles[:, 2:].tolist()}) > 1  # the others moved at random
+    # von_neumann: the robot moves to 1 first; obstacles then avoid its new cell
+    env_vn, params_vn = jq.make("WanderGrid-10x10", n_obstacles=2 + len(others), observation="cell",
+                                wander_rule="von_neumann")
+    _, new, _, term, _, info = env_vn.step(_key(0), _wander_state(env_vn, params_vn, 0, [11, 2] + others), RIGHT,
+                                           params_vn)
+    assert int(new.cell) == 1 and not bool(info.collision) and 1 not in np.asarray(new.obstacles)
 
 
 def test_step_autoreset_equals_step_then_reset():
@@ -305,7 +423,7 @@ def test_static_map_matches_reference_step_by_step(static20):
             ref.reset()
 
 
-@pytest.mark.parametrize("name", ["teleport", "wander"])
+@pytest.mark.parametrize("name", ["teleport", "teleport_overlap", "wander", "wander_vn"])
 def test_random_walk_statistics_match_reference(name):
     """Under a uniformly random policy, the episode-length and collision
     distributions of jaxqnav and the NumPy reference agree."""
@@ -335,7 +453,8 @@ def test_random_walk_statistics_match_reference(name):
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(11), i))(jnp.arange(n))
     lengths, cols = (np.asarray(x) for x in episodes(keys))
     ref = RefGrid(10, 10, env.spec.n_obstacles, env.spec.motion, start=(0, 0), goal=(9, 9),
-                  rng=np.random.default_rng(3))
+                  rng=np.random.default_rng(3), overlap=env.spec.obstacle_overlap,
+                  wander_rule=env.spec.wander_rule)
     r_len, r_col = [], []
     gen = np.random.default_rng(4)
     for _ in range(n):
@@ -372,6 +491,11 @@ def test_random_walk_statistics_match_reference(name):
         (dict(motion="static", n_obstacles=3), "n_obstacles"),
         (dict(motion="wander", obstacle_sampling="marginal"), "obstacle_sampling"),
         (dict(observation="cell+neighbours", obstacle_sampling="marginal"), "obstacle_sampling"),
+        (dict(wander_rule="moore"), "wander_rule"),
+        (dict(motion="wander", wander_rule="minigird"), "wander_rule"),
+        (dict(obstacle_overlap="no"), "obstacle_overlap"),
+        (dict(motion="wander", obstacle_overlap=True), "obstacle_overlap"),
+        (dict(height=3, width=3, n_obstacles=8, obstacle_overlap=False), "obstacle_overlap"),
     ],
 )
 def test_bad_spec(kwargs, field):
@@ -410,9 +534,11 @@ def test_bad_params(static20):
         env.make_params(start=(0, 1), goal=(18, 19), speed=3)
 
 
-def test_marginal_sampling_identical_in_distribution_to_full():
+@pytest.mark.parametrize("overlap", [False, True])
+def test_marginal_sampling_identical_in_distribution_to_full(overlap):
     """Under a fixed policy, episode lengths, successes and collisions of the
-    marginal mode match the full simulation (two-sample tests)."""
+    marginal mode match the full simulation (two-sample tests), for distinct
+    and for independently drawn obstacles."""
     from jaxqnav.evaluation import _evaluate_impl  # noqa: F401  (module import check)
 
     q = np.zeros((100, 4), np.float32)
@@ -421,7 +547,7 @@ def test_marginal_sampling_identical_in_distribution_to_full():
     q = jnp.asarray(q)
     results = {}
     for mode in ("full", "marginal"):
-        env, params = jq.make("TeleportGrid-10x10", obstacle_sampling=mode)
+        env, params = jq.make("TeleportGrid-10x10", obstacle_sampling=mode, obstacle_overlap=overlap)
 
         @jax.jit
         def lengths(keys, env=env, params=params):

@@ -207,3 +207,112 @@ def test_expected_steps_and_epsilon_greedy_policy(teleport):
     exact = float(planning.success_probability_policy(model, pol, 40)[0])
     res = evaluate(env, params, vi.q, jax.random.key(7), 4000, 40, policy=epsilon_greedy_policy(0.2))
     assert abs(float(res.success) - exact) < 4 * math.sqrt(exact * (1 - exact) / 4000) + 1e-6
+
+
+# ----------------------------------------------------- best epsilon-greedy bound
+def _hand_2x2(p_block):
+    """A 2x2 teleport grid (start 0, goal 3) written out by hand: ``target[s, a]``
+    and ``fail[s, a]`` for up, down, left, right."""
+    target = np.zeros((4, 4), int)
+    fail = np.zeros((4, 4))
+    for s in range(4):
+        r, c = divmod(s, 2)
+        for a, (dr, dc) in enumerate([(-1, 0), (1, 0), (0, -1), (0, 1)]):
+            rr, cc = r + dr, c + dc
+            if not (0 <= rr < 2 and 0 <= cc < 2):
+                target[s, a], fail[s, a] = s, 1.0
+            else:
+                target[s, a] = 2 * rr + cc
+                fail[s, a] = 0.0 if target[s, a] == 3 else p_block
+    return target, fail
+
+
+def _brute_force_best(target, fail, epsilon, horizon, start=0, goal=3):
+    """The best success probability over every non-stationary deterministic
+    choice rule (one chosen action per step and non-goal cell, 4**(3T) rules),
+    each evaluated forward from the start with the epsilon mixture."""
+    others = [s for s in range(4) if s != goal]
+    rules = np.array(list(itertools.product(range(4), repeat=len(others) * horizon)), np.int8)
+    rules = rules.reshape(len(rules), horizon, len(others))
+    dist = np.zeros((len(rules), 4))
+    dist[:, start] = 1.0
+    for t in range(horizon):
+        new = np.zeros_like(dist)
+        new[:, goal] = dist[:, goal]
+        for i, s in enumerate(others):
+            chosen = rules[:, t, i]
+            for a in range(4):
+                prob_a = (1 - epsilon) * (chosen == a) + epsilon / 4
+                mass = dist[:, s] * prob_a
+                new[:, s] += mass * fail[s, a]
+                new[:, target[s, a]] += mass * (1 - fail[s, a])
+        dist = new
+    return dist[:, goal].max()
+
+
+def test_best_epsilon_equals_brute_force_enumeration_of_policies():
+    env = GridWorld(GridSpec(height=2, width=2, n_obstacles=1, connectivity=4, motion="teleport",
+                             obstacle_overlap=True))
+    params = env.make_params(start=(0, 0), goal=(1, 1))
+    model = planning.cell_model(env, params)
+    target, fail = _hand_2x2(0.5)  # one obstacle among the 2 cells other than robot and goal
+    np.testing.assert_array_equal(np.asarray(model.target), target)
+    np.testing.assert_allclose(np.asarray(model.fail), fail)
+    for epsilon in (0.0, 0.3, 0.7, 1.0):
+        dp = np.asarray(planning.success_probability_best_epsilon(model, epsilon, jnp.array([1, 2, 3])))
+        for i, horizon in enumerate((1, 2, 3)):
+            assert dp[i, 0] == pytest.approx(_brute_force_best(target, fail, epsilon, horizon), abs=1e-6), \
+                (epsilon, horizon)
+
+
+def test_best_epsilon_limits_and_dominance(teleport):
+    env, params = teleport
+    model = planning.cell_model(env, params)
+    horizons = jnp.array([20, 100])
+    np.testing.assert_allclose(planning.success_probability_best_epsilon(model, 0.0, horizons),
+                               planning.success_probability_optimal(model, horizons), atol=1e-6)
+    uniform = jnp.full(model.target.shape, 0.25)
+    np.testing.assert_allclose(planning.success_probability_best_epsilon(model, 1.0, horizons),
+                               planning.success_probability_policy(model, uniform, horizons), atol=1e-6)
+    # every epsilon-greedy policy lies below it, epsilon-greedy on Q* included
+    q_star = planning.value_iteration(model, 0.95).q
+    for epsilon in (0.1, 0.5, 0.9):
+        bound = np.asarray(planning.success_probability_best_epsilon(model, epsilon, horizons))
+        on_q_star = np.asarray(planning.success_probability_policy(
+            model, planning.epsilon_greedy_policy_matrix(q_star, epsilon), horizons))
+        assert np.all(bound >= on_q_star - 1e-6)
+    # ... and at epsilon 0.9 strictly: Q* is greedy-optimal, not optimal for the exploring policy
+    bound = planning.best_epsilon_greedy_success(env, params, 0.9, 100)
+    limit, _ = planning.epsilon_greedy_on_q_star(env, params, 0.95, 0.9, 100)
+    assert bound > limit + 0.01, (bound, limit)
+
+
+def test_best_epsilon_vmaps_over_epsilon_goals_and_horizons(teleport):
+    env, params = teleport
+    goals = jnp.array([[9, 9], [0, 1], [5, 5]])
+    epsilons = jnp.array([0.0, 0.4, 1.0])
+
+    def one(goal, epsilon):
+        model = planning.cell_model(env, params.replace(goal=goal))
+        return planning.success_probability_best_epsilon(model, epsilon, jnp.array([1, 10, 40]))[:, 0]
+
+    out = np.asarray(jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None))(goals, epsilons))
+    assert out.shape == (3, 3, 3)
+    for i, goal in enumerate(goals):
+        model = planning.cell_model(env, params.replace(goal=goal))
+        for j, epsilon in enumerate([0.0, 0.4, 1.0]):
+            single = np.asarray(planning.success_probability_best_epsilon(model, epsilon, jnp.array([1, 10, 40])))
+            np.testing.assert_allclose(out[i, j], single[:, 0], rtol=1e-6)
+    # the goal right of the start, T = 1: the chosen move (right, never blocked into the
+    # goal) with probability 0.6, or exploring into it: 0.4 / 4
+    assert out[1, 1, 0] == pytest.approx(0.6 + 0.1, rel=1e-6)
+
+
+def test_best_epsilon_bad_input(teleport):
+    env, params = teleport
+    model = planning.cell_model(env, params)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match=r"epsilon: .* outside the allowed range \[0, 1\]"):
+            planning.success_probability_best_epsilon(model, bad, 100)
+    with pytest.warns(DeprecationWarning, match="epsilon_greedy_on_q_star"):
+        planning.epsilon_greedy_optimum(env, params, 0.95, 0.1, 50)

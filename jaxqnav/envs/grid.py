@@ -33,6 +33,7 @@ __all__ = [
     "MOTIONS",
     "OBSERVATIONS",
     "OBSTACLE_SAMPLINGS",
+    "WANDER_RULES",
     "GridSpec",
     "GridParams",
     "GridState",
@@ -51,19 +52,28 @@ ACTIONS_8 = ACTIONS_4 + (
 MOTIONS = ("static", "teleport", "wander")
 OBSERVATIONS = ("cell", "cell+neighbours")
 OBSTACLE_SAMPLINGS = ("full", "marginal")
+WANDER_RULES = ("minigrid", "von_neumann")
 
 # Neighbour order of the "cell+neighbours" observation bits: up, down, left, right.
 _NEIGHBOURS = tuple(delta for _, delta in ACTIONS_4)
+# The cells of the 3x3 box around a cell, the cell itself excluded (MiniGrid's
+# obstacle move), row-major.
+_BOX_NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
 
 
-def blocked_probability(height: int, width: int, n_obstacles: int) -> float:
+def blocked_probability(height: int, width: int, n_obstacles: int, overlap: bool = False) -> float:
     """P(a given non-goal cell other than the robot's holds a teleport obstacle).
 
-    Each of the K obstacles is drawn independently and uniformly among the
-    ``H*W - 2`` cells other than the robot's and the goal, so the probability
-    that at least one lands on a given such cell is ``1 - (1 - 1/(H*W-2))**K``.
+    A layout puts its K obstacles among the ``n = H*W - 2`` cells other than
+    the robot's and the goal. ``overlap=False`` (``GridSpec.obstacle_overlap``,
+    the default): K distinct cells, a uniformly random subset, so a given
+    cell is blocked with probability ``K / n``. ``overlap=True``: each
+    obstacle drawn independently and uniformly (two may share a cell), so the
+    probability is ``1 - (1 - 1/n)**K``.
     """
     n = height * width - 2
+    if not overlap:
+        return n_obstacles / n
     return 1.0 - (1.0 - 1.0 / n) ** n_obstacles
 
 
@@ -78,13 +88,27 @@ class GridSpec:
       connectivity: 4 (up, down, left, right) or 8 (plus the diagonals, seed 002).
       motion: ``"static"`` (fixed map, seed 002), ``"teleport"`` (seed 003: all
         obstacles re-drawn after every step) or ``"wander"`` (each obstacle steps
-        to a random free 4-neighbour, MiniGrid Dynamic-Obstacles).
+        to a random free neighbour cell, see ``wander_rule``).
       observation: ``"cell"`` (the robot's cell index) or ``"cell+neighbours"``
         (cell x occupancy of the 4 neighbour cells, 16x the states).
       obstacle_sampling: ``"full"`` (every obstacle drawn) or ``"marginal"``
         (``teleport`` only: draw just "is the target cell blocked", which is
         Bernoulli with the exact probability :func:`blocked_probability`; see
         ``GridWorld`` for when the two are identical in distribution).
+      obstacle_overlap: ``False`` (default): the K obstacles of a layout are K
+        distinct cells, a uniformly random subset of the ``H*W - 2`` cells
+        other than the robot's and the goal (seed 003's "20 obstacles" occupy
+        20 cells). ``True``: each obstacle is drawn independently and
+        uniformly among those cells, so two may share one (K = 20 on a 10x10
+        grid covers 18.2 cells on average). Teleport layouts only; ``wander``
+        obstacles never share a cell (it must be False there).
+      wander_rule: how ``wander`` obstacles move (unused otherwise).
+        ``"minigrid"`` (default): MiniGrid's ``DynamicObstaclesEnv.step``: the
+        collision is judged on the obstacles before they move, then every
+        obstacle moves (in index order) to a uniformly chosen free cell of the
+        3x3 box around it, then the robot moves. ``"von_neumann"``: the robot
+        moves first, then each obstacle steps to a free 4-neighbour. See
+        ``GridWorld`` ("Dynamics") for both in full.
     """
 
     height: int = 10
@@ -94,6 +118,8 @@ class GridSpec:
     motion: str = "teleport"
     observation: str = "cell"
     obstacle_sampling: str = "full"
+    obstacle_overlap: bool = False
+    wander_rule: str = "minigrid"
 
     def __post_init__(self):
         for name in ("height", "width"):
@@ -114,10 +140,22 @@ class GridSpec:
             raise ValueError(
                 f"obstacle_sampling: must be one of {OBSTACLE_SAMPLINGS}, got {self.obstacle_sampling!r}"
             )
+        if not isinstance(self.obstacle_overlap, (bool, np.bool_)):
+            raise ValueError(f"obstacle_overlap: must be True or False, got {self.obstacle_overlap!r}")
+        if self.wander_rule not in WANDER_RULES:
+            raise ValueError(f"wander_rule: must be one of {WANDER_RULES}, got {self.wander_rule!r}")
+        if self.motion == "wander" and self.obstacle_overlap:
+            raise ValueError("obstacle_overlap: wander obstacles never share a cell; must be False for "
+                             "motion='wander'")
         k = self.n_obstacles
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
             raise ValueError(f"n_obstacles: must be an integer >= 0, got {k!r}")
         free = self.height * self.width - 2
+        if not self.obstacle_overlap and k > free:
+            raise ValueError(
+                f"obstacle_overlap: False places {k} obstacles on distinct cells, but only {free} cells "
+                f"(height*width - 2) are neither the robot's nor the goal (n_obstacles={k})"
+            )
         if self.motion == "static" and k != 0:
             raise ValueError(
                 f"n_obstacles: must be 0 for motion='static' (the layout comes from "
@@ -165,7 +203,8 @@ class GridParams:
         return-maximising paths are the shortest ones.
       move_probability: ``teleport``: probability that the whole layout is
         re-drawn after a step (1 = seed 003, 0 = one random layout per episode);
-        ``wander``: probability that each obstacle tries to move on a step.
+        ``wander``: probability that each obstacle tries to move on a step
+        (1 = MiniGrid).
         Unused by ``static``.
     """
 
@@ -230,7 +269,8 @@ class GridWorld:
       and with 8-connectivity 4 up-left, 5 up-right, 6 down-left, 7 down-right.
       A diagonal move needs only its target cell free.
 
-    Dynamics of one step, in order:
+    Dynamics of one step, in order (``static``, ``teleport``, and ``wander``
+    with ``wander_rule="von_neumann"``):
       1. The target cell is the robot's cell moved by the action.
       2. A target off the grid or holding an obstacle is a *collision*: the robot
          stays and gets ``reward_collision``. Obstacles never sit on the goal.
@@ -239,15 +279,52 @@ class GridWorld:
          reached the goal, which terminates the episode.
       4. The obstacles move for the next step:
          ``static``: never. ``teleport`` (seed 003): with probability
-         ``move_probability`` all K obstacles are re-drawn, each independently
-         and uniformly among the ``H*W - 2`` cells other than the robot's (new)
-         cell and the goal; two obstacles may share a cell, so a given such cell
-         is blocked with probability :func:`blocked_probability`.
-         ``wander``: obstacles move one at a time in index order; with
-         probability ``move_probability`` each steps to a uniformly chosen
-         4-neighbour that is on the grid and not the robot, the goal or another
-         obstacle, and stays where no such neighbour exists. In ``wander`` mode
-         a collision also terminates the episode (as in MiniGrid Dynamic-Obstacles).
+         ``move_probability`` the whole layout is re-drawn among the
+         ``H*W - 2`` cells other than the robot's (new) cell and the goal: K
+         distinct cells, a uniformly random subset (``obstacle_overlap=False``),
+         or K independent uniform draws that may share a cell
+         (``obstacle_overlap=True``); a given such cell is then blocked with
+         probability :func:`blocked_probability`.
+         ``wander`` / ``"von_neumann"``: obstacles move one at a time in index
+         order; with probability ``move_probability`` each steps to a uniformly
+         chosen 4-neighbour that is on the grid and not the robot's (new) cell,
+         the goal or another obstacle, and stays where no such neighbour exists.
+         A ``wander`` collision also terminates the episode.
+
+    ``wander`` with ``wander_rule="minigrid"`` (the default; ``WanderGrid-10x10``)
+    follows the order of MiniGrid's ``DynamicObstaclesEnv.step``
+    (``minigrid/envs/dynamicobstacles.py``, Farama-Foundation/Minigrid, with
+    ``MiniGridEnv.place_obj`` and ``MiniGridEnv.step`` in
+    ``minigrid/minigrid_env.py``):
+      1. The target cell is the robot's cell moved by the action; the step is a
+         *collision* when the target is off the grid (MiniGrid: a wall) or holds
+         an obstacle *before the obstacles move* (MiniGrid's ``not_clear``, read
+         from the cell in front of the agent before its obstacle loop).
+      2. Every obstacle, in index order, moves with probability
+         ``move_probability`` (1 = MiniGrid) to a uniformly chosen cell of the
+         3x3 box around it (diagonals included) that is on the grid, not another
+         obstacle (those already moved at their new cells), not the goal and not
+         the robot's current cell; it stays where no such cell exists.
+      3. The robot moves to the target if it is on the grid and holds no
+         obstacle *now* (MiniGrid's ``forward``: it may step into a cell an
+         obstacle just left, and is stopped, without a collision, by one that
+         just arrived). It gets ``reward_collision`` on a collision, else the
+         step reward plus ``reward_goal`` on reaching the goal; a collision or
+         the goal terminates the episode.
+      What differs from MiniGrid: the actions are absolute moves (up, down,
+      left, right, with 8-connectivity the diagonals) instead of turn left /
+      turn right / forward, so the "cell in front" is the action's target; the
+      observation is the robot's cell (and its 4 neighbours' occupancy), not a
+      7x7 egocentric view; the rewards are ``reward_step`` per step,
+      ``reward_collision`` and ``reward_goal`` instead of 0, -1 and
+      ``1 - 0.9 * step_count / max_steps``; the grid has no wall ring (its
+      edge is the wall); MiniGrid finds the obstacle's new cell by rejection
+      sampling and gives up after 101 tries, so an obstacle with f free cells
+      in its box also stays with probability ``(1 - f/9)**101`` (at most
+      6.8e-6), where jaxqnav's always moves; obstacles start on K distinct
+      uniform cells other than the start and the goal (as MiniGrid's
+      ``place_obj``), and the start and goal are parameters (MiniGrid: (1, 1)
+      and the corner opposite).
 
     Termination vs truncation:
       ``terminated`` is True on reaching the goal (and on a ``wander``
@@ -265,7 +342,9 @@ class GridWorld:
 
     Randomness per step: ``teleport`` uses words ``0..K-1`` of the step key as
     the new layout and word ``K`` as the re-draw coin; ``marginal`` one word;
-    ``wander`` ``2K`` words (a move coin and a direction per obstacle).
+    ``wander`` ``2K`` words (a move coin and a direction per obstacle). A
+    distinct layout (``obstacle_overlap=False``) turns its K words into K
+    distinct cells by R. Floyd's algorithm (no rejection).
     """
 
     spec: GridSpec = GridSpec()
@@ -461,6 +540,8 @@ class GridWorld:
 
     def _decode_layout(self, layout_key, anchor, goal_cell):
         """Obstacle cells of a teleport layout, int32 ``[K]``."""
+        if not self.spec.obstacle_overlap:
+            return self._distinct_layout(layout_key, anchor, goal_cell)
         n = self.spec.num_cells - 2
         lo = jnp.minimum(anchor, goal_cell)
         hi = jnp.maximum(anchor, goal_cell)
@@ -486,6 +567,9 @@ class GridWorld:
             occupied = tuple(jnp.any(obstacles == t) for t in targets)
         elif self.spec.obstacle_sampling == "marginal":
             occupied = tuple(jnp.zeros((), bool) for _ in targets)  # drawn at the step
+        elif not self.spec.obstacle_overlap:
+            cells = self._distinct_layout(layout_key, anchor, goal_cell)
+            occupied = tuple(jnp.any(cells == t) for t in targets)
         else:
             occupied = self._layout_hits(layout_key, anchor, goal_cell, targets)
         mask = jnp.int32(0)
@@ -498,9 +582,11 @@ class GridWorld:
             return state.cell
         return state.cell * 16 + (state.blocked & 15)
 
-    def _wander_initial(self, key, start_cell, goal_cell):
-        """K distinct cells, a uniform random subset of the cells other than start
-        and goal (R. Floyd's algorithm: K draws, no rejection)."""
+    def _distinct_layout(self, key, start_cell, goal_cell):
+        """K distinct cells, a uniform random subset of the cells other than
+        ``start_cell`` and ``goal_cell`` (R. Floyd's algorithm on the first K
+        words of ``key``'s stream: K draws, no rejection). The initial wander
+        obstacles, and every distinct teleport layout (anchored at the robot)."""
         k = self.spec.n_obstacles
         n = self.spec.num_cells - 2
         words = rng.stream_words(*key, k)
@@ -516,15 +602,21 @@ class GridWorld:
         return cells + (cells >= hi).astype(jnp.int32)
 
     def _wander_move(self, key, obstacles, robot_cell, goal_cell, move_probability):
+        """Every obstacle in index order (each sees those before it at their new
+        cells): with probability ``move_probability`` a uniformly chosen free
+        neighbour (``wander_rule``: the 8 cells of the 3x3 box, or the 4
+        von Neumann neighbours) that is on the grid and not ``robot_cell``, the
+        goal or another obstacle; it stays where none is free."""
         k = self.spec.n_obstacles
         words = rng.stream_words(*key, 2 * k)
         coins, choices = words[:k], words[k:]
         h, w = self.spec.height, self.spec.width
+        neighbours = _BOX_NEIGHBOURS if self.spec.wander_rule == "minigrid" else _NEIGHBOURS
         for i in range(k):
             cell = obstacles[i]
             row, col = cell // w, cell % w
             cands, ok = [], []
-            for dr, dc in _NEIGHBOURS:
+            for dr, dc in neighbours:
                 r, c = row + dr, col + dc
                 target = jnp.clip(r, 0, h - 1) * w + jnp.clip(c, 0, w - 1)
                 free = (r >= 0) & (r < h) & (c >= 0) & (c < w)
@@ -546,7 +638,7 @@ class GridWorld:
         key = rng.key_words(key)
         start_cell = self._cell_index(params.start)
         if self.spec.motion == "wander":
-            obstacles = self._wander_initial(key, start_cell, self._cell_index(params.goal))
+            obstacles = self._distinct_layout(key, start_cell, self._cell_index(params.goal))
         else:
             obstacles = jnp.zeros((0,), jnp.int32)
         if not self._has_layout:
@@ -560,19 +652,29 @@ class GridWorld:
         return self.spec.motion == "teleport" and self.spec.obstacle_sampling == "full"
 
     def _move_robot(self, key, state: GridState, action, params):
-        """Steps 1-4 of the class docstring, without the new blocked mask."""
+        """One step of the class docstring, without the new blocked mask."""
         spec = self.spec
         key = rng.key_words(key)
         goal_cell = self._cell_index(params.goal)
-        targets, _ = self._targets(state.cell)
+        targets, off_grid = self._targets(state.cell)
         target = _pick(targets, action)
         collision = ((state.blocked >> action) & 1).astype(bool)
         if spec.motion == "teleport" and spec.obstacle_sampling == "marginal":
-            p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles)
+            p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
             (word,) = rng.stream_words(*key, 1)
             hit = (word < jnp.uint32(round(p_blocked * 2**32))) & (target != goal_cell)
             collision = collision | hit
-        cell = materialize(jnp.where(collision, state.cell, target))
+        minigrid = spec.motion == "wander" and spec.wander_rule == "minigrid"
+        obstacles = state.obstacles
+        if minigrid:
+            # MiniGrid: the collision was judged above on the obstacles before
+            # they move; they move now (avoiding the robot's current cell), and
+            # the robot then enters its target if the target is free after that.
+            obstacles = self._wander_move(key, state.obstacles, state.cell, goal_cell, params.move_probability)
+            enters = ~_pick(off_grid, action) & ~jnp.any(obstacles == target)
+            cell = materialize(jnp.where(enters, target, state.cell))
+        else:
+            cell = materialize(jnp.where(collision, state.cell, target))
         success = cell == goal_cell
         if spec.connectivity == 8:
             move_reward = jnp.where(action >= 4, params.reward_diagonal_step, params.reward_step)
@@ -582,14 +684,14 @@ class GridWorld:
                            move_reward + jnp.where(success, params.reward_goal, 0.0)).astype(jnp.float32)
         terminated = success | collision if spec.motion == "wander" else success
 
-        layout_key, anchor, obstacles = state.layout_key, state.layout_anchor, state.obstacles
+        layout_key, anchor = state.layout_key, state.layout_anchor
         if spec.motion == "teleport" and spec.obstacle_sampling == "full":
             # Words 0..K-1 of the step key are the new layout, word K the re-draw coin.
             (coin,) = rng.stream_words(*key, 1, start=spec.n_obstacles)
             redraw = rng.uniform_unit(coin) < params.move_probability
             layout_key = tuple(jnp.where(redraw, new, old) for new, old in zip(key, state.layout_key))
             anchor = jnp.where(redraw, cell, state.layout_anchor)
-        elif spec.motion == "wander":
+        elif spec.motion == "wander" and not minigrid:
             obstacles = self._wander_move(key, state.obstacles, cell, goal_cell, params.move_probability)
         info = StepInfo(collision=collision, success=success)
         return (cell, layout_key, anchor, obstacles), reward, terminated, info

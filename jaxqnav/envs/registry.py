@@ -75,9 +75,9 @@ def _corners(spec):
 register(
     "TeleportGrid-10x10",
     GridWorld,
-    dict(height=10, width=10, n_obstacles=20, connectivity=4, motion="teleport"),
+    dict(height=10, width=10, n_obstacles=20, connectivity=4, motion="teleport", obstacle_overlap=False),
     _corners,
-    "seed 003: 10x10, 20 obstacles re-drawn uniformly after every step, 4 actions, "
+    "seed 003: 10x10, 20 obstacles re-drawn after every step (20 distinct uniform cells), 4 actions, "
     "start (0,0), goal (9,9)",
 )
 register(
@@ -92,10 +92,11 @@ register(
     "WanderGrid-10x10",
     GridWorld,
     dict(height=10, width=10, n_obstacles=6, connectivity=4, motion="wander",
-         observation="cell+neighbours"),
+         observation="cell+neighbours", wander_rule="minigrid"),
     _corners,
-    "10x10, 6 obstacles stepping to random free neighbours (MiniGrid Dynamic-Obstacles "
-    "rule, a collision ends the episode), the robot sees its 4 neighbours, start (0,0), goal (9,9)",
+    "10x10, 6 obstacles moving as in MiniGrid's DynamicObstaclesEnv.step (each to a random free cell "
+    "of its 3x3 box before the robot moves; a collision ends the episode), the robot sees its "
+    "4 neighbours, start (0,0), goal (9,9)",
 )
 
 
