@@ -188,8 +188,10 @@ def hparams_as_arrays(hp: HParams) -> HParams:
 
 class Variant(NamedTuple):
     """Static facts about a batch of hyperparameters that let the trainer
-    compile only the code paths that can occur (tuples of int codes), and
-    whether the average Q-table is tracked."""
+    compile only the code paths that can occur (tuples of int codes), whether
+    the average Q-table is tracked, and the episode counts after which the
+    final and the average table are also recorded (``snapshots``, increasing;
+    needs ``q_mean``)."""
 
     exploration: tuple = tuple(sorted(EXPLORATION_KINDS.values()))
     epsilon_schedule: tuple = tuple(sorted(SCHEDULE_KINDS.values()))
@@ -197,6 +199,7 @@ class Variant(NamedTuple):
     random_q_init: bool = True
     q_mean: bool = True
     traces: bool = True
+    snapshots: tuple = ()
 
 
 def _codes_present(value, all_codes) -> tuple:

@@ -66,24 +66,26 @@ def compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices):
     return jax.jit(fn, compiler_options=compiler_options()), NamedSharding(mesh, batched)
 
 
-def bytes_per_agent(env, num_episodes, q_mean: bool = True) -> int:
+def bytes_per_agent(env, num_episodes, q_mean: bool = True, snapshots: int = 0) -> int:
     table = env.num_states * env.num_actions * 4
-    return (2 if q_mean else 1) * table + num_episodes * 16 + 256
+    # each snapshot: two carried tables and two output tables
+    return (2 if q_mean else 1) * table + 4 * snapshots * table + num_episodes * 16 + 256
 
 
 def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, budget, tile,
-               block_steps, devices) -> dict:
+               block_steps, devices, snapshots=()) -> dict:
     """Run agents in this process on its devices (also a worker's entry point:
     ``"jaxqnav.runner:run_local"``)."""
     n_agents = len(limits)
     params = jax.tree.map(jnp.asarray, params)
-    variant = variant_of(HParams(**stacked))._replace(q_mean=keep_q)
+    snapshots = tuple(int(e) for e in snapshots)
+    variant = variant_of(HParams(**stacked))._replace(q_mean=keep_q or bool(snapshots), snapshots=snapshots)
     # Order by horizon so that tiles are homogeneous in cost.
     order = np.argsort(stacked["max_steps"], kind="stable")
     n_dev = len(jax.local_devices()) if devices is None else int(devices)
     n_dev = max(1, min(n_dev, len(jax.local_devices())))
     tile = max(MIN_BATCH, min(tile, math.ceil(n_agents / n_dev)))
-    per_agent = bytes_per_agent(env, num_episodes, keep_q)
+    per_agent = bytes_per_agent(env, num_episodes, keep_q, len(snapshots))
     group = n_dev * tile
     chunk_tiles = max(1, budget // (per_agent * group))
     chunk = min(chunk_tiles, math.ceil(n_agents / group)) * group
@@ -95,6 +97,10 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         q_shape = (n_agents, env.num_states, env.num_actions)
         results["q"] = np.zeros(q_shape, np.float32)
         results["q_mean"] = np.zeros(q_shape, np.float32)
+    if snapshots:
+        snap_shape = (n_agents, len(snapshots), env.num_states, env.num_actions)
+        results["q_snapshots"] = np.zeros(snap_shape, np.float32)
+        results["q_mean_snapshots"] = np.zeros(snap_shape, np.float32)
 
     for start in range(0, n_agents, chunk):
         idx = order[start:start + chunk]
@@ -116,4 +122,7 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         if keep_q:
             results["q"][target] = np.asarray(out.q)[active]
             results["q_mean"][target] = np.asarray(out.q_mean)[active]
+        if snapshots:
+            results["q_snapshots"][target] = np.asarray(out.q_snapshots)[active]
+            results["q_mean_snapshots"][target] = np.asarray(out.q_mean_snapshots)[active]
     return results

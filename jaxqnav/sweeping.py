@@ -192,7 +192,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
               episode_limits: np.ndarray | None = None, keep_q: bool = True,
               memory_budget: int | None = None, tile: int = DEFAULT_TILE,
               block_steps: int = DEFAULT_BLOCK_STEPS, devices: int | None = None,
-              workers: int | str | None = "auto") -> dict:
+              workers: int | str | None = "auto", snapshots: Sequence[int] | None = None) -> dict:
     """Train a flat batch of B agents, each with its own hyperparameters and key.
 
     The batch is ordered by horizon, cut into tiles, dealt to the devices (or
@@ -215,6 +215,12 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         zero). A run's first ``e`` episodes do not depend on how many follow,
         so this gives "the agent after e episodes" for many ``e`` at once.
       keep_q: also return the final and mean Q-tables.
+      snapshots: optional increasing episode counts in ``[1, num_episodes]``:
+        also return each agent's table and averaged table as they were when
+        it finished that many episodes, recorded during the one run (the
+        averaged table at ``e`` equals that of the same agent trained for
+        ``e`` episodes; an agent stopped earlier by ``episode_limits`` keeps
+        its final tables there).
       memory_budget, tile, block_steps, devices: see :func:`sweep`.
       workers: ``0`` runs in this process on its devices; ``n > 0`` on ``n``
         worker processes pinned one per core (see :mod:`jaxqnav._workers`);
@@ -224,9 +230,12 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     Returns:
       dict of numpy arrays: ``return``, ``length``, ``success``,
       ``collisions`` ``[B, num_episodes]`` and, with ``keep_q``, ``q`` and
-      ``q_mean`` ``[B, num_states, num_actions]``.
+      ``q_mean`` ``[B, num_states, num_actions]``; with ``snapshots``,
+      ``q_snapshots`` and ``q_mean_snapshots`` ``[B, len(snapshots),
+      num_states, num_actions]``.
     """
     validate_run_args(env, num_episodes)
+    snapshots = validate_snapshots(snapshots, num_episodes)
     if isinstance(tile, bool) or not isinstance(tile, int) or tile < 1:
         raise ValueError(f"tile: must be an integer >= 1, got {tile!r}")
     validate_hparams(hp)
@@ -246,7 +255,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     if limits.shape != (n_agents,) or limits.min() < 0 or limits.max() > num_episodes:
         raise ValueError(f"episode_limits: expected {n_agents} integers in [0, {num_episodes}]")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = bytes_per_agent(env, num_episodes, keep_q)
+    per_agent = bytes_per_agent(env, num_episodes, keep_q, len(snapshots))
     if budget < per_agent:
         raise ValueError(
             f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)"
@@ -256,7 +265,8 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         np.asarray(keys, np.uint32)
 
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
-    args = dict(env=env, num_episodes=num_episodes, keep_q=keep_q, tile=tile, block_steps=block_steps)
+    args = dict(env=env, num_episodes=num_episodes, keep_q=keep_q, tile=tile, block_steps=block_steps,
+                snapshots=snapshots)
     if n_workers == 0:
         return run_local(params=params, stacked=stacked, key_words=key_words, swept=swept, limits=limits,
                           budget=budget, devices=devices, **args)
@@ -278,6 +288,21 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         for k, v in part.items():
             results[k][idx] = v
     return results
+
+
+def validate_snapshots(snapshots, num_episodes: int, name: str = "snapshots") -> tuple[int, ...]:
+    """``snapshots`` as a tuple of strictly increasing ints in ``[1, num_episodes]``
+    (``()`` for None); ``ValueError`` naming ``name`` otherwise."""
+    if snapshots is None:
+        return ()
+    values = list(snapshots) if isinstance(snapshots, (Sequence, np.ndarray)) and \
+        not isinstance(snapshots, (str, bytes)) else None
+    if not values or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in values):
+        raise ValueError(f"{name}: expected a non-empty list of episode counts (integers), got {snapshots!r}")
+    if any(b <= a for a, b in zip(values, values[1:])) or values[0] < 1 or values[-1] > num_episodes:
+        raise ValueError(f"{name}: expected strictly increasing episode counts in [1, {num_episodes}], "
+                         f"got {[int(v) for v in values]}")
+    return tuple(int(v) for v in values)
 
 
 # Below this many estimated agent-steps, starting worker processes (about 3 s

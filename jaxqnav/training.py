@@ -26,7 +26,11 @@ during episode ``k_u`` (0-based),
     (1/E) sum_{e=1..E} Q_e = Q_E - (1/E) sum_u k_u * delta_u,
 
 so a second table accumulates ``-k_u * delta_u``, updated beside ``Q`` in the
-same scatter.
+same scatter. The average after ``e < E`` episodes is the same expression with
+the two tables as they were when episode ``e`` ended; ``Variant.snapshots``
+keeps, for each such ``e``, a copy of both tables that follows every update
+until episode ``e`` ends and is frozen after (the same scatter writes it), so
+one run gives the final and the averaged table at several budgets.
 
 Speed notes (XLA:CPU; each measured, see the README): the row ``tables[obs]``
 the agent acts from is carried, so a step gathers from the table once (a
@@ -75,11 +79,16 @@ class TrainOutput:
       metrics: dict of per-episode arrays ``[num_episodes]``: ``"return"``
         (float32, undiscounted sum of rewards), ``"length"`` (int32 steps),
         ``"success"`` (bool, reached the goal), ``"collisions"`` (int32).
+      q_snapshots, q_mean_snapshots: float32 ``[len(snapshots), num_states,
+        num_actions]``, the table and the averaged table after each episode
+        count of ``Variant.snapshots`` (None without snapshots).
     """
 
     q: Any
     q_mean: Any
     metrics: Any
+    q_snapshots: Any = None
+    q_mean_snapshots: Any = None
 
     @property
     def steps(self):
@@ -225,7 +234,11 @@ def init_agent(env, params, hp: HParams, key: jax.Array, num_episodes: int,
         q = jnp.full((s, a), hp.q_init_low, jnp.float32)
     q = q.astype(jnp.float32)
     # Without the average table, one table (half the memory, a lighter scatter).
-    tables = jnp.stack([q, jnp.zeros((s, a), jnp.float32)] if variant.q_mean else [q], axis=-1)
+    # Each snapshot adds a copy of (Q, correction) that is frozen when its
+    # episode count is reached.
+    zeros = jnp.zeros((s, a), jnp.float32)
+    channels = [q, zeros] + [q, zeros] * len(variant.snapshots) if variant.q_mean else [q]
+    tables = jnp.stack(channels, axis=-1)
     episode_key = rng.fold_words(*agent_key, 0)
     obs, env_state = env.reset(rng.words_key(*episode_key), params)
     return AgentState(
@@ -274,7 +287,12 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
         if variant.q_mean:
             lag_sa = _pick(state.row[:, 1], action)
             new_lag = jnp.where(active, lag_sa - (new_q - q_sa) * state.episode.astype(jnp.float32), lag_sa)
-            tables = state.tables.at[state.obs, action].set(jnp.stack([new_q, new_lag]))
+            values = [new_q, new_lag]
+            for i, budget in enumerate(variant.snapshots):
+                live = state.episode < budget
+                values += [jnp.where(live, new_q, _pick(state.row[:, 2 + 2 * i], action)),
+                           jnp.where(live, new_lag, _pick(state.row[:, 3 + 2 * i], action))]
+            tables = state.tables.at[state.obs, action].set(jnp.stack(values))
         else:
             tables = state.tables.at[state.obs, action, 0].set(new_q)
 
@@ -335,7 +353,12 @@ def _trace_update(state: AgentState, action, td, hp: HParams, active, variant: V
     channels = [new_q]
     if variant.q_mean:
         lag = state.tables[..., 1]
-        channels.append(jnp.where(active, lag - (new_q - q) * state.episode.astype(jnp.float32), lag))
+        new_lag = jnp.where(active, lag - (new_q - q) * state.episode.astype(jnp.float32), lag)
+        channels.append(new_lag)
+        for i, budget in enumerate(variant.snapshots):
+            live = state.episode < budget
+            channels += [jnp.where(live, new_q, state.tables[..., 2 + 2 * i]),
+                         jnp.where(live, new_lag, state.tables[..., 3 + 2 * i])]
     return jnp.stack(channels, axis=-1), e
 
 
@@ -362,14 +385,23 @@ def unpack_metrics(packed: jax.Array) -> dict:
     }
 
 
-def finish(state: AgentState, num_episodes: int) -> TrainOutput:
-    """The :class:`TrainOutput` of a finished agent."""
+def finish(state: AgentState, num_episodes: int, snapshots: tuple = ()) -> TrainOutput:
+    """The :class:`TrainOutput` of a finished agent (``snapshots``: the
+    ``Variant.snapshots`` it ran with)."""
     q = state.tables[..., 0]
+    limit = jnp.maximum(state.limit, 1).astype(jnp.float32)
     if state.tables.shape[-1] > 1:
-        q_mean = q + state.tables[..., 1] / jnp.maximum(state.limit, 1).astype(jnp.float32)
+        q_mean = q + state.tables[..., 1] / limit
     else:
         q_mean = jnp.full_like(q, jnp.nan)  # not tracked (Variant.q_mean False)
-    return TrainOutput(q=q, q_mean=q_mean, metrics=unpack_metrics(state.metrics))
+    q_snap = q_mean_snap = None
+    if snapshots:
+        q_snap = jnp.moveaxis(state.tables[..., 2::2], -1, 0)
+        # an agent stopped before a budget keeps its final tables there
+        count = jnp.minimum(jnp.asarray(snapshots, jnp.float32), limit)
+        q_mean_snap = q_snap + jnp.moveaxis(state.tables[..., 3::2], -1, 0) / count[:, None, None]
+    return TrainOutput(q=q, q_mean=q_mean, metrics=unpack_metrics(state.metrics), q_snapshots=q_snap,
+                       q_mean_snapshots=q_mean_snap)
 
 
 def run_agents(env, params, swept_params, hp, keys, limits, *, num_episodes, variant, block_steps):
@@ -408,7 +440,7 @@ def run_agents(env, params, swept_params, hp, keys, limits, *, num_episodes, var
         lambda s: jax.vmap(block)(swept_params, hp, s),
         state,
     )
-    return jax.vmap(lambda s: finish(s, num_episodes))(state)
+    return jax.vmap(lambda s: finish(s, num_episodes, variant.snapshots))(state)
 
 
 def _train_impl(env, params, hp, key, *, num_episodes, variant, block_steps):

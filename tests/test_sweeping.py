@@ -168,3 +168,42 @@ def test_any_scalar_env_param_can_be_swept_and_is_validated():
         jq.sweep(env, params, grid={"step_length": [1.0, -1.0]}, num_seeds=2, num_episodes=2, hp=hp)
     with pytest.raises(ValueError, match=r"grid: unknown key 'centers'"):
         jq.sweep(env, params, grid={"centers": [0.0]}, num_seeds=2, num_episodes=2, hp=hp)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.7])
+def test_snapshots_record_the_tables_at_each_budget_of_one_run(teleport, lam):
+    """One run with snapshots (3, 7, 12) gives, at each budget e, the table
+    after e episodes and the plain mean of the tables after episodes 1..e,
+    both computed here from runs stopped after 1, 2, ..., 12 episodes."""
+    env, params = teleport
+    hp = jq.HParams(max_steps=30, alpha=0.3, lam=lam)
+    key = jq.seed_key(jax.random.key(0), 5)
+    episodes, budgets = 12, (3, 7, 12)
+
+    def batch(n):
+        return jq.HParams(**{f: np.full(n, getattr(hp, f)) for f in hp.__dataclass_fields__}), jnp.stack([key] * n)
+
+    prefixes = jq.run_batch(env, params, *batch(episodes), episodes, episode_limits=np.arange(1, episodes + 1))
+    snap = jq.run_batch(env, params, *batch(2), episodes, snapshots=budgets, episode_limits=np.array([12, 5]))
+    assert snap["q_snapshots"].shape == (2, 3, env.num_states, env.num_actions)
+    for j, e in enumerate(budgets):
+        np.testing.assert_allclose(snap["q_snapshots"][0, j], prefixes["q"][e - 1], rtol=1e-5, atol=1e-7)
+        direct_mean = prefixes["q"][:e].mean(axis=0)
+        np.testing.assert_allclose(snap["q_mean_snapshots"][0, j], direct_mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(snap["q"][0], prefixes["q"][-1], rtol=1e-5, atol=1e-7)
+    # an agent stopped after 5 episodes keeps its final tables at the budgets 7 and 12
+    np.testing.assert_allclose(snap["q_snapshots"][1, 0], prefixes["q"][2], rtol=1e-5, atol=1e-7)
+    for j in (1, 2):
+        np.testing.assert_allclose(snap["q_snapshots"][1, j], prefixes["q"][4], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(snap["q_mean_snapshots"][1, j], prefixes["q"][:5].mean(axis=0), rtol=1e-5,
+                                   atol=1e-6)
+    assert np.array_equal(snap["length"][0], prefixes["length"][-1])
+
+
+def test_bad_snapshots(teleport):
+    env, params = teleport
+    stacked = jq.HParams(**{f: np.full(2, getattr(jq.HParams(), f)) for f in jq.HParams.__dataclass_fields__})
+    keys = jnp.stack([jax.random.key(0)] * 2)
+    for bad in ([], [5, 3], [3, 3], [0, 4], [4, 11], [2.5], "10"):
+        with pytest.raises(ValueError, match="snapshots: expected"):
+            jq.run_batch(env, params, stacked, keys, 10, snapshots=bad)
