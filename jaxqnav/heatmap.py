@@ -2,29 +2,48 @@
 
 For every goal cell of a grid world (the start and static obstacles masked)
 and every horizon T, the probability that the robot reaches the goal from
-the start within T steps, for three policies:
+the start within T steps, for four policies:
 
-* ``"random"``: seed 003's Algorithm 2 walker (a uniformly random move to an
-  in-grid neighbour, bounced back by obstacles);
-* ``"learned"``: a Q-learning agent trained for that goal and horizon, one
-  per seed (all goals x seeds x horizons in one batch), acting greedily;
+* ``"random_fixed"``: seed 003's Algorithm 2 as written: per trial, K
+  obstacles (20 on ``TeleportGrid-10x10``) are placed once ("for each trial
+  do / Randomly place 20 obstacles on the grid") on cells other than the
+  start and the goal, distinct unless ``GridSpec.obstacle_overlap``, and stay
+  fixed while the walker moves to a uniformly chosen in-grid neighbour and is
+  bounced back by obstacles. Monte Carlo only (the layout persists, so the
+  cell is not Markov), with a 95 % Wilson interval;
+* ``"random"``: the same walker in the environment's own dynamics (on a
+  teleport grid the obstacles are re-drawn after every step: the reading
+  jaxqnav used before, and the one the learned agents face);
+* ``"learned"``: Q-learning agents trained for that goal and horizon, one per
+  seed (all goals x seeds x horizons in one batch), tested greedily on the
+  table of the paper's test phase: the average of the per-episode tables
+  (``table="mean"``, Alg. 1 lines 13-16) or the last table (``"final"``);
 * ``"optimal"``: the best achievable, P*_T from finite-horizon DP.
 
-Where the robot's cell is Markov (static maps, teleport obstacles) ``success``
-is exact: DP for the random and optimal policies, and for each learned agent
-the exact success probability of its greedy policy (:mod:`jaxqnav.planning`),
-averaged over seeds. ``success_mc`` holds Monte Carlo estimates with
-``num_trials`` fresh-obstacle episodes for the random and learned policies
-(for ``wander`` grids it is the only estimate). The learned panels come with
-a 95 % bootstrap interval over seeds.
+Where the robot's cell is Markov (static maps, teleport obstacles re-drawn
+every step) ``success`` is exact for ``random``, ``learned`` and ``optimal``:
+DP for the walker and the optimum, and for each learned agent the exact
+success probability of its greedy policy (:mod:`jaxqnav.planning`), averaged
+over seeds. ``success_mc`` holds Monte Carlo estimates with ``num_trials``
+episodes for the random walkers and the learned agents (for ``wander`` grids
+it is the only estimate). The learned panels come with a 95 % bootstrap
+interval over seeds.
+
+Training budget: ``num_episodes`` may be a list (e.g. ``[10, 20, 50, 100,
+500]``): every agent trains once for the largest budget and its table is
+recorded at each one (:func:`jaxqnav.run_batch` snapshots), giving a
+``num_episodes`` dim.
 
 Keys: training seed ``s`` uses ``fold_in(fold_in(key, 0), s)`` (the same for
 every goal and horizon: common random numbers), Monte Carlo evaluation
-``fold_in(key, 1)`` folded with the seed (learned) or the goal index.
+``fold_in(key, 1)`` folded with the seed (learned) or the goal index, and
+the fixed-obstacle walker ``fold_in(key, 2)`` folded with the goal index,
+then the trial.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Sequence
 
@@ -33,15 +52,17 @@ import jax
 import jax.numpy as jnp
 
 from ._devices import compiler_options
-from . import planning
+from . import planning, rng
 from .envs.maps import reachable_cells
 from .evaluation import _evaluate_impl, greedy_policy
 from .hparams import HPARAM_FIELDS, HParams, validate_hparams
 from .sweeping import run_batch, seed_key
 
-__all__ = ["POLICIES", "success_heatmap", "bootstrap_interval", "goal_cells"]
+__all__ = ["POLICIES", "TABLES", "success_heatmap", "bootstrap_interval", "wilson_interval", "goal_cells",
+           "fixed_obstacle_walk"]
 
-POLICIES = ("random", "learned", "optimal")
+POLICIES = ("random_fixed", "random", "learned", "optimal")
+TABLES = ("mean", "final")
 
 
 def bootstrap_interval(values: np.ndarray, level: float = 0.95, resamples: int = 1000,
@@ -63,6 +84,20 @@ def bootstrap_interval(values: np.ndarray, level: float = 0.95, resamples: int =
     means = values[..., idx].mean(axis=-1)  # [..., resamples]
     tail = (1 - level) / 2 * 100
     return np.percentile(means, tail, axis=-1), np.percentile(means, 100 - tail, axis=-1)
+
+
+def wilson_interval(successes: np.ndarray, trials: int, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson score interval of a binomial proportion (``successes`` of
+    ``trials``), elementwise: ``(low, high)``. Unlike the normal
+    approximation it stays inside [0, 1] and is not empty at 0 or 1."""
+    from scipy import stats
+
+    z = stats.norm.ppf(0.5 + level / 2)
+    n = float(trials)
+    p = np.asarray(successes, np.float64) / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
 
 
 def goal_cells(env, params) -> tuple[np.ndarray, np.ndarray]:
@@ -116,6 +151,79 @@ def _monte_carlo(env, params, goals, tables, keys, num_trials, horizon, chunk=25
 
 
 @functools.lru_cache(maxsize=16)
+def _fixed_walk_fn(env, num_trials, longest):
+    spec = env.spec
+    h, w, k = spec.height, spec.width, spec.n_obstacles
+
+    def trial(params, goal_cell, start_cell, words):
+        # The layout: K cells other than start and goal, distinct unless the
+        # env draws overlapping obstacles, placed once for the whole trial.
+        layout = env._decode_layout(words, start_cell, goal_cell) if k else jnp.zeros((0,), jnp.int32)
+        walls = params.obstacle_map.reshape(-1)
+
+        def cond(c):
+            t, cell, _ = c
+            return (t < longest) & (cell != goal_cell)
+
+        def body(c):
+            t, cell, _ = c
+            targets, off_grid = env._targets(cell)
+            valid = [~off for off in off_grid]
+            n_valid = sum(v.astype(jnp.int32) for v in valid)
+            (word,) = rng.stream_words(*rng.fold_words(*words, t + 1), 1)
+            pick = rng.uniform_index(word, n_valid)
+            target, rank = cell, jnp.int32(0)
+            for v, tgt in zip(valid, targets):
+                target = jnp.where(v & (rank == pick), tgt, target)
+                rank = rank + v.astype(jnp.int32)
+            blocked = walls[target] | jnp.any(layout == target)
+            cell = jnp.where(blocked, cell, target)
+            return t + 1, cell, t + 1
+
+        t, cell, steps = jax.lax.while_loop(cond, body, (jnp.int32(0), start_cell, jnp.int32(0)))
+        # steps to the goal; longest + 1 when it was not reached
+        return jnp.where(cell == goal_cell, steps, longest + 1)
+
+    def per_goal(params, goal_cell, start_cell, goal_words):
+        trial_words = rng.fold_words(*goal_words, jnp.arange(num_trials, dtype=jnp.uint32))
+        return jax.vmap(lambda a, b: trial(params, goal_cell, start_cell, (a, b)))(*trial_words)
+
+    return jax.jit(jax.vmap(per_goal, in_axes=(None, 0, None, 0)), compiler_options=compiler_options())
+
+
+def fixed_obstacle_walk(env, params, goals, key, num_trials: int, max_steps) -> np.ndarray:
+    """Seed 003's Algorithm 2 as written, by Monte Carlo: per trial, the
+    obstacles are placed once and stay; the walker moves to a uniformly
+    chosen in-grid neighbour, bounced back by obstacles (and static walls).
+
+    Args:
+      env, params: a grid world and its params; the trial's K =
+        ``env.spec.n_obstacles`` obstacles go on cells other than the start
+        and the goal, distinct unless ``env.spec.obstacle_overlap``.
+      goals: int ``[G, 2]`` goal cells (row, col).
+      key: a JAX key; goal ``g``, trial ``i`` uses ``fold_in(fold_in(key, g), i)``
+        (as hash32 words: the layout is the first K words of its stream, the
+        move of step ``t`` one word of ``fold_in(., t + 1)``).
+      num_trials: trials per goal.
+      max_steps: the horizons T (ints >= 1).
+
+    Returns:
+      float ``[len(max_steps), G]``: the fraction of trials that reached the
+      goal within T steps (one simulation to the longest T serves all).
+    """
+    horizons = np.atleast_1d(np.asarray(max_steps, np.int64))
+    goals = np.asarray(goals, np.int32).reshape(-1, 2)
+    w = env.spec.width
+    fn = _fixed_walk_fn(env, int(num_trials), int(horizons.max()))
+    root = rng.key_words(key)
+    goal_words = rng.fold_words(*root, jnp.arange(len(goals), dtype=jnp.uint32))
+    start_cell = jnp.int32(int(params.start[0]) * w + int(params.start[1]))
+    steps = np.asarray(fn(params, jnp.asarray(goals[:, 0] * w + goals[:, 1], jnp.int32), start_cell,
+                          jnp.stack(goal_words, axis=-1)))  # [G, trials]
+    return (steps[None, :, :] <= horizons[:, None, None]).mean(axis=2)
+
+
+@functools.lru_cache(maxsize=16)
 def _exact_fns(env):
     def model(params, goal):
         return planning.cell_model(env, params.replace(goal=goal))
@@ -136,10 +244,29 @@ def _exact_fns(env):
             jax.jit(jax.vmap(learned, in_axes=(None, 0, 0, None))))
 
 
+def _budgets(num_episodes) -> tuple[list[int], bool]:
+    """``(budgets, as_dim)``: an int gives one budget and no dim; a list gives
+    its budgets (strictly increasing ints >= 1) and a ``num_episodes`` dim."""
+    if isinstance(num_episodes, (int, np.integer)) and not isinstance(num_episodes, bool):
+        if num_episodes < 1:
+            raise ValueError(f"num_episodes: must be an integer >= 1, got {num_episodes!r}")
+        return [int(num_episodes)], False
+    if isinstance(num_episodes, (str, bytes)) or not isinstance(num_episodes, (Sequence, np.ndarray)):
+        raise ValueError(f"num_episodes: expected an integer >= 1 or a list of them, got {num_episodes!r}")
+    values = list(num_episodes)
+    if not values:
+        raise ValueError("num_episodes: the list of training budgets is empty")
+    if any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1 for v in values):
+        raise ValueError(f"num_episodes: budgets must be integers >= 1, got {values}")
+    if any(b <= a for a, b in zip(values, values[1:])):
+        raise ValueError(f"num_episodes: budgets must be strictly increasing, got {[int(v) for v in values]}")
+    return [int(v) for v in values], True
+
+
 def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | None = None,
                     max_steps: Sequence[int] = (100, 200, 500, 1000), num_seeds: int = 100,
-                    num_episodes: int = 500, num_trials: int = 1000,
-                    policies: Sequence[str] = POLICIES, *, monte_carlo: bool = True,
+                    num_episodes: int | Sequence[int] = 500, num_trials: int = 1000,
+                    policies: Sequence[str] = POLICIES, *, table: str = "mean", monte_carlo: bool = True,
                     memory_budget: int | None = None):
     """Success probability from the start to every goal cell (module docstring).
 
@@ -150,36 +277,57 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
         replaced by each horizon). Default :class:`HParams`.
       key: root key (default ``jax.random.key(0)``).
       max_steps: horizons T.
-      num_seeds, num_episodes: learned agents per (goal, T) and their episodes.
-      num_trials: Monte Carlo episodes per estimate.
-      policies: any of ``"random"``, ``"learned"``, ``"optimal"``.
-      monte_carlo: also estimate by simulation (``success_mc``).
+      num_seeds: learned agents per (goal, T).
+      num_episodes: their training episodes, or a strictly increasing list
+        of budgets (one training run to the largest; the table recorded at
+        each), which adds a ``num_episodes`` dim.
+      num_trials: Monte Carlo episodes per estimate (``random_fixed`` is
+        Monte Carlo only).
+      policies: any of :data:`POLICIES`: ``"random_fixed"``, ``"random"``,
+        ``"learned"``, ``"optimal"``.
+      table: the learned agents' test-phase table: ``"mean"`` (default, the
+        average of the per-episode tables, as seed 003's test phase) or
+        ``"final"`` (the last table).
+      monte_carlo: also estimate ``random`` and ``learned`` by simulation
+        (``success_mc``; the learned ones at every budget).
       memory_budget: for training, see :func:`jaxqnav.sweep`.
 
     Returns:
-      ``xarray.Dataset`` with dims ``(policy, max_steps, row, col)`` and
-      variables ``success``, ``success_low``, ``success_high`` (the 95 %
-      bootstrap interval over seeds for ``learned``; equal to ``success`` for
-      exact policies), ``success_mc``, and ``learned_by_seed``
-      ``(max_steps, seed, row, col)``. Masked cells (the start, static
-      obstacles, goals unreachable on a static map) are NaN; attributes list
-      them.
+      ``xarray.Dataset`` with dims ``(policy, [num_episodes,] max_steps, row,
+      col)`` and variables ``success``, ``success_low``, ``success_high`` (the
+      95 % bootstrap interval over seeds for ``learned``, the Wilson interval
+      of the Monte Carlo proportion for ``random_fixed``; equal to ``success``
+      for exact policies), ``success_mc``, and ``learned_by_seed``
+      ``([num_episodes,] max_steps, seed, row, col)``. Policies other than
+      ``learned`` do not depend on the budget (the same values along
+      ``num_episodes``). Masked cells (the start, static obstacles, goals
+      unreachable on a static map) are NaN; attributes list them.
+
+    Raises:
+      ValueError: naming the argument (an unknown policy or table, bad
+        horizons, budgets, seeds or trials, bad hyperparameters), before
+        anything is trained.
     """
     import xarray as xr
 
     hp = HParams() if hp is None else hp
     key = jax.random.key(0) if key is None else key
     validate_hparams(hp)
+    if isinstance(policies, str):
+        policies = (policies,)
     policies = tuple(policies)
     for p in policies:
         if p not in POLICIES:
             raise ValueError(f"policies: unknown policy {p!r}; valid: {list(POLICIES)}")
     if not policies or len(set(policies)) != len(policies):
         raise ValueError(f"policies: expected distinct names from {list(POLICIES)}, got {list(policies)}")
+    if table not in TABLES:
+        raise ValueError(f"table: must be one of {list(TABLES)} (the averaged or the last Q-table), got {table!r}")
     horizons = [int(t) for t in max_steps]
     if not horizons or any(t < 1 for t in horizons) or any(t != float(v) for t, v in zip(horizons, max_steps)):
         raise ValueError(f"max_steps: expected integers >= 1, got {list(max_steps)}")
-    for name, value in (("num_seeds", num_seeds), ("num_episodes", num_episodes), ("num_trials", num_trials)):
+    budgets, budget_dim = _budgets(num_episodes)
+    for name, value in (("num_seeds", num_seeds), ("num_trials", num_trials)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
 
@@ -188,18 +336,19 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
     goals, reachable = goal_cells(env, params)
     use = np.flatnonzero(reachable)
     g_all = goals[use]
-    n_goals, n_t = len(g_all), len(horizons)
+    n_goals, n_t, n_b = len(g_all), len(horizons), len(budgets)
     # The exact planners work on the robot's cell: a learned policy that also
     # sees its neighbours is evaluated by Monte Carlo only.
     exact_available = spec.observation == "cell" and (spec.motion == "static" or (
         spec.motion == "teleport" and float(np.asarray(params.move_probability)) == 1.0))
-    train_root, eval_root = jax.random.fold_in(key, 0), jax.random.fold_in(key, 1)
-    shape = (len(policies), n_t, h, w)
+    train_root, eval_root, fixed_root = (jax.random.fold_in(key, i) for i in range(3))
+    shape = (len(policies), n_b, n_t, h, w)
     success = np.full(shape, np.nan)
     low, high, mc = np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan)
-    by_seed = np.full((n_t, num_seeds, h, w), np.nan)
+    by_seed = np.full((n_b, n_t, num_seeds, h, w), np.nan)
     rows, cols = g_all[:, 0], g_all[:, 1]
     t_arr = jnp.asarray(horizons, jnp.int32)
+    start_cell = int(params.start[0]) * w + int(params.start[1])
     optimal_fn, walker_fn, learned_fn = _exact_fns(env) if exact_available else (None, None, None)
 
     for pi, policy in enumerate(policies):
@@ -207,20 +356,24 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
             if not exact_available:
                 continue  # no exact planner: NaN
             vals = np.asarray(optimal_fn(params, jnp.asarray(g_all), t_arr))  # [G, T, C]
-            start_cell = int(params.start[0]) * w + int(params.start[1])
-            success[pi][:, rows, cols] = vals[:, :, start_cell].T
+            success[pi][:, :, rows, cols] = vals[:, :, start_cell].T
             low[pi], high[pi] = success[pi], success[pi]
+        elif policy == "random_fixed":
+            frac = fixed_obstacle_walk(env, params, g_all, fixed_root, num_trials, horizons)  # [T, G]
+            success[pi][:, :, rows, cols] = frac
+            mc[pi] = success[pi]
+            lo, hi = wilson_interval(np.round(frac * num_trials), num_trials)
+            low[pi][:, :, rows, cols], high[pi][:, :, rows, cols] = lo, hi
         elif policy == "random":
             if exact_available:
                 vals = np.asarray(walker_fn(params, jnp.asarray(g_all), t_arr))
-                start_cell = int(params.start[0]) * w + int(params.start[1])
-                success[pi][:, rows, cols] = vals[:, :, start_cell].T
+                success[pi][:, :, rows, cols] = vals[:, :, start_cell].T
             if monte_carlo or not exact_available:
                 q_walk = _q_random_walk(env, params)
                 tables = np.broadcast_to(q_walk, (n_goals,) + q_walk.shape)
                 keys = jax.vmap(lambda i: jax.random.fold_in(eval_root, i))(jnp.arange(n_goals))
                 for ti, horizon in enumerate(horizons):
-                    mc[pi, ti][rows, cols] = _monte_carlo(env, params, g_all, tables, keys, num_trials, horizon)
+                    mc[pi][:, ti, rows, cols] = _monte_carlo(env, params, g_all, tables, keys, num_trials, horizon)
             if not exact_available:
                 success[pi] = mc[pi]
             low[pi], high[pi] = success[pi], success[pi]
@@ -230,58 +383,90 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
             fields = {f: np.full(n_agents, getattr(hp, f)) for f in HPARAM_FIELDS}
             fields["max_steps"] = np.asarray(horizons)[t_idx]
             seed_keys = jax.vmap(lambda s: seed_key(train_root, s))(jnp.arange(num_seeds))
-            out = run_batch(env, params, HParams(**fields), seed_keys[jnp.asarray(s_idx)], num_episodes,
-                            swept_params={"goal": g_all[g_idx]}, keep_q=True, memory_budget=memory_budget)
-            q = out["q"]
-            per_seed = np.full((n_t, n_goals, num_seeds), np.nan)
-            if exact_available:
-                start_cell = int(params.start[0]) * w + int(params.start[1])
-                for ti, horizon in enumerate(horizons):
-                    sel = np.flatnonzero(t_idx == ti)
-                    for i in range(0, len(sel), 2048):
-                        part = sel[i:i + 2048]
-                        vals = learned_fn(params, jnp.asarray(g_all[g_idx[part]]), jnp.asarray(q[part]),
-                                          jnp.int32(horizon))
-                        per_seed[ti, g_idx[part], s_idx[part]] = np.asarray(vals)[:, start_cell]
-            if monte_carlo or not exact_available:
-                per_seed_mc = np.full_like(per_seed, np.nan)
-                eval_keys = jax.vmap(lambda s: jax.random.fold_in(eval_root, s))(jnp.asarray(s_idx))
-                for ti, horizon in enumerate(horizons):
-                    sel = np.flatnonzero(t_idx == ti)
-                    vals = _monte_carlo(env, params, g_all[g_idx[sel]], q[sel], eval_keys[jnp.asarray(sel)],
-                                        num_trials, horizon)
-                    per_seed_mc[ti, g_idx[sel], s_idx[sel]] = vals
-                mc[pi][:, rows, cols] = per_seed_mc.mean(axis=2)
-                if not exact_available:
-                    per_seed = per_seed_mc
-            success[pi][:, rows, cols] = per_seed.mean(axis=2)
-            lo, hi = bootstrap_interval(per_seed)
-            low[pi][:, rows, cols], high[pi][:, rows, cols] = lo, hi
-            by_seed[:, :, rows, cols] = per_seed.transpose(0, 2, 1)
+            out = run_batch(env, params, HParams(**fields), seed_keys[jnp.asarray(s_idx)], budgets[-1],
+                            swept_params={"goal": g_all[g_idx]}, keep_q=not budget_dim,
+                            snapshots=budgets if budget_dim else None, memory_budget=memory_budget)
+            if budget_dim:
+                q_all = out["q_mean_snapshots" if table == "mean" else "q_snapshots"]  # [B, n_b, S, A]
+            else:
+                q_all = out["q_mean" if table == "mean" else "q"][:, None]
+            del out
+            for bi in range(n_b):
+                q = np.ascontiguousarray(q_all[:, bi])
+                per_seed = np.full((n_t, n_goals, num_seeds), np.nan)
+                if exact_available:
+                    for ti, horizon in enumerate(horizons):
+                        sel = np.flatnonzero(t_idx == ti)
+                        for i in range(0, len(sel), 2048):
+                            part = sel[i:i + 2048]
+                            vals = learned_fn(params, jnp.asarray(g_all[g_idx[part]]), jnp.asarray(q[part]),
+                                              jnp.int32(horizon))
+                            per_seed[ti, g_idx[part], s_idx[part]] = np.asarray(vals)[:, start_cell]
+                if monte_carlo or not exact_available:
+                    per_seed_mc = np.full_like(per_seed, np.nan)
+                    eval_keys = jax.vmap(lambda s: jax.random.fold_in(eval_root, s))(jnp.asarray(s_idx))
+                    for ti, horizon in enumerate(horizons):
+                        sel = np.flatnonzero(t_idx == ti)
+                        vals = _monte_carlo(env, params, g_all[g_idx[sel]], q[sel], eval_keys[jnp.asarray(sel)],
+                                            num_trials, horizon)
+                        per_seed_mc[ti, g_idx[sel], s_idx[sel]] = vals
+                    mc[pi][bi][:, rows, cols] = per_seed_mc.mean(axis=2)
+                    if not exact_available:
+                        per_seed = per_seed_mc
+                success[pi][bi][:, rows, cols] = per_seed.mean(axis=2)
+                lo, hi = bootstrap_interval(per_seed)
+                low[pi][bi][:, rows, cols], high[pi][bi][:, rows, cols] = lo, hi
+                by_seed[bi][:, :, rows, cols] = per_seed.transpose(0, 2, 1)
+        if policy != "learned":
+            # computed once, the same at every budget
+            for arr in (success, low, high, mc):
+                arr[pi][1:] = arr[pi][0]
 
     masked = [tuple(int(v) for v in g) for g in goals[~reachable]]
     coords = {"policy": list(policies), "max_steps": horizons, "row": np.arange(h), "col": np.arange(w),
               "seed": np.arange(num_seeds)}
-    dims = ("policy", "max_steps", "row", "col")
+    dims = ("policy", "num_episodes", "max_steps", "row", "col")
+    seed_dims = ("num_episodes", "max_steps", "seed", "row", "col")
+    if budget_dim:
+        coords["num_episodes"] = budgets
+    else:
+        success, low, high, mc = (a[:, 0] for a in (success, low, high, mc))
+        by_seed = by_seed[0]
+        dims, seed_dims = dims[:1] + dims[2:], seed_dims[1:]
     ds = xr.Dataset(
         {
             "success": (dims, success.astype(np.float32)),
             "success_low": (dims, low.astype(np.float32)),
             "success_high": (dims, high.astype(np.float32)),
             "success_mc": (dims, mc.astype(np.float32)),
-            "learned_by_seed": (("max_steps", "seed", "row", "col"), by_seed.astype(np.float32)),
+            "learned_by_seed": (seed_dims, by_seed.astype(np.float32)),
             "obstacle_map": (("row", "col"), np.asarray(params.obstacle_map, bool)),
         },
         coords=coords,
         attrs={
             "env": getattr(env, "name", type(env).__name__),
+            "env_spec": str(dataclasses.asdict(spec)),
             "start": [int(v) for v in np.asarray(params.start)],
             "exact": int(exact_available),
             "masked_unreachable_goals": str(masked),
-            "num_seeds": num_seeds, "num_episodes": num_episodes, "num_trials": num_trials,
+            "num_seeds": num_seeds, "num_episodes": budgets if budget_dim else budgets[0],
+            "num_trials": num_trials,
+            "table": table,
+            "table_meaning": ("the average of the per-episode Q-tables (seed 003's test phase)" if table == "mean"
+                              else "the last Q-table"),
             "hparams": str({f: (np.asarray(getattr(hp, f)).item()) for f in HPARAM_FIELDS}),
             "definition": "P(reach the goal cell from the start within max_steps steps)",
+            "policies_meaning": str({p: _POLICY_MEANING[p] for p in policies}),
         },
     )
     ds["success"].attrs["long_name"] = "success probability"
     return ds
+
+
+_POLICY_MEANING = {
+    "random_fixed": "seed 003's Algorithm 2 as written: a random walker, the obstacles placed once per trial "
+                    "(Monte Carlo, 95 % Wilson interval)",
+    "random": "the random walker in the environment's dynamics (teleport: obstacles re-drawn every step)",
+    "learned": "greedy Q-learning agents trained for that goal, the test-phase table, mean over seeds",
+    "optimal": "P*_T, the highest success probability of any policy (finite-horizon DP)",
+}
