@@ -126,25 +126,33 @@ def _parser() -> _Parser:
                     help="number of processes sharing --out (default: jax.process_count())")
     sw.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
-    hm = sub.add_parser("heatmap", help="success probability for every goal cell: random, learned, optimal",
+    hm = sub.add_parser("heatmap", help="success probability for every goal cell: random walkers, learned, optimal",
                         description="For every goal cell and horizon T: the success probability of seed 003's "
-                                    "random walker, of greedy Q-learning agents trained for that goal (one per "
-                                    "seed) and the exact optimum; writes <out>/heatmap.nc and <out>/heatmap.png. "
-                                    "The defaults are the full seed-003 heatmap (about 75 s on 2 cores).")
+                                    "random walker with the obstacles fixed per trial (random_fixed, its Algorithm 2 "
+                                    "as written) and re-drawn every step (random), of greedy Q-learning agents "
+                                    "trained for that goal (one per seed, tested on the averaged or the last "
+                                    "Q-table, at one or several training budgets) and the exact optimum; writes "
+                                    "<out>/heatmap.nc and <out>/heatmap.png.")
     hm.add_argument("--env", default="TeleportGrid-10x10", help="registered environment id (default: %(default)s)")
     hm.add_argument("--max-steps", dest="max_steps", type=_int_list, default=[100, 200, 500, 1000],
                     help="horizons T, comma-separated (default: 100,200,500,1000)")
     hm.add_argument("--seeds", type=_positive_int, default=100, help="learned agents per goal and T (default: 100)")
-    hm.add_argument("--episodes", type=_positive_int, default=500, help="training episodes per agent (default: 500)")
+    hm.add_argument("--episodes", type=_int_list, default=None,
+                    help="training episodes per agent, or increasing budgets, comma-separated (e.g. 10,20,50,100,500: "
+                         "one training run, the table recorded at each; default: 500)")
+    hm.add_argument("--table", choices=["mean", "final"], default="mean",
+                    help="the learned agents' test table: mean = the average of the per-episode Q-tables (seed 003's "
+                         "test phase), final = the last one (default: %(default)s)")
     hm.add_argument("--trials", type=_positive_int, default=1000,
                     help="Monte Carlo episodes per estimate (default: 1000)")
-    hm.add_argument("--policies", type=_str_list, default=["random", "learned", "optimal"],
-                    help="any of random, learned, optimal (default: all)")
+    hm.add_argument("--policies", type=_str_list, default=["random_fixed", "random", "learned", "optimal"],
+                    help="any of random_fixed, random, learned, optimal (default: all)")
     hm.add_argument("--alpha", type=float, default=0.1, help="learning rate of the learned agents (default: 0.1)")
     hm.add_argument("--gamma", type=float, default=0.95, help="discount factor (default: 0.95)")
     hm.add_argument("--epsilon", type=float, default=0.1, help="epsilon-greedy exploration (default: 0.1)")
     hm.add_argument("--root-seed", dest="root_seed", type=int, default=0, help="root key seed (default 0)")
-    hm.add_argument("--quick", action="store_true", help="toy sizes: 2 seeds, 50 episodes, 50 trials, T 20,50")
+    hm.add_argument("--quick", action="store_true",
+                    help="toy sizes: 2 seeds, 50 episodes (unless --episodes is given), 50 trials, T 20,50")
     hm.add_argument("--out", default="results", help="output folder (default: %(default)s)")
     hm.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
@@ -242,7 +250,10 @@ def _sweep(args) -> int:
 
 
 def _summary(ds, grid, env=None, params=None) -> None:
-    """Print the best configurations by final success rate, each beside its exact optimum."""
+    """Print the best configurations by final training success, each with its
+    test phase and, where the cell model applies, two exact references: the
+    limit of epsilon-greedy Q-learning (epsilon-greedy on Q*) and the bound
+    over every epsilon-greedy policy."""
     from .hparams import HParams
     from .summary import final_window
 
@@ -250,33 +261,44 @@ def _summary(ds, grid, env=None, params=None) -> None:
     success, length = final["success"], final["length"]
     flat_s = success.stack(config=list(grid)).to_series()
     flat_l = length.stack(config=list(grid)).to_series()
+    tests = {k: ds[k].mean("seed").stack(config=list(grid)).to_series()
+             for k in ("greedy_success_mean", "greedy_success") if k in ds}
     # rank by success, then by shorter episodes
     order = sorted(flat_s.index, key=lambda c: (-flat_s[c], flat_l[c]))[:5]
     n = ds.sizes["episode"]
-    print(f"best configurations (mean over seeds and the last {max(1, n // 10)} episodes):")
+    print(f"best configurations (training success and length: mean over seeds and the last {max(1, n // 10)} "
+          "episodes, while exploring):")
     for cfg in order:
         values = cfg if isinstance(cfg, tuple) else (cfg,)
         label = ", ".join(f"{k}={v}" for k, v in zip(grid, values))
-        line = f"  {label}: success {flat_s[cfg]:.3f}, episode length {flat_l[cfg]:.1f}"
-        if env is not None:
-            opt = _optimum_of(env, params, {k: (v.item() if hasattr(v, "item") else v)
-                                            for k, v in zip(grid, values)}, HParams())
-            if opt is not None:
-                line += f"  (exact optimum, epsilon-greedy on Q*: {opt[0]:.3f}, {opt[1]:.1f})"
+        line = f"  {label}: training success {flat_s[cfg]:.3f}, episode length {flat_l[cfg]:.1f}"
+        if tests:
+            line += (f"; greedy test success {tests['greedy_success_mean'][cfg]:.3f} (averaged table), "
+                     f"{tests['greedy_success'][cfg]:.3f} (last table)")
         print(line)
+        if env is not None:
+            refs = _references_of(env, params, {k: (v.item() if hasattr(v, "item") else v)
+                                                for k, v in zip(grid, values)}, HParams())
+            if refs is not None:
+                (limit_s, limit_l), bound = refs
+                print(f"      exact: epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning) {limit_s:.3f}, "
+                      f"{limit_l:.1f} steps; best epsilon-greedy (bound) {bound:.3f}")
 
 
-def _optimum_of(env, params, config: dict, base):
-    """(success, length) of epsilon-greedy on Q* for one configuration, or None."""
+def _references_of(env, params, config: dict, base):
+    """``((success, length) of epsilon-greedy on Q*, best epsilon-greedy
+    success)`` for one configuration, or None (no cell model, Boltzmann
+    exploration or an epsilon schedule)."""
     from .hparams import HParams
-    from .planning import epsilon_greedy_optimum, has_exact_model
+    from .planning import best_epsilon_greedy_success, epsilon_greedy_on_q_star, has_exact_model
 
     hp = base.replace(**{k: v for k, v in config.items() if k in HParams.__dataclass_fields__})
     if not has_exact_model(env, params) or hp.exploration != 0 or hp.epsilon_schedule != 0:
         return None
     p = params.replace(**{k: v for k, v in config.items() if k in ("reward_goal", "reward_collision", "reward_step",
                                                                      "reward_diagonal_step")})
-    return epsilon_greedy_optimum(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
+    limit = epsilon_greedy_on_q_star(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
+    return limit, best_epsilon_greedy_success(env, p, float(hp.epsilon), int(hp.max_steps))
 
 
 def _optima(ds, by, select):
@@ -284,16 +306,16 @@ def _optima(ds, by, select):
     from .hparams import HParams
 
     env, params = jq.make(ds.attrs["env"]) if ds.attrs.get("env") in jq.registered() else (None, None)
-    out = {"success": {}, "length": {}}
+    out = {"success": {}, "length": {}, "bound": {}}
     if env is None:
-        return {"success": None, "length": None}
+        return {"success": None, "length": None, "bound": None}
     for v in ds[by].values:
         config = dict(select)
         config[by] = v
         config = {k: (x.item() if hasattr(x, "item") else x) for k, x in config.items()}
-        opt = _optimum_of(env, params, config, HParams())
-        if opt is not None:
-            out["success"][config[by]], out["length"][config[by]] = opt
+        refs = _references_of(env, params, config, HParams())
+        if refs is not None:
+            (out["success"][config[by]], out["length"][config[by]]), out["bound"][config[by]] = refs
     return out
 
 
@@ -312,11 +334,11 @@ def _figure(ds, grid, optima=True):
     best_idx = {d: best[d].values[i] for d, i in zip(best.dims, np.unravel_index(flat, best.shape))}
     by = max(grid, key=lambda k: len(grid[k]))
     select = {d: v for d, v in best_idx.items() if d != by}
-    refs = _optima(ds, by, select) if optima else {"success": None, "length": None}
+    refs = _optima(ds, by, select) if optima else {"success": None, "length": None, "bound": None}
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    label = "exact optimum (epsilon-greedy on Q*)"
+    label = "epsilon-greedy on Q* (limit of Q-learning)"
     learning_curves(ds, "success", by=by, select=select, ax=axes[0], reference=refs["success"],
-                    reference_label=label)
+                    reference_label=label, bound=refs["bound"])
     learning_curves(ds, "length", by=by, select=select, ax=axes[1], reference=refs["length"],
                     reference_label=label)
     fig.suptitle(f"{ds.attrs.get('env', '')}: {ds.sizes['seed']} seeds per configuration", fontsize=10)
@@ -339,10 +361,13 @@ def _heatmap(args) -> int:
     import jax
 
     import jaxqnav as jq
-    from .heatmap import POLICIES
+    from .heatmap import POLICIES, _budgets
 
     if args.quick:
-        args.seeds, args.episodes, args.trials, args.max_steps = 2, 50, 50, [20, 50]
+        args.seeds, args.trials, args.max_steps = 2, 50, [20, 50]
+        args.episodes = args.episodes or [50]
+    args.episodes = args.episodes or [500]
+    episodes = args.episodes[0] if len(args.episodes) == 1 else args.episodes
     try:
         env, params = jq.make(args.env)
         hp = jq.HParams(alpha=args.alpha, gamma=args.gamma, epsilon=args.epsilon)
@@ -352,14 +377,18 @@ def _heatmap(args) -> int:
         for p in args.policies:
             if p not in POLICIES:
                 raise ValueError(f"--policies: unknown policy {p!r}; valid: {list(POLICIES)}")
+        try:
+            _budgets(episodes)
+        except ValueError as err:
+            raise ValueError(f"--episodes: {str(err).split(': ', 1)[1]}") from None
         os.makedirs(args.out, exist_ok=True)
     except (ValueError, OSError) as err:
         sys.stderr.write(f"jaxqnav heatmap: error: {err}\n")
         return 2
     t0 = time.perf_counter()
     ds = jq.success_heatmap(env, params, hp, jax.random.key(args.root_seed), max_steps=args.max_steps,
-                            num_seeds=args.seeds, num_episodes=args.episodes, num_trials=args.trials,
-                            policies=args.policies)
+                            num_seeds=args.seeds, num_episodes=episodes, num_trials=args.trials,
+                            policies=args.policies, table=args.table)
     elapsed = time.perf_counter() - t0
     ds.attrs["command"] = " ".join(["jaxqnav"] + (sys.argv[1:] if sys.argv else ["heatmap"]))
     ds.attrs["wall_seconds"] = round(elapsed, 3)
@@ -371,19 +400,27 @@ def _heatmap(args) -> int:
     save_netcdf(ds, nc_path, compress=False)
     save_figure(success_heatmaps(ds), png_path, bbox_inches="tight")
     if not args.quiet:
-        n_goals = int(np.isfinite(ds["success"].isel(policy=0, max_steps=0).values).sum())
+        first = ds["success"].isel(policy=0, max_steps=0)
+        n_goals = int(np.isfinite(first.isel(num_episodes=0) if "num_episodes" in first.dims else first).sum())
         print(f"jaxqnav heatmap: {args.env}, {n_goals} goal cells x {len(args.max_steps)} horizons; "
-              f"{args.seeds} seeds x {args.episodes} episodes, {args.trials} trials; {elapsed:.1f} s")
-        for t in ds["max_steps"].values:
-            parts = []
-            for p in ds["policy"].values:
-                parts.append(f"{p} {float(ds['success'].sel(policy=p, max_steps=t).mean()):.3f}")
-            line = f"  T={t}: mean success " + ", ".join(parts)
-            if {"learned", "optimal"} <= set(ds["policy"].values) and ds.attrs.get("exact"):
-                gap = (ds["success"].sel(policy="optimal", max_steps=t) - ds["success"].sel(policy="learned", max_steps=t))
-                ok = float((gap.values[np.isfinite(gap.values)] <= 0.05).mean())
-                line += f"; learned within 0.05 of optimal on {100 * ok:.0f}% of cells"
-            print(line)
+              f"{args.seeds} seeds x {episodes} episodes (test table: {args.table}), {args.trials} trials; "
+              f"{elapsed:.1f} s")
+        budgets = list(ds["num_episodes"].values) if "num_episodes" in ds.dims else [None]
+        for e in budgets:
+            sub = ds if e is None else ds.sel(num_episodes=e)
+            if e is not None:
+                print(f"  after {e} training episodes:")
+            for t in sub["max_steps"].values:
+                parts = []
+                for p in sub["policy"].values:
+                    parts.append(f"{p} {float(sub['success'].sel(policy=p, max_steps=t).mean()):.3f}")
+                line = f"  T={t}: mean success " + ", ".join(parts)
+                if {"learned", "optimal"} <= set(sub["policy"].values) and ds.attrs.get("exact"):
+                    gap = (sub["success"].sel(policy="optimal", max_steps=t)
+                           - sub["success"].sel(policy="learned", max_steps=t))
+                    ok = float((gap.values[np.isfinite(gap.values)] <= 0.05).mean())
+                    line += f"; learned within 0.05 of optimal on {100 * ok:.0f}% of cells"
+                print(line)
         print(f"wrote {nc_path} and {png_path}")
     return 0
 

@@ -24,6 +24,7 @@ __all__ = [
     "q_table",
     "sensitivity",
     "smooth",
+    "success_by_budget",
     "success_heatmaps",
 ]
 
@@ -88,7 +89,8 @@ def _plain(v):
 
 def learning_curves(ds, variable: str = "success", by: str | None = None, smoothing: int = 10,
                     select: dict | None = None, ax=None, title: str | None = None,
-                    reference: dict | None = None, reference_label: str = "exact optimum"):
+                    reference: dict | None = None, reference_label: str = "reference",
+                    bound: dict | None = None, bound_label: str = "best epsilon-greedy (bound)"):
     """Per-episode ``variable`` as mean over seeds with a 95 % band.
 
     Args:
@@ -99,8 +101,13 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
       smoothing: trailing moving-average window over episodes (seed 001: 10).
       select: dict of ``dim -> value`` for the other grid dims.
       ax: matplotlib axes to draw into (a new figure otherwise).
-      reference: optional ``{value of by (or None): y}`` exact optima, drawn as
-        dashed lines in the colour of their curve.
+      reference: optional ``{value of by (or None): y}`` exact reference values
+        (e.g. epsilon-greedy on Q*, the limit of Q-learning), drawn as dashed
+        lines in the colour of their curve (one black line when they do not
+        depend on ``by``), labelled ``reference_label``.
+      bound: optional ``{value of by (or None): y}``, drawn dotted the same way
+        and labelled ``bound_label`` (e.g.
+        :func:`jaxqnav.planning.best_epsilon_greedy_success`).
     """
     plt = _pyplot()
     da = ds[variable] if hasattr(ds, "data_vars") else ds
@@ -115,9 +122,7 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
         fig = ax.figure
     values = [None] if by is None else list(da[by].values)
     episodes = da["episode"].values
-    refs = [r for r in (reference or {}).values() if r is not None and np.isfinite(r)]
-    # one line when the optimum does not depend on the plotted dimension
-    shared_ref = bool(refs) and len(refs) == len(values) and np.ptp(refs) < 1e-9
+    lines = {}
     for v in values:
         sub = da if v is None else da.sel({by: v})
         curves = smooth(sub.transpose("seed", "episode").values.astype(float), smoothing)
@@ -125,14 +130,22 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
         label = None if v is None else f"{by} = {v}"
         (line,) = ax.plot(episodes, mean, label=label)
         ax.fill_between(episodes, lo, hi, color=line.get_color(), alpha=0.25, linewidth=0)
-        ref = None if (reference is None or shared_ref) else reference.get(v if v is None else _plain(v))
-        if ref is not None and np.isfinite(ref):
-            ax.axhline(ref, color=line.get_color(), ls="--", lw=1,
-                       label=f"{reference_label}" + ("" if v is None else f" ({by} = {v})"))
+        lines[v] = line
+    refs = []
+    for table, ls, name in ((reference, "--", reference_label), (bound, ":", bound_label)):
+        drawn = [r for r in (table or {}).values() if r is not None and np.isfinite(r)]
+        refs += drawn
+        # one line when the value does not depend on the plotted dimension
+        if drawn and len(drawn) == len(values) and np.ptp(drawn) < 1e-9:
+            ax.axhline(drawn[0], color="k", ls=ls, lw=1.2, label=name)
+            continue
+        for v in values:
+            ref = None if table is None else table.get(v if v is None else _plain(v))
+            if ref is not None and np.isfinite(ref):
+                ax.axhline(ref, color=lines[v].get_color(), ls=ls, lw=1.2,
+                           label=name + ("" if v is None else f" ({by} = {v})"))
     ylabels = {"success": "success rate", "length": "episode length (steps)",
                "return": "episode return", "collisions": "collisions per episode"}
-    if shared_ref:
-        ax.axhline(refs[0], color="k", ls="--", lw=1, label=reference_label)
     ax.set_xlabel("episode")
     ax.set_ylabel(ylabels.get(variable, variable) + (f" (moving mean of {smoothing})" if smoothing > 1 else ""))
     n_seeds = da.sizes["seed"]
@@ -145,20 +158,39 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
     return fig
 
 
-def success_heatmaps(ds, policies=None, max_steps=None, cmap: str = "viridis"):
+_POLICY_TITLES = {
+    "random_fixed": "random walker, obstacles fixed per trial (Alg. 2 as written)",
+    "random": "random walker, obstacles re-drawn every step",
+    "learned": "learned (greedy, {table} table)",
+    "optimal": "optimal P*_T (exact DP)",
+}
+
+
+def _policy_title(ds, policy) -> str:
+    table = "averaged" if ds.attrs.get("table", "mean") == "mean" else "last"
+    return _POLICY_TITLES.get(str(policy), str(policy)).format(table=table)
+
+
+def success_heatmaps(ds, policies=None, max_steps=None, cmap: str = "viridis", num_episodes=None):
     """One panel per (policy, horizon) of a :func:`jaxqnav.success_heatmap`
     Dataset: success probability of every goal cell on a shared 0-1 scale,
     the start marked "S", static obstacles and masked cells grey.
+
+    Args:
+      num_episodes: the training budget to show when the Dataset has a
+        ``num_episodes`` dim (default: the largest).
 
     Returns:
       ``matplotlib.figure.Figure`` with ``len(policies) x len(max_steps)``
       image axes and one colour bar.
     """
     plt = _pyplot()
+    if "num_episodes" in ds.dims:
+        ds = ds.sel(num_episodes=ds["num_episodes"].values[-1] if num_episodes is None else num_episodes)
     policies = list(ds["policy"].values) if policies is None else list(policies)
     horizons = list(ds["max_steps"].values) if max_steps is None else list(max_steps)
     nrow, ncol = len(policies), len(horizons)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(2.6 * ncol + 1.0, 2.6 * nrow + 0.4), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(2.6 * ncol + 1.0, 2.75 * nrow + 0.4), squeeze=False)
     start = ds.attrs.get("start", [0, 0])
     if isinstance(start, str):
         start = [int(v) for v in start.strip("[]").split(",")]
@@ -178,41 +210,116 @@ def success_heatmaps(ds, policies=None, max_steps=None, cmap: str = "viridis"):
             ax.set_xticks([])
             ax.set_yticks([])
             mean = np.nanmean(values)
-            ax.set_title(f"{policy}, T = {horizon}\nmean {mean:.2f}", fontsize=9)
+            ax.set_title(f"T = {horizon}: mean {mean:.2f}", fontsize=8)
+            if j == 0:
+                ax.set_ylabel(_policy_title(ds, policy).replace(", ", ",\n", 1), fontsize=7)
     fig.subplots_adjust(right=0.86, hspace=0.35, wspace=0.08)
     cax = fig.add_axes([0.89, 0.15, 0.02, 0.7])
     bar = fig.colorbar(image, cax=cax)
     bar.set_label("P(reach this goal cell from S within T steps)")
-    fig.suptitle(f"{ds.attrs.get('env', '')}: success probability for every goal cell", fontsize=10)
+    budget = ds.attrs.get("num_episodes")
+    shown = ds["num_episodes"].item() if "num_episodes" in ds.coords else budget
+    fig.suptitle(f"{ds.attrs.get('env', '')}: success probability for every goal cell"
+                 + (f" (learned: {shown} training episodes)" if shown is not None else ""), fontsize=10)
     return fig
 
 
-def _final(da, window: float):
-    n = da.sizes["episode"]
-    k = max(1, int(round(n * window)))
-    return da.isel(episode=slice(n - k, n)).mean(("seed", "episode"))
+def success_by_budget(ds, max_steps=None, regime=(0.2, 0.3), regime_label="the paper's \"2-3 times in 10 episodes\"",
+                      goal=None):
+    """Learned success against the training budget, beside both walker readings
+    (seed 003): one panel per horizon of a :func:`jaxqnav.success_heatmap`
+    Dataset with a ``num_episodes`` dim.
+
+    Each panel draws the learned agents' mean over goal cells (mean and 95 %
+    band over seeds of each seed's goal average) against the budget, and as
+    horizontal lines the fixed-obstacle walker (``random_fixed``, Algorithm 2
+    as written), the re-drawn walker (``random``) and P*_T where present; a
+    grey band marks ``regime`` (success 0.2-0.3: "2-3 times in 10").
+
+    Args:
+      max_steps: horizons to draw (default all).
+      goal: optional ``(row, col)``: draw that goal cell instead of the mean
+        over goal cells (e.g. the far corner).
+
+    Returns:
+      ``matplotlib.figure.Figure``.
+    """
+    plt = _pyplot()
+    if "num_episodes" not in ds.dims:
+        raise ValueError("ds: expected a num_episodes dim (success_heatmap(..., num_episodes=[...]))")
+    horizons = list(ds["max_steps"].values) if max_steps is None else list(max_steps)
+    budgets = np.asarray(ds["num_episodes"].values, float)
+    fig, axes = plt.subplots(1, len(horizons), figsize=(3.6 * len(horizons), 3.4), squeeze=False, sharey=True)
+
+    def over_goals(da):
+        return da.sel(row=goal[0], col=goal[1]) if goal is not None else da.mean(("row", "col"))
+
+    styles = {"random_fixed": ("tab:red", "--"), "random": ("tab:orange", ":"), "optimal": ("k", "-.")}
+    for ax, t in zip(axes[0], horizons):
+        if regime is not None:
+            ax.axhspan(*regime, color="0.85", label=regime_label)
+        if "learned" in ds["policy"].values:
+            per_seed = over_goals(ds["learned_by_seed"].sel(max_steps=t)).transpose("seed", "num_episodes").values
+            mean, lo, hi = mean_and_band(per_seed.astype(float), axis=0)
+            (line,) = ax.plot(budgets, mean, "o-", ms=4, label=_policy_title(ds, "learned"))
+            ax.fill_between(budgets, np.clip(lo, 0, 1), np.clip(hi, 0, 1), color=line.get_color(), alpha=0.25,
+                            linewidth=0)
+        for policy, (colour, ls) in styles.items():
+            if policy in ds["policy"].values:
+                value = float(over_goals(ds["success"].sel(policy=policy, max_steps=t).isel(num_episodes=0)))
+                ax.axhline(value, color=colour, ls=ls, lw=1.2, label=f"{_policy_title(ds, policy)}: {value:.2f}")
+        ax.set_xscale("log")
+        ax.set_xticks(budgets, [f"{b:g}" for b in budgets])
+        ax.minorticks_off()
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("training episodes (budget)")
+        ax.set_title(f"T = {t}", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, loc="lower right")
+    axes[0, 0].set_ylabel("P(reach the goal within T)" + ("" if goal is not None else ", mean over goal cells"))
+    where = f"goal {tuple(goal)}" if goal is not None else "mean over goal cells"
+    fig.suptitle(f"{ds.attrs.get('env', '')}: learned success by training budget ({where}; "
+                 f"{ds.sizes['seed']} seeds)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+_VARIABLE_TITLES = {
+    "success": "training success (last {window} of episodes, exploring)",
+    "greedy_success_mean": "greedy test success, averaged table",
+    "greedy_success": "greedy test success, last table",
+}
 
 
 def param_heatmap(ds, x: str, y: str, fixed: dict | None = None, variable: str = "success",
-                  window: float = 0.1, ax=None):
-    """Final ``variable`` (mean over seeds and the last ``window`` of episodes)
-    over two grid dimensions of a sweep, the others fixed (seed 003 fig. 9-10).
+                  window: float | int | None = 0.1, ax=None):
+    """Mean over seeds of ``variable`` over two grid dimensions of a sweep, the
+    others fixed (seed 003 fig. 9-10).
 
     Args:
       ds: sweep Dataset; x, y: its grid dims; fixed: values of the other grid
         dims (default: their first value).
+      variable: a per-episode metric (``"success"``: training success, averaged
+        over the final ``window`` of episodes by :func:`final_window`, the one
+        final-window rule) or a per-agent variable without an episode dim
+        (``"greedy_success_mean"``, ``"greedy_success"``: the test phase).
     """
     plt = _pyplot()
     fixed = dict(fixed or {})
+    if variable not in ds:
+        raise ValueError(f"variable: {variable!r} is not in the Dataset; have {sorted(ds.data_vars)}")
     for d in ds[variable].dims:
         if d not in (x, y, "seed", "episode"):
             fixed.setdefault(d, ds[d].values[0])
-    values = _final(ds[variable].sel(fixed), window).transpose(y, x)
+    da = ds[variable].sel(fixed)
+    per_seed = final_window(da, window) if "episode" in da.dims else da.astype(np.float64)
+    values = per_seed.mean("seed").transpose(y, x)
     if ax is None:
         fig, ax = plt.subplots(figsize=(4.2, 3.6))
     else:
         fig = ax.figure
-    vmin, vmax = (0.0, 1.0) if variable == "success" else (None, None)
+    probability = variable in _VARIABLE_TITLES
+    vmin, vmax = (0.0, 1.0) if probability else (None, None)
     image = ax.imshow(values.values, origin="lower", aspect="auto", vmin=vmin, vmax=vmax, cmap="viridis")
     ax.set_xticks(range(values.sizes[x]), [f"{v:g}" for v in values[x].values])
     ax.set_yticks(range(values.sizes[y]), [f"{v:g}" for v in values[y].values])
@@ -222,7 +329,10 @@ def param_heatmap(ds, x: str, y: str, fixed: dict | None = None, variable: str =
         ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
                 color="white" if (vmax is None or v < 0.6 * vmax) else "black")
     label = ", ".join(f"{k}={v:g}" if isinstance(v, (int, float, np.number)) else f"{k}={v}" for k, v in fixed.items())
-    ax.set_title(f"final {variable} ({label})", fontsize=9)
+    what = f"last {window:.0%}" if isinstance(window, float) else ("last tenth" if window is None else
+                                                                   f"last {window}")
+    name = _VARIABLE_TITLES.get(variable, f"final {variable}").format(window=what)
+    ax.set_title(f"{name}\n({label})", fontsize=8)
     fig.colorbar(image, ax=ax, shrink=0.85)
     return fig
 
@@ -230,7 +340,9 @@ def param_heatmap(ds, x: str, y: str, fixed: dict | None = None, variable: str =
 def param_heatmaps(ds, fixed: dict | None = None, variable: str = "success", window: float = 0.1,
                    dims=("alpha", "gamma", "epsilon")):
     """The three pairwise panels (alpha, gamma), (alpha, epsilon), (gamma,
-    epsilon), each with the third dimension held at ``fixed`` (seed 003)."""
+    epsilon), each with the third dimension held at ``fixed`` (seed 003);
+    ``variable``: training ``"success"`` or the test phase
+    ``"greedy_success_mean"`` / ``"greedy_success"`` (see :func:`param_heatmap`)."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     fixed = dict(fixed or {})
@@ -339,8 +451,9 @@ def _fmt(v):
 
 
 def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str | None = None,
-                select: dict | None = None, ax=None, reference=None, reference_label: str = "exact optimum",
-                logx: bool | None = None, even: bool = False, title: str | None = None):
+                select: dict | None = None, ax=None, reference=None, reference_label: str = "reference",
+                logx: bool | None = None, even: bool = False, title: str | None = None,
+                bound=None, bound_label: str = "best epsilon-greedy (bound)"):
     """Final ``variable`` against one hyperparameter, mean and 95 % band over seeds.
 
     Each seed's value is its mean over the final ``window`` of episodes
@@ -357,9 +470,12 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
       by: optional grid dim drawn as one line per value.
       select: ``dim -> value`` for the other grid dims (default their first value).
       ax: axes to draw into (a new figure otherwise).
-      reference: exact optima drawn dashed: a sequence aligned with
-        ``ds[param]`` (one black line), or ``{value of by: sequence}`` (one line
-        per curve, in its colour).
+      reference: exact reference values drawn dashed (e.g. epsilon-greedy on
+        Q*, the limit of Q-learning), labelled ``reference_label``: a sequence
+        aligned with ``ds[param]`` (one black line), or ``{value of by:
+        sequence}`` (one line per curve, in its colour).
+      bound: the same, drawn dotted and labelled ``bound_label`` (e.g. the
+        best epsilon-greedy success, :func:`jaxqnav.planning.best_epsilon_greedy_success`).
       logx: log-scaled x axis (default: when the positive values span more
         than a factor of 20).
       even: place the values evenly, labelled by value (e.g. gamma 0.9, 0.95,
@@ -395,8 +511,13 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
         if isinstance(reference, dict) and reference.get(_plain(g) if g is not None else None) is not None:
             ax.plot(x, np.asarray(reference[_plain(g) if g is not None else None], float), ls="--", lw=1,
                     color=line.get_color(), label=f"{reference_label}" + ("" if g is None else f" ({by} = {_fmt(g)})"))
+        if isinstance(bound, dict) and bound.get(_plain(g) if g is not None else None) is not None:
+            ax.plot(x, np.asarray(bound[_plain(g) if g is not None else None], float), ls=":", lw=1.4,
+                    color=line.get_color(), label=f"{bound_label}" + ("" if g is None else f" ({by} = {_fmt(g)})"))
     if reference is not None and not isinstance(reference, dict):
         ax.plot(x, np.asarray(reference, float), ls="--", lw=1, color="k", label=reference_label)
+    if bound is not None and not isinstance(bound, dict):
+        ax.plot(x, np.asarray(bound, float), ls=":", lw=1.4, color="k", label=bound_label)
     if even:
         logx = False
     if logx is None:
@@ -419,7 +540,7 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
     what = f"last {window:.0%} of episodes" if isinstance(window, float) else f"last {window} episodes"
     ax.set_title(title or f"{variable} ({what}), mean and 95% band over {n_seeds} seeds"
                  + (f"\n{fixed}" if fixed else ""), fontsize=9)
-    if by is not None or reference is not None:
+    if by is not None or reference is not None or bound is not None:
         ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig

@@ -46,7 +46,11 @@ FORMAT = "jaxqnav-sweep/1"
 MANIFEST = "sweep.json"
 CHUNKS = "chunks"
 METRICS = ("return", "length", "success", "collisions")
+PER_AGENT = ("greedy_success", "greedy_success_mean")  # one value per agent: the test phase
 _LONG_NAMES = {
+    "greedy_success": "P(greedy policy of the last Q-table reaches the goal within max_steps), after training",
+    "greedy_success_mean": "P(greedy policy of the averaged Q-table reaches the goal within max_steps), "
+                           "after training",
     "return": "undiscounted episode return",
     "length": "episode length (steps)",
     "success": "reached the goal",
@@ -58,7 +62,7 @@ _LONG_NAMES = {
 # changes a result).
 CONFIG_KEYS = ("env", "env_spec", "env_params", "base_hparams", "grid_names", "grid_values", "num_seeds",
                "num_episodes", "keep_q", "root_key_data", "root_key_impl", "jaxqnav_version", "jax_version",
-               "backend")
+               "backend", "greedy_success")
 
 
 def config_digest(manifest: dict) -> str:
@@ -285,7 +289,8 @@ class SweepStore:
         import xarray as xr
 
         start, stop = self.bounds(i)
-        dims = {k: ("agent", "episode") if k in METRICS else ("agent", "state", "action") for k in results}
+        dims = {k: ("agent", "episode") if k in METRICS else ("agent",) if k in PER_AGENT else
+                ("agent", "state", "action") for k in results}
         ds = xr.Dataset({k: (dims[k], np.asarray(v)) for k, v in results.items()},
                         coords={"agent": np.arange(start, stop)},
                         attrs={"format": FORMAT, "chunk": i, "start": start, "stop": stop,
@@ -340,6 +345,9 @@ class SweepStore:
         if m["keep_q"]:
             for k in ("q", "q_mean"):
                 arrays[k] = np.empty((n, int(m["num_states"]), len(m["action_names"])), np.float32)
+        if m.get("greedy_success", "off") != "off":
+            for k in PER_AGENT:
+                arrays[k] = np.empty(n, np.float32)
         for i in range(self.num_chunks):
             start, stop = self.bounds(i)
             part = sources[i]._read(i)  # checked above
@@ -379,10 +387,15 @@ def assemble_dataset(manifest: dict, arrays: dict):
         coords["action"] = list(manifest["action_names"])
         for k in ("q", "q_mean"):
             data_vars[k] = (dims + ("state", "action"), arrays[k].reshape(shape + arrays[k].shape[1:]))
+    for k in PER_AGENT:
+        if k in arrays:
+            data_vars[k] = (dims, arrays[k].reshape(shape))
     attrs = {k: manifest[k] for k in manifest["attrs_keys"]}
     ds = xr.Dataset(data_vars=data_vars, coords=coords, attrs=attrs)
     for k in ds.data_vars:
         ds[k].attrs["long_name"] = _LONG_NAMES[k]
+        if k in PER_AGENT:
+            ds[k].attrs["method"] = manifest["greedy_success"]
     return ds
 
 

@@ -36,6 +36,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from . import greedy_success as test_phase
 from . import rng
 from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams
 from .runner import bytes_per_agent, run_local
@@ -369,7 +370,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
           block_steps: int = DEFAULT_BLOCK_STEPS, devices: int | None = None,
           workers: int | str | None = "auto", out: str | os.PathLike | None = None, overwrite: bool = False,
           progress: bool | None = None, chunk_agents: int | None = None,
-          process_index: int | None = None, process_count: int | None = None):
+          process_index: int | None = None, process_count: int | None = None,
+          greedy_success: bool = True, greedy_trials: int = 100):
     """Train every configuration of ``grid`` x ``num_seeds`` seeds in one batch.
 
     Args:
@@ -404,11 +406,22 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         ``jax.process_index()`` / ``jax.process_count()``, i.e. the hosts of
         ``jax.distributed.initialize()``); needs ``out`` when
         ``process_count > 1``.
+      greedy_success: record each agent's test phase at the end of training
+        (:mod:`jaxqnav.greedy_success`): the probability that the greedy
+        policy of its last table (``greedy_success``) and of its averaged
+        table (``greedy_success_mean``, seed 003's test table) reaches the
+        goal within its T; exact by DP where the cell model applies, else
+        Monte Carlo with ``greedy_trials`` episodes (the variables' ``method``
+        attribute says which). False skips it (no averaged table is tracked
+        then, unless ``keep_q``).
+      greedy_trials: Monte Carlo episodes per agent and table.
 
     Returns:
       ``xarray.Dataset`` with dims ``(*grid, "seed", "episode")`` and variables
-      ``return``, ``length``, ``success``, ``collisions`` (and ``q``, ``q_mean``
-      with dims ``(*grid, "seed", "state", "action")`` when ``keep_q``). With
+      ``return``, ``length``, ``success``, ``collisions`` (training, while
+      exploring), ``greedy_success``, ``greedy_success_mean`` ``(*grid,
+      "seed")`` (the test phase) and ``q``, ``q_mean`` with dims ``(*grid,
+      "seed", "state", "action")`` when ``keep_q``. With
       several processes, the process that finds every chunk on disk at its
       end returns the merged Dataset and the others return ``None``
       (``jaxqnav.load(out)`` merges them at any time).
@@ -419,6 +432,13 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ValueError(f"num_seeds: must be an integer >= 1, got {num_seeds!r}")
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
+    if isinstance(greedy_trials, bool) or not isinstance(greedy_trials, (int, np.integer)) or greedy_trials < 1:
+        raise ValueError(f"greedy_trials: must be an integer >= 1, got {greedy_trials!r}")
+    test_method = None
+    if greedy_success:
+        test_method = test_phase.greedy_success_method(
+            env, params, {n: v for n, v in zip(names, values) if n not in HPARAM_FIELDS})
+    need_q = bool(keep_q) or test_method is not None
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
     n_agents = n_configs * num_seeds
@@ -432,7 +452,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if process_count > 1 and out is None:
         raise ValueError("out: a sweep split over several processes needs an output folder (out=...)")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    per_agent = bytes_per_agent(env, num_episodes, keep_q)
+    per_agent = bytes_per_agent(env, num_episodes, need_q)
     if budget < per_agent:
         raise ValueError(f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)")
     if chunk_agents is not None and (isinstance(chunk_agents, bool) or not isinstance(chunk_agents, (int, np.integer))
@@ -458,6 +478,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     manifest = json.loads(_json(dict(
         attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,
         keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk,
+        greedy_success=("off" if test_method is None else
+                        test_phase.method_description(test_method, int(greedy_trials))),
         num_chunks=store_lib.chunk_plan(n_agents, chunk), num_states=env.num_states,
         action_names=list(getattr(env, "action_names", range(env.num_actions))),
     )))
@@ -491,9 +513,16 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
                 t0 = time.perf_counter()
                 blocks.append(run_batch(env, params, HParams(**{f: v[start:stop] for f, v in stacked.items()}),
                                         keys[start:stop], num_episodes,
-                                        swept_params={n: v[start:stop] for n, v in swept.items()}, keep_q=keep_q,
+                                        swept_params={n: v[start:stop] for n, v in swept.items()}, keep_q=need_q,
                                         memory_budget=budget, tile=tile, block_steps=block_steps, devices=devices,
                                         workers=n_workers))
+                if test_method is not None:  # the test phase of this block's agents
+                    blocks[-1]["greedy_success"], blocks[-1]["greedy_success_mean"] = test_phase.greedy_success_of(
+                        blocks[-1], env, params, max_steps=stacked["max_steps"][start:stop],
+                        swept={n: v[start:stop] for n, v in swept.items()}, key_words=keys[start:stop],
+                        method=test_method, num_trials=int(greedy_trials))
+                    if not keep_q:
+                        del blocks[-1]["q"], blocks[-1]["q_mean"]
                 seconds += time.perf_counter() - t0
                 steps += int(blocks[-1]["length"].sum(dtype=np.int64))
                 bar.set_postfix_str(f"chunk {i + 1}/{num_chunks}, {steps / max(seconds, 1e-9) / 1e6:.1f} M "

@@ -22,6 +22,18 @@ def test_sweep_smoke_writes_results_and_figure(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "agent-steps/s" in text and "best configurations" in text
     assert not [p for p in os.listdir(out) if p.startswith(".tmp-")]  # atomic writes leave nothing behind
+    # each configuration: its test phase, the limit of Q-learning and the bound, as computed by the planners
+    import jaxqnav as jq
+    from jaxqnav import planning
+
+    env, params = jq.make("TeleportGrid-10x10")
+    bound = planning.best_epsilon_greedy_success(env, params, 0.1, 50)
+    limit, length = planning.epsilon_greedy_on_q_star(env, params, 0.95, 0.1, 50)
+    assert "greedy test success" in text and "(averaged table)" in text
+    assert (f"epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning) {limit:.3f}, {length:.1f} steps; "
+            f"best epsilon-greedy (bound) {bound:.3f}") in text
+    assert "optimum" not in text
+    assert ds["greedy_success_mean"].attrs["method"].startswith("exact")
 
 
 def test_flags_override_preset(tmp_path):
@@ -124,4 +136,36 @@ def test_heatmap_quick(tmp_path, capsys):
 def test_heatmap_bad_policy(tmp_path, capsys):
     assert main(["heatmap", "--quick", "--policies", "best", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "unknown policy 'best'" in err and err.count("\n") == 1
+    assert "unknown policy 'best'; valid: ['random_fixed', 'random', 'learned', 'optimal']" in err
+    assert err.count("\n") == 1
+
+
+def test_heatmap_budgets_and_table(tmp_path, capsys):
+    out = tmp_path / "hm"
+    argv = ["heatmap", "--quick", "--episodes", "3,6", "--table", "final", "--policies", "learned,optimal",
+            "--max-steps", "20", "--out", str(out)]
+    assert main(argv) == 0
+    ds = xr.load_dataset(out / "heatmap.nc")
+    assert tuple(ds["success"].dims) == ("policy", "num_episodes", "max_steps", "row", "col")
+    assert list(ds["num_episodes"].values) == [3, 6] and ds.attrs["table"] == "final"
+    text = capsys.readouterr().out
+    assert "after 3 training episodes:" in text and "after 6 training episodes:" in text
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--episodes", "10,5"], "--episodes: budgets must be strictly increasing"),
+        (["--episodes", "0"], "--episodes: must be an integer >= 1"),
+        (["--table", "avg"], "invalid choice: 'avg'"),
+    ],
+)
+def test_heatmap_bad_values_one_line_exit_2(tmp_path, argv, message, capsys):
+    try:
+        rc = main(["heatmap", "--quick", "--out", str(tmp_path / "x")] + argv)
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not (tmp_path / "x").exists()

@@ -25,6 +25,16 @@ def test_learning_curves_content(ds):
     assert ax.get_xlabel() == "episode" and "success" in ax.get_ylabel()
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["alpha = 0.1", "alpha = 0.5"]
     assert "4 seeds" in ax.get_title()
+    # a reference shared by both curves is one black dashed line; the bound one dotted line per curve
+    fig = learning_curves(ds, "success", by="alpha", reference={0.1: 0.8, 0.5: 0.8}, reference_label="limit",
+                          bound={0.1: 0.9, 0.5: 0.95})
+    ax = fig.axes[0]
+    dashed = [line for line in ax.lines if line.get_linestyle() == "--"]
+    dotted = [line for line in ax.lines if line.get_linestyle() == ":"]
+    assert len(dashed) == 1 and dashed[0].get_ydata()[0] == 0.8
+    assert sorted(line.get_ydata()[0] for line in dotted) == [0.9, 0.95]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "limit" in labels and "best epsilon-greedy (bound) (alpha = 0.5)" in labels
 
 
 def test_smooth_and_band():
@@ -41,14 +51,45 @@ def test_success_heatmaps_panels():
 
     env = GridWorld(GridSpec(height=3, width=3, n_obstacles=1, motion="teleport"), name="T3")
     params = env.make_params(start=(0, 0), goal=(2, 2))
-    hm = jq.success_heatmap(env, params, max_steps=(3, 6), num_seeds=2, num_episodes=5, num_trials=10)
+    hm = jq.success_heatmap(env, params, max_steps=(3, 6), num_seeds=2, num_episodes=[2, 5], num_trials=10,
+                            monte_carlo=False)
     fig = success_heatmaps(hm)
     panels = [ax for ax in fig.axes if ax.images and ax.get_title()]
-    assert len(panels) == 6
+    assert len(panels) == 8
     assert all(ax.images[0].get_clim() == (0.0, 1.0) for ax in panels)  # shared colour scale
     assert any("S" == t.get_text() for t in panels[0].texts)
-    assert panels[0].get_title().startswith("random, T = 3")
-    assert "P(reach" in fig.axes[-1].get_ylabel()
+    assert panels[0].get_title().startswith("T = 3: mean")
+    assert "obstacles fixed per trial" in panels[0].get_ylabel() and "re-drawn" in panels[2].get_ylabel()
+    assert "averaged table" in panels[4].get_ylabel() and "optimal" in panels[6].get_ylabel()
+    assert "P(reach" in fig.axes[-1].get_ylabel() and "5 training episodes" in fig._suptitle.get_text()
+    learned = hm["success"].sel(policy="learned", max_steps=6, num_episodes=5).values
+    np.testing.assert_allclose(panels[5].images[0].get_array().filled(np.nan), learned, equal_nan=True)
+    fig = success_heatmaps(hm, num_episodes=2)
+    assert "2 training episodes" in fig._suptitle.get_text()
+
+
+def test_success_by_budget_draws_learned_against_budget_beside_both_walkers():
+    from jaxqnav.envs import GridSpec, GridWorld
+    from jaxqnav.plotting import success_by_budget
+
+    env = GridWorld(GridSpec(height=3, width=3, n_obstacles=1, motion="teleport"), name="T3")
+    params = env.make_params(start=(0, 0), goal=(2, 2))
+    hm = jq.success_heatmap(env, params, max_steps=(3, 6), num_seeds=3, num_episodes=[1, 4, 9], num_trials=20,
+                            monte_carlo=False)
+    fig = success_by_budget(hm)
+    ax = fig.axes[1]
+    learned = [line for line in ax.lines if line.get_marker() == "o"][0]
+    np.testing.assert_allclose(learned.get_xdata(), [1, 4, 9])
+    expected = hm["learned_by_seed"].sel(max_steps=6).mean(("row", "col", "seed")).values
+    np.testing.assert_allclose(learned.get_ydata(), expected, rtol=1e-6)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("2-3 times in 10" in t for t in labels)
+    fixed = float(hm["success"].sel(policy="random_fixed", max_steps=6).isel(num_episodes=0).mean())
+    assert any(t.startswith("random walker, obstacles fixed per trial") and t.endswith(f"{fixed:.2f}")
+               for t in labels)
+    assert any("re-drawn" in t for t in labels) and any("optimal" in t for t in labels)
+    with pytest.raises(ValueError, match="num_episodes"):
+        success_by_budget(hm.isel(num_episodes=0))
 
 
 def test_param_heatmaps(teleport):
@@ -61,8 +102,21 @@ def test_param_heatmaps(teleport):
     ax = fig.axes[0]
     assert ax.get_xlabel() == "alpha" and ax.get_ylabel() == "gamma"
     assert ax.images[0].get_array().shape == (2, 2) and len(ax.texts) == 4
+    from jaxqnav.summary import final_window
+
+    expected = final_window(sw["success"].sel(epsilon=0.1), 0.1).mean("seed").transpose("gamma", "alpha").values
+    np.testing.assert_allclose(ax.images[0].get_array(), expected)
+    assert ax.get_title().startswith("training success")
     fig = param_heatmaps(sw, {"alpha": 0.1, "gamma": 0.9, "epsilon": 0.1})
     assert sum(1 for a in fig.axes if a.images) == 3
+    # the test phase: one value per agent, no episode window
+    fig = param_heatmaps(sw, {"alpha": 0.1, "gamma": 0.9, "epsilon": 0.1}, variable="greedy_success_mean")
+    ax = fig.axes[0]
+    assert ax.get_title().startswith("greedy test success, averaged table")
+    expected = sw["greedy_success_mean"].sel(epsilon=0.1).mean("seed").transpose("gamma", "alpha").values
+    np.testing.assert_allclose(ax.images[0].get_array(), expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="variable: 'greedy'"):
+        param_heatmap(sw, "alpha", "gamma", variable="greedy")
 
 
 def test_point_robot_paths_and_sensor_fan():
@@ -100,7 +154,8 @@ def test_sensitivity_curves_one_line_per_value_with_bands(teleport):
     env, params = teleport
     sw = jq.sweep(env, params, grid={"alpha": [0.01, 0.1, 1.0], "epsilon": [0.1, 0.5]}, num_seeds=3,
                   num_episodes=10, hp=jq.HParams(max_steps=20))
-    fig = sensitivity(sw, "alpha", by="epsilon", window=0.5, reference={0.1: [0.5, 0.6, 0.7]})
+    fig = sensitivity(sw, "alpha", by="epsilon", window=0.5, reference={0.1: [0.5, 0.6, 0.7]},
+                      reference_label="epsilon-greedy on Q*")
     ax = fig.axes[0]
     curves = [line for line in ax.lines if line.get_marker() == "o"]
     assert len(curves) == 2 and len(ax.collections) == 2  # one band per curve
@@ -108,13 +163,16 @@ def test_sensitivity_curves_one_line_per_value_with_bands(teleport):
     expected = final_window(sw["success"].sel(epsilon=0.1), 5).mean("seed").values
     np.testing.assert_allclose(curves[0].get_ydata(), expected)
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert labels == ["epsilon = 0.1", "exact optimum (epsilon = 0.1)", "epsilon = 0.5"]
+    assert labels == ["epsilon = 0.1", "epsilon-greedy on Q* (epsilon = 0.1)", "epsilon = 0.5"]
     assert "3 seeds" in ax.get_title()
-    # other dims selected: one line, a shared reference
-    fig = sensitivity(sw, "epsilon", select={"alpha": 0.1}, reference=[0.9, 0.5], logx=False)
+    # other dims selected: one line, a shared reference and a bound
+    fig = sensitivity(sw, "epsilon", select={"alpha": 0.1}, reference=[0.9, 0.5], bound=[0.95, 0.6], logx=False)
     ax = fig.axes[0]
-    assert len(ax.lines) == 2 and len(ax.collections) == 1 and "alpha=0.1" in ax.get_title()
+    assert len(ax.lines) == 3 and len(ax.collections) == 1 and "alpha=0.1" in ax.get_title()
     np.testing.assert_allclose(ax.lines[1].get_ydata(), [0.9, 0.5])
+    np.testing.assert_allclose(ax.lines[2].get_ydata(), [0.95, 0.6])
+    assert ax.lines[2].get_linestyle() == ":"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["reference", "best epsilon-greedy (bound)"]
     fig = sensitivity(sw, "alpha", select={"epsilon": 0.1}, even=True)
     ax = fig.axes[0]
     assert ax.get_xscale() == "linear" and list(ax.lines[0].get_xdata()) == [0.0, 1.0, 2.0]

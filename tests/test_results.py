@@ -159,7 +159,7 @@ def test_memory_budget_sets_chunk_size(teleport, tmp_path):
     env, params = teleport
     from jaxqnav.runner import bytes_per_agent
 
-    per_agent = bytes_per_agent(env, EPISODES, False)
+    per_agent = bytes_per_agent(env, EPISODES, True)  # the test phase needs both tables of each agent
     _sweep(teleport, tmp_path / "s", chunk_agents=None, memory_budget=per_agent * 30)
     manifest = jq.load(tmp_path / "s")  # loads fine
     assert manifest.sizes["seed"] == SEEDS

@@ -24,7 +24,9 @@ def test_dataset_layout(small):
     env, params, grid, ds = small
     assert tuple(ds["length"].dims) == ("alpha", "gamma", "epsilon", "max_steps", "seed", "episode")
     assert ds["length"].shape == (2, 2, 2, 2, 6, 15)
-    assert set(ds.data_vars) == {"return", "length", "success", "collisions", "q", "q_mean"}
+    assert set(ds.data_vars) == {"return", "length", "success", "collisions", "q", "q_mean", "greedy_success",
+                                 "greedy_success_mean"}
+    assert ds["greedy_success"].dims == ("alpha", "gamma", "epsilon", "max_steps", "seed")
     assert tuple(ds["q"].dims[-2:]) == ("state", "action")
     assert list(ds["action"].values) == ["up", "down", "left", "right"]
     for name, values in grid.items():
@@ -58,7 +60,7 @@ def test_compiles_once_across_chunks_and_horizons(teleport, monkeypatch):
     runner.compiled_runner.cache_clear()
     per_agent = runner.bytes_per_agent(env, 7)
     ds = jq.sweep(env, params, grid={"alpha": [0.1, 0.3, 0.5], "max_steps": [10, 30]}, num_seeds=9,
-                  num_episodes=7, memory_budget=per_agent * 8, tile=4)
+                  num_episodes=7, memory_budget=per_agent * 9, tile=4)  # 6 chunks of 9 agents
     assert ds["length"].shape == (3, 2, 9, 7)
     runner.compiled_runner.cache_clear()
 
@@ -207,3 +209,66 @@ def test_bad_snapshots(teleport):
     for bad in ([], [5, 3], [3, 3], [0, 4], [4, 11], [2.5], "10"):
         with pytest.raises(ValueError, match="snapshots: expected"):
             jq.run_batch(env, params, stacked, keys, 10, snapshots=bad)
+
+
+def test_test_phase_is_the_exact_greedy_success_of_each_table(small):
+    """greedy_success[_mean] of every agent equals the DP of the greedy policy of
+    its kept table (planning.success_probability_policy), within its own T."""
+    from jaxqnav import planning
+
+    env, params, grid, ds = small
+    assert ds["greedy_success"].attrs["method"].startswith("exact")
+    model = planning.cell_model(env, params)
+    for t in grid["max_steps"]:
+        for var, table in (("greedy_success", "q"), ("greedy_success_mean", "q_mean")):
+            q = ds[table].sel(max_steps=t).values.reshape((-1,) + ds[table].shape[-2:])
+            expected = jax.jit(jax.vmap(lambda qq: planning.success_probability_policy(
+                model, planning.greedy_policy_matrix(qq), t)[0]))(jnp.asarray(q))
+            np.testing.assert_allclose(ds[var].sel(max_steps=t).values.ravel(), np.asarray(expected), atol=1e-6)
+
+
+def test_test_phase_without_q_and_off():
+    from jaxqnav import planning
+
+    env = jq.GridWorld(jq.GridSpec(height=4, width=4, n_obstacles=2, motion="teleport"), name="Tiny4")
+    params = env.make_params(start=(0, 0), goal=(3, 3))
+    grid = {"alpha": [0.3], "max_steps": [8]}
+    kept = jq.sweep(env, params, grid=grid, num_seeds=8, num_episodes=20, keep_q=True)
+    plain = jq.sweep(env, params, grid=grid, num_seeds=8, num_episodes=20)
+    model = planning.cell_model(env, params)
+    q = jnp.asarray(kept["q_mean"].values.reshape(8, 16, 4))
+    expected = jax.vmap(lambda qq: planning.success_probability_policy(model, planning.greedy_policy_matrix(qq),
+                                                                       8)[0])(q)
+    np.testing.assert_allclose(kept["greedy_success_mean"].values.ravel(), np.asarray(expected), atol=1e-6)
+    values = kept["greedy_success_mean"].values
+    assert values.min() < 0.5 < values.max()  # learned and unlearned agents: the values differ
+    assert "q" not in plain and "q_mean" not in plain
+    for var in ("greedy_success", "greedy_success_mean"):
+        np.testing.assert_array_equal(plain[var].values, kept[var].values)
+    off = jq.sweep(env, params, grid=grid, num_seeds=8, num_episodes=20, greedy_success=False)
+    assert "greedy_success" not in off and np.array_equal(off["length"].values, plain["length"].values)
+    with pytest.raises(ValueError, match="greedy_trials: must be an integer >= 1"):
+        jq.sweep(env, params, grid=grid, num_seeds=3, num_episodes=6, greedy_trials=0)
+
+
+def test_test_phase_by_monte_carlo_where_no_cell_model_applies():
+    """WanderGrid (obstacles persist): greedy success by Monte Carlo, agent i's
+    trials keyed by fold_in(hash32(seed key), 0xFFFFFFFE): equal to
+    jq.evaluate with that key, and the same agent alone gives the same value."""
+    from jaxqnav import rng
+    from jaxqnav.greedy_success import TEST_KEY_TAG
+
+    env, params = jq.make("WanderGrid-10x10", height=4, width=4, n_obstacles=1)
+    ds = jq.sweep(env, params, grid={"max_steps": [15]}, num_seeds=3, num_episodes=30, keep_q=True, greedy_trials=40)
+    assert ds["greedy_success"].attrs["method"].startswith("monte carlo: the fraction of 40 greedy episodes")
+    for s in range(3):
+        words = rng.key_words(jq.seed_key(jax.random.key(0), s))
+        key = rng.words_key(*rng.fold_words(*words, TEST_KEY_TAG))
+        for var, table in (("greedy_success", "q"), ("greedy_success_mean", "q_mean")):
+            q = jnp.asarray(ds[table].isel(max_steps=0, seed=s).values)
+            expected = float(jq.evaluate(env, params, q, key, 40, 15).success)
+            assert float(ds[var].isel(max_steps=0, seed=s)) == pytest.approx(expected, abs=1e-6)
+    alone = jq.sweep(env, params, grid={"max_steps": [15]}, num_seeds=1, num_episodes=30, greedy_trials=40)
+    for var in ("greedy_success", "greedy_success_mean"):
+        assert float(alone[var].isel(max_steps=0, seed=0)) == float(ds[var].isel(max_steps=0, seed=0))
+    assert len(np.unique(ds["greedy_success"].values)) > 1

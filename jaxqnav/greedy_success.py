@@ -1,0 +1,176 @@
+"""The test phase of a sweep: each agent's greedy success at the end of training.
+
+Seed 003 tests what was learned: "no further learning occurred; the robot
+utilizes the final Q-table", the final table being the average of the
+per-episode tables (Alg. 1 lines 13-16). A sweep records, per agent, the
+probability that the greedy policy of its last table (``greedy_success``) and
+of its averaged table (``greedy_success_mean``) reaches the goal from the
+start within the agent's own horizon T, with the agent's own env params:
+
+* ``"exact"``: finite-horizon DP on the cell model
+  (:func:`jaxqnav.planning.success_probability_policy` on
+  :func:`jaxqnav.planning.greedy_policy_matrix`, ties uniform as the greedy
+  sampler breaks them), wherever :func:`jaxqnav.planning.has_exact_model`
+  holds for every configuration;
+* ``"monte_carlo"`` otherwise: the fraction of ``num_trials`` greedy episodes
+  (:func:`jaxqnav.evaluate`) that reach the goal. Agent ``i``'s trials use the
+  key ``fold_in(hash32(agent key), 0xFFFFFFFE)`` (trial ``j``: its
+  ``fold_in(., j)``), a function of the agent's seed key only, so an agent
+  gets the same estimate inside a sweep and alone. (The trainer uses the
+  agent key folded with episode indices ``0..E-1`` and with ``0xFFFFFFFF``.)
+
+:func:`greedy_success_of` is called once per block of a sweep: the block's
+results dict in, the two arrays out.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from typing import Mapping, Sequence
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from ._devices import compiler_options
+from . import planning, rng
+from .evaluation import _evaluate_impl, greedy_policy
+
+__all__ = ["METHODS", "VARIABLES", "TEST_KEY_TAG", "greedy_success_method", "greedy_success_of",
+           "method_description"]
+
+METHODS = ("exact", "monte_carlo")
+VARIABLES = ("greedy_success", "greedy_success_mean")
+TEST_KEY_TAG = 0xFFFFFFFE
+_BLOCK = 4096  # agents per evaluation call (bounds the [agents, cells, actions] arrays)
+_TILE = 512  # agents evaluated together inside a call (their arrays stay in cache)
+
+
+def greedy_success_method(env, params, swept_values: Mapping[str, Sequence] | None = None) -> str:
+    """``"exact"`` when the cell model applies to ``params`` with every
+    combination of the swept env values (``{name: list of values}``, e.g.
+    the grid's ``move_probability`` entries), else ``"monte_carlo"``."""
+    names = list(swept_values or {})
+    for combo in itertools.product(*(list(swept_values[n]) for n in names)):
+        p = params.replace(**{n: jnp.asarray(v, np.asarray(getattr(params, n)).dtype) for n, v in zip(names, combo)})
+        if not planning.has_exact_model(env, p):
+            return "monte_carlo"
+    return "exact"
+
+
+def method_description(method: str, num_trials: int) -> str:
+    """The ``method`` attribute written beside the two variables."""
+    if method == "exact":
+        return ("exact: finite-horizon DP on the cell model of the greedy policy (ties uniform), "
+                "from the start within the agent's max_steps")
+    return (f"monte carlo: the fraction of {num_trials} greedy episodes (jaxqnav.evaluate, fresh obstacles) "
+            "that reach the goal within the agent's max_steps")
+
+
+def greedy_success_probability(model: planning.CellModel, q: jax.Array, horizon: int, start) -> jax.Array:
+    """P(the greedy policy of each table reaches the goal from ``start`` within
+    ``horizon`` steps), for a batch of tables ``q`` ``[B, C, A]``: float32 ``[B]``.
+
+    The same DP as :func:`jaxqnav.planning.success_probability_policy` on
+    :func:`jaxqnav.planning.greedy_policy_matrix` (tested equal), laid out
+    with the agents last so that the gathers ``P[target]`` move whole rows:
+    ``P_{k+1}(s) = stay(s) P_k(s) + sum_a move(s, a) P_k(t(s, a))`` with
+    ``stay = sum_a pi fail`` and ``move = pi (1 - fail)`` computed once. It
+    stops early at a bitwise fixed point (``P_{k+1} == P_k``: every later
+    step would repeat it), so the result is that of all ``horizon`` steps.
+    """
+    pi = jnp.moveaxis(planning.greedy_policy_matrix(q), 0, -1)  # [C, A, B]
+    fail = model.fail[:, :, None]
+    stay = jnp.sum(pi * fail, axis=1)
+    move = pi * (1.0 - fail)
+    n_cells, n_actions = model.target.shape
+    is_goal = (jnp.arange(n_cells) == model.goal)[:, None]
+    p0 = jnp.broadcast_to(is_goal.astype(jnp.float32), stay.shape)
+
+    def body(carry):
+        k, p, _ = carry
+        new = stay * p
+        for a in range(n_actions):
+            new = new + move[:, a, :] * p[model.target[:, a], :]
+        new = jnp.where(is_goal, 1.0, new)
+        return k + 1, new, jnp.any(new != p)
+
+    _, p, _ = jax.lax.while_loop(lambda c: (c[0] < horizon) & c[2], body, (jnp.int32(0), p0, jnp.bool_(True)))
+    return p[start]
+
+
+@functools.lru_cache(maxsize=64)
+def _exact_fn(horizon: int, tile: int):
+    def run(model, q, start):
+        tiles = q.reshape((-1, tile) + q.shape[1:])
+        return jax.lax.map(lambda x: greedy_success_probability(model, x, horizon, start), tiles).reshape(-1)
+
+    return jax.jit(run, compiler_options=compiler_options())
+
+
+@functools.lru_cache(maxsize=64)
+def _monte_carlo_fn(env, num_trials: int):
+    def one(params, q, k0, k1, horizon):
+        key = rng.words_key(*rng.fold_words(k0, k1, TEST_KEY_TAG))
+        return _evaluate_impl(env, params, q, key, horizon, num_trials=num_trials, policy=greedy_policy).success
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, None)), compiler_options=compiler_options())
+
+
+def _groups(max_steps: np.ndarray, swept: Mapping[str, np.ndarray]):
+    """Agents with the same horizon and swept env values, as index arrays."""
+    columns = [np.asarray(max_steps).reshape(-1)] + [np.asarray(v).reshape(len(max_steps), -1)[:, 0]
+                                                      for v in swept.values()]
+    keys = np.stack([c.astype(np.float64) for c in columns], axis=1)
+    unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+    return [(unique[g], np.flatnonzero(inverse.reshape(-1) == g)) for g in range(len(unique))]
+
+
+def greedy_success_of(results: Mapping[str, np.ndarray], env, params, *, max_steps: np.ndarray,
+                      swept: Mapping[str, np.ndarray] | None, key_words: np.ndarray, method: str,
+                      num_trials: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Each agent's greedy test success, of its last and of its averaged table.
+
+    Args:
+      results: a block's results (needs ``q`` and ``q_mean``, ``[B, S, A]``).
+      env, params: the sweep's environment and shared params.
+      max_steps: int ``[B]``, each agent's horizon T.
+      swept: the swept env-param values per agent (``{name: [B]}``) or None.
+      key_words: uint32 ``[B, 2]``, the hash32 words of each agent's seed key
+        (Monte Carlo only).
+      method: ``"exact"`` or ``"monte_carlo"`` (:func:`greedy_success_method`).
+      num_trials: Monte Carlo episodes per agent and table.
+
+    Returns:
+      ``(greedy_success, greedy_success_mean)``: float32 ``[B]`` each.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+    swept = dict(swept or {})
+    tables = (np.asarray(results["q"]), np.asarray(results["q_mean"]))
+    n = len(tables[0])
+    out = (np.full(n, np.nan, np.float32), np.full(n, np.nan, np.float32))
+    for values, idx in _groups(max_steps, swept):
+        horizon = int(values[0])
+        p = params.replace(**{name: jnp.asarray(v, np.asarray(getattr(params, name)).dtype)
+                              for name, v in zip(swept, values[1:])})
+        if method == "exact":
+            model = planning.cell_model(env, p)
+            start = jnp.int32(int(p.start[0]) * env.spec.width + int(p.start[1]))
+            tile = min(_TILE, len(idx))
+            fn = _exact_fn(horizon, tile)
+            for table, dest in zip(tables, out):
+                for lo in range(0, len(idx), _BLOCK):
+                    part = idx[lo:lo + _BLOCK]
+                    padded = np.concatenate([part, np.full(-len(part) % tile, part[-1])])
+                    dest[part] = np.asarray(fn(model, jnp.asarray(table[padded]), start))[:len(part)]
+        else:
+            fn = _monte_carlo_fn(env, int(num_trials))
+            words = np.asarray(key_words, np.uint32)
+            for table, dest in zip(tables, out):
+                for lo in range(0, len(idx), _BLOCK):
+                    part = idx[lo:lo + _BLOCK]
+                    dest[part] = np.asarray(fn(p, jnp.asarray(table[part]), jnp.asarray(words[part, 0]),
+                                               jnp.asarray(words[part, 1]), jnp.int32(horizon)))
+    return out
