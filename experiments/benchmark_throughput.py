@@ -3,9 +3,12 @@
 Workload (one agent-step = one environment step + one Q-learning update):
 TeleportGrid-10x10 (20 obstacles re-drawn uniformly after every step),
 epsilon-greedy 0.1 with random tie-breaking, alpha 0.1, gamma 0.95, horizon
-T = 100, zero-initialised Q, automatic reset, E episodes per agent. Two
-obstacle modes: ``full`` (every obstacle drawn) and ``marginal`` (only "is
-the target blocked", exact in distribution for this world).
+T = 100, zero-initialised Q, automatic reset, E episodes per agent. Obstacle
+modes: ``full`` (every obstacle drawn, independently: ``obstacle_overlap=True``,
+the peers' model) and ``marginal`` (only "is the target blocked", exact in
+distribution for this world), and ``distinct`` / ``marginal_distinct``, the
+same with the 20 obstacles on 20 distinct cells (``obstacle_overlap=False``,
+the registered default; no peer).
 
 Peers: a numba loop (``prange`` over agents, each agent with its own
 counter-based generator: the ``bench`` extra), and a vectorised NumPy
@@ -69,6 +72,9 @@ def _rss() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+# mode -> (obstacle_sampling, obstacle_overlap)
+MODES = {"full": ("full", True), "marginal": ("marginal", True), "distinct": ("full", False),
+         "marginal_distinct": ("marginal", False)}
 ROBOT_HPARAMS = {"PointRobot-Lidar": ("seed001_softmax", {}),
                  "PointRobot-Goal-30": ("seed000", {"max_steps": 300})}
 
@@ -85,7 +91,8 @@ def run_one(batch: int, episodes: int, mode: str, workers: int, env_name: str = 
         preset, overrides = ROBOT_HPARAMS[env_name]
         hp = jq.HParams.preset(preset, **overrides, lam=lam)
     else:
-        env, params = jq.make(env_name, obstacle_sampling=mode)
+        sampling, overlap = MODES[mode]
+        env, params = jq.make(env_name, obstacle_sampling=sampling, obstacle_overlap=overlap)
         hp = jq.HParams(alpha=0.1, gamma=0.95, epsilon=0.1, max_steps=100)
     rss_start = _rss()
     stacked = jq.HParams(**{f: np.full(batch, getattr(hp, f)) for f in hp.__dataclass_fields__})
@@ -304,7 +311,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--batch", default="1,64,1024,8192,32768,131072,1000000",
                         help="comma-separated batch sizes B")
-    parser.add_argument("--modes", default="full,marginal", help="obstacle modes to measure")
+    parser.add_argument("--modes", default="full,marginal,distinct",
+                        help=f"obstacle modes to measure, of {sorted(MODES)}")
     parser.add_argument("--quick", action="store_true", help="toy sizes (for the test suite)")
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--episodes", type=int, help=argparse.SUPPRESS)
@@ -350,7 +358,8 @@ def main(argv=None) -> int:
             local = measure_subprocess(b, episodes, mode, 0)
             pool = measure_subprocess(b, episodes, mode, cores) if (cores > 1 and not args.quick and b >= 1024) \
                 else None
-            nb_rate = bench_numba(peer, b, episodes, mode) if peer is not None else float("nan")
+            nb_rate = bench_numba(peer, b, episodes, mode) if (peer is not None and MODES[mode][1]) \
+                else float("nan")
             np_rate = bench_numpy(b, 0.3 if args.quick else 1.5) if (mode == "full" and b <= 131072) \
                 else float("nan")
             best = max(local["rate"], pool["rate"] if pool else 0.0)

@@ -1,11 +1,13 @@
 """The README's figures: small PNGs under docs/ (each under 150 KB).
 
 * ``docs/heatmap.png``: seed 003's success-probability heatmaps on
-  ``TeleportGrid-10x10`` (random walker, learned greedy agents, exact
-  optimum) for T = 100, 200, 500, 1000;
+  ``TeleportGrid-10x10`` (the random walker of Algorithm 2 with obstacles
+  fixed per trial and re-drawn every step, learned greedy agents tested on
+  the averaged table, exact optimum) for T = 100, 200, 500, 1000;
 * ``docs/learning_curves.png``: training success per episode for three
-  step sizes, mean and 95 % band over seeds, beside the exact optimum of an
-  epsilon-greedy learner;
+  step sizes, mean and 95 % band over seeds, beside epsilon-greedy on Q*
+  (the limit of epsilon-greedy Q-learning) and the best epsilon-greedy
+  success (a bound);
 * ``docs/grid_path.png``: one greedy episode of a learned agent with the
   obstacles of every step shown.
 
@@ -67,14 +69,17 @@ def main(argv=None) -> int:
     hm = jq.success_heatmap(env, params, hp, jax.random.key(0), max_steps=(100, 200, 500, 1000),
                             num_seeds=hm_seeds, num_episodes=hm_episodes, num_trials=trials)
     fig = success_heatmaps(hm)
-    fig.suptitle(f"TeleportGrid-10x10: P(reach each goal cell from S within T steps); learned = greedy agents "
-                 f"after {hm_episodes} episodes ({hm_seeds} seeds)", fontsize=10)
+    fig.suptitle(f"TeleportGrid-10x10: P(reach each goal cell from S within T steps); learned = greedy on the "
+                 f"averaged table after {hm_episodes} episodes ({hm_seeds} seeds)", fontsize=10)
     report.append(("heatmap.png", _save_small(fig, os.path.join(args.out, "heatmap.png"), dpi=70)))
 
     ds = jq.sweep(env, params, grid={"alpha": [0.01, 0.1, 0.5]}, num_seeds=seeds, num_episodes=episodes, hp=hp)
-    opt, _ = planning.epsilon_greedy_optimum(env, params, 0.95, 0.1, 100)
-    fig = learning_curves(ds, "success", by="alpha", smoothing=10, reference={a: opt for a in (0.01, 0.1, 0.5)},
-                          reference_label="exact optimum (epsilon-greedy on Q*)",
+    limit, _ = planning.epsilon_greedy_on_q_star(env, params, 0.95, 0.1, 100)
+    bound = planning.best_epsilon_greedy_success(env, params, 0.1, 100)
+    alphas = (0.01, 0.1, 0.5)
+    fig = learning_curves(ds, "success", by="alpha", smoothing=10, reference={a: limit for a in alphas},
+                          reference_label=f"epsilon-greedy on Q* (limit of Q-learning): {limit:.3f}",
+                          bound={a: bound for a in alphas}, bound_label=f"best epsilon-greedy (bound): {bound:.3f}",
                           title=f"TeleportGrid-10x10: training success, mean and 95% band over {seeds} seeds")
     fig.set_size_inches(6, 3.6)
     report.append(("learning_curves.png", _save_small(fig, os.path.join(args.out, "learning_curves.png"))))

@@ -2,30 +2,46 @@
 
 The paper (seed 003) trains an epsilon-greedy Q-learner on a 10x10 grid with
 20 obstacles re-drawn uniformly after every robot step (at most 100 steps),
-takes the average of the per-episode Q-tables as its final table, sweeps
-alpha (0.001-1), gamma (0.01-1), epsilon (0.1-0.9) and the horizon T
-(100/200/500/1000), and draws success-probability heatmaps over every goal
-cell (its Algorithm 2 random walker) and parameter-combination heatmaps. Here,
-on ``TeleportGrid-10x10`` (start (0,0), goal (9,9)), every learned number
-has its exact counterpart beside it (:mod:`jaxqnav.planning`: the cell is
+takes the average of the per-episode Q-tables as its final table and tests
+it greedily, sweeps alpha (0.001-1), gamma (0.01-1), epsilon (0.1-0.9) and the
+horizon T (100/200/500/1000), and draws success-probability heatmaps over
+every goal cell (its Algorithm 2: a random walker among 20 obstacles placed
+once per trial) and parameter-combination heatmaps. Here, on
+``TeleportGrid-10x10`` (start (0,0), goal (9,9), 20 distinct obstacle cells),
+the paper's protocol first and jaxqnav's readings beside it, every learned
+number next to its exact counterpart (:mod:`jaxqnav.planning`: the cell is
 Markov when the obstacles are re-drawn every step):
 
-* success heatmaps for T = 100, 200, 500, 1000: the random walker, greedy
-  learners trained for each goal (mean over seeds) and the optimum P*_T;
+* success heatmaps for T = 100, 200, 500, 1000 and training budgets of 10,
+  20, 50, 100 and 500 episodes (one training run per agent, the averaged
+  table recorded at each budget): Algorithm 2 as written (``random_fixed``),
+  the walker among obstacles re-drawn every step (``random``), greedy
+  learners tested on the averaged table (mean over seeds) and P*_T; learned
+  success against the budget beside both walkers, with the paper's "2-3
+  times in 10 episodes" (success 0.2-0.3) marked;
+* the same learners tested on the last table instead of the averaged one;
+* the heatmap means with independently drawn obstacles
+  (``obstacle_overlap=True``) beside the 20 distinct cells;
 * final training success (last 10 % of episodes, mean and 95 % band over
-  seeds) against alpha, gamma, epsilon and T, each beside the best an
-  epsilon-greedy learner can show (epsilon-greedy on Q*,
-  ``planning.epsilon_greedy_optimum``);
-* parameter-combination heatmaps (alpha x gamma, alpha x epsilon, gamma x
-  epsilon; the third held at alpha 0.1, gamma 0.95, epsilon 0.1);
+  seeds) against alpha, gamma, epsilon and T, each beside epsilon-greedy on
+  Q* (the limit of epsilon-greedy Q-learning,
+  ``planning.epsilon_greedy_on_q_star``) and the best epsilon-greedy success
+  (a bound, ``planning.best_epsilon_greedy_success``), and the test phase
+  (greedy success of the averaged table, exact) beside P*_T;
+* parameter-combination heatmaps of training success and of test-phase
+  success (alpha x gamma, alpha x epsilon, gamma x epsilon; the third held at
+  alpha 0.1, gamma 0.95, epsilon 0.1);
 * the averaged vs the final Q-table: both greedy policies evaluated exactly
   (DP) and by Monte Carlo (``jq.evaluate``), beside P*_100;
 * one greedy episode with the obstacles of every step (PNG frames and a GIF).
 
-Outputs (in --out): ``seed003_heatmap.nc``, ``seed003_sweep.nc`` (alpha x
-gamma x epsilon), ``seed003_horizon.nc`` (T), ``seed003_qtables.nc`` and
-``seed003_heatmaps.png``, ``seed003_sensitivity.png``,
-``seed003_param_heatmaps.png``, ``seed003_learning_curves.png``,
+Outputs (in --out): ``seed003_heatmap.nc`` (averaged table, all budgets),
+``seed003_heatmap_final.nc`` (last table), ``seed003_heatmap_overlap.nc``,
+``seed003_sweep.nc`` (alpha x gamma x epsilon), ``seed003_horizon.nc`` (T),
+``seed003_qtables.nc`` and ``seed003_heatmaps.png`` (largest budget),
+``seed003_heatmaps_budget<first>.png`` (smallest budget), ``seed003_budget.png``,
+``seed003_sensitivity.png``, ``seed003_param_heatmaps.png`` (training),
+``seed003_param_heatmaps_test.png`` (test phase), ``seed003_learning_curves.png``,
 ``seed003_qtables.png``, ``seed003_rollout.png`` (+ ``seed003_rollout.gif``
 where matplotlib has a Pillow writer). Each file is written to a temporary
 name and renamed.
@@ -42,11 +58,14 @@ import time
 import numpy as np
 
 HORIZONS = (100, 200, 500, 1000)
+BUDGETS = (10, 20, 50, 100, 500)
 BASE = {"alpha": 0.1, "gamma": 0.95, "epsilon": 0.1}  # the seed003 preset, T = 100
 FULL_GRID = {"alpha": [0.001, 0.01, 0.1, 0.3, 0.5, 1.0], "gamma": [0.01, 0.5, 0.9, 0.95, 0.99, 1.0],
              "epsilon": [0.1, 0.3, 0.5, 0.7, 0.9]}
 QUICK_GRID = {"alpha": [0.01, 0.1, 1.0], "gamma": [0.5, 0.95], "epsilon": [0.1, 0.5]}
 Q_ALPHAS = (0.1, 0.5, 1.0)
+REGIME = (0.2, 0.3)  # the paper: the robot "reached the goal 2-3 times in 10 episodes"
+FAR_GOAL = (9, 9)
 
 
 def _band(values):
@@ -64,15 +83,18 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=50, help="seeds per sweep configuration")
     parser.add_argument("--episodes", type=int, default=500, help="training episodes per agent")
     parser.add_argument("--heatmap-seeds", type=int, default=20, help="learned agents per goal cell and T")
-    parser.add_argument("--heatmap-episodes", type=int, default=500, help="training episodes of the heatmap agents")
+    parser.add_argument("--budgets", default=",".join(map(str, BUDGETS)),
+                        help="training budgets of the heatmap agents, comma-separated and increasing")
     parser.add_argument("--trials", type=int, default=1000, help="Monte Carlo episodes per estimate")
     args = parser.parse_args(argv)
     from jaxqnav import use_cpu_cores
 
     use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     grid = FULL_GRID
+    budgets = [int(b) for b in args.budgets.split(",") if b.strip()]
     if args.quick:
-        args.seeds, args.episodes, args.heatmap_seeds, args.heatmap_episodes, args.trials = 3, 30, 2, 10, 20
+        args.seeds, args.episodes, args.heatmap_seeds, args.trials = 3, 30, 2, 20
+        budgets = [2, 10]
         grid = QUICK_GRID
 
     import jax
@@ -91,6 +113,7 @@ def main(argv=None) -> int:
         learning_curves,
         param_heatmaps,
         sensitivity,
+        success_by_budget,
         success_heatmaps,
     )
 
@@ -107,25 +130,68 @@ def main(argv=None) -> int:
         planning.success_probability_optimal(model, jnp.asarray(HORIZONS)))[:, start])}
     plt = _pyplot()
     timings = {}
-    lines = [(f"seed 003 on TeleportGrid-10x10 (20 obstacles re-drawn after every step, start (0,0), goal (9,9)); "
-              f"alpha {BASE['alpha']}, gamma {BASE['gamma']}, epsilon {BASE['epsilon']} unless swept")]
+    lines = [(f"seed 003 on TeleportGrid-10x10 (20 obstacles on 20 distinct cells, re-drawn after every step, "
+              f"start (0,0), goal (9,9)); alpha {BASE['alpha']}, gamma {BASE['gamma']}, epsilon {BASE['epsilon']} "
+              "unless swept")]
 
     # ---------------------------------------------------------------- 1. heatmaps
     t0 = time.perf_counter()
-    hm = jq.success_heatmap(env, params, base_hp, jax.random.key(0), max_steps=HORIZONS,
-                            num_seeds=args.heatmap_seeds, num_episodes=args.heatmap_episodes, num_trials=args.trials)
-    timings["heatmaps"] = time.perf_counter() - t0
+    hm_args = dict(max_steps=HORIZONS, num_seeds=args.heatmap_seeds, num_episodes=budgets, num_trials=args.trials,
+                   monte_carlo=False)
+    hm = jq.success_heatmap(env, params, base_hp, jax.random.key(0), table="mean", **hm_args)
     save_netcdf(hm, out_path("seed003_heatmap.nc"))
     save_figure(success_heatmaps(hm), out_path("seed003_heatmaps.png"), dpi=100, bbox_inches="tight", close=True)
-    lines.append(f"success heatmaps ({args.heatmap_seeds} learned seeds x {args.heatmap_episodes} episodes per goal cell "
-                 f"and T; exact DP; mean over the {int(np.isfinite(hm['success'][0, 0]).sum())} goal cells):")
+    save_figure(success_heatmaps(hm, num_episodes=budgets[0]), out_path(f"seed003_heatmaps_budget{budgets[0]}.png"),
+                dpi=100, bbox_inches="tight", close=True)
+    save_figure(success_by_budget(hm, regime=REGIME), out_path("seed003_budget.png"), dpi=100, bbox_inches="tight",
+                close=True)
+    n_goals = int(np.isfinite(hm["success"].sel(policy="optimal").isel(num_episodes=0, max_steps=0)).sum())
+    lines.append(f"success heatmaps ({args.heatmap_seeds} learned seeds per goal cell and T, tested greedily on the "
+                 f"averaged table; random_fixed = Algorithm 2 as written, {args.trials} trials; random = obstacles "
+                 f"re-drawn every step, exact DP; mean over the {n_goals} goal cells):")
+
+    def means(ds, policy, t, e=None):
+        sub = ds["success"].sel(policy=policy, max_steps=t)
+        return float((sub if e is None or "num_episodes" not in sub.dims else sub.sel(num_episodes=e)).mean())
+
     for t in HORIZONS:
-        s = hm["success"].sel(max_steps=t)
-        rnd, lrn, opt = (float(s.sel(policy=p).mean()) for p in ("random", "learned", "optimal"))
-        close = float((abs(s.sel(policy="learned") - s.sel(policy="optimal")) <= 0.05).sum()
-                      / np.isfinite(s.sel(policy="optimal")).sum())
-        lines.append(f"  heatmap T={t}: random {rnd:.3f}, learned {lrn:.3f}, optimal {opt:.3f} "
-                     f"(learned within 0.05 of optimal on {close:.0%} of cells)")
+        fixed, redraw, opt = (means(hm, p, t, budgets[0]) for p in ("random_fixed", "random", "optimal"))
+        learned = ", ".join(f"{e}: {means(hm, 'learned', t, e):.3f}" for e in budgets)
+        lines.append(f"  heatmap T={t}: random_fixed {fixed:.3f}, random {redraw:.3f}, optimal {opt:.3f}; "
+                     f"learned by budget {learned}")
+    last = hm.sel(num_episodes=budgets[-1])
+    for t in HORIZONS:
+        s_t = last["success"].sel(max_steps=t)
+        close = float((abs(s_t.sel(policy="learned") - s_t.sel(policy="optimal")) <= 0.05).sum()
+                      / np.isfinite(s_t.sel(policy="optimal")).sum())
+        lines.append(f"  T={t}, {budgets[-1]} episodes: learned within 0.05 of optimal on {close:.0%} of cells")
+    far = {(t, e): float(hm["success"].sel(policy="learned", max_steps=t, num_episodes=e,
+                                            row=FAR_GOAL[0], col=FAR_GOAL[1])) for t in HORIZONS for e in budgets}
+    lines.append(f"  learned at the far goal {FAR_GOAL} by budget: " + "; ".join(
+        f"T={t}: " + ", ".join(f"{e}: {far[(t, e)]:.2f}" for e in budgets) for t in HORIZONS))
+    regime = [(t, e) for t in HORIZONS for e in budgets if REGIME[0] <= means(hm, "learned", t, e) <= REGIME[1]]
+    regime_far = [(t, e) for (t, e), v in far.items() if REGIME[0] <= v <= REGIME[1]]
+    lines.append(f"  the paper's regime (\"2-3 times in 10 episodes\": success {REGIME[0]}-{REGIME[1]}): "
+                 f"mean over goals at (T, budget) {regime or 'none'}; far goal at {regime_far or 'none'}")
+
+    hm_final = jq.success_heatmap(env, params, base_hp, jax.random.key(0), table="final",
+                                  **{**hm_args, "policies": ("learned",)})
+    save_netcdf(hm_final, out_path("seed003_heatmap_final.nc"))
+    lines.append("  learned, tested on the last table instead of the averaged one (same agents): " + "; ".join(
+        f"T={t}: " + ", ".join(f"{e}: {means(hm_final, 'learned', t, e):.3f}" for e in budgets) for t in HORIZONS))
+
+    env_ind, params_ind = jq.make("TeleportGrid-10x10", obstacle_overlap=True)
+    hm_ind = jq.success_heatmap(env_ind, params_ind, base_hp, jax.random.key(0), table="mean",
+                                **{**hm_args, "num_episodes": budgets[-1]})
+    save_netcdf(hm_ind, out_path("seed003_heatmap_overlap.nc"))
+    lines.append(f"  obstacle_overlap=True (20 independent draws, {98 * (1 - (97 / 98) ** 20):.1f} "
+                 f"distinct cells on average) vs False (20 distinct cells), heatmap means, learned after "
+                 f"{budgets[-1]} episodes:")
+    for t in HORIZONS:
+        parts = [f"{p} {means(hm_ind, p, t):.3f} vs {means(hm, p, t, budgets[-1]):.3f}"
+                 for p in ("random_fixed", "random", "learned", "optimal")]
+        lines.append(f"    T={t}: " + ", ".join(parts))
+    timings["heatmaps"] = time.perf_counter() - t0
 
     # ---------------------------------------------------------------- 2. sweeps
     t0 = time.perf_counter()
@@ -136,11 +202,16 @@ def main(argv=None) -> int:
     for ds in (sweep, horizon):
         ds.attrs["script"] = "experiments/seed003_dynamic_obstacles.py" + (" --quick" if args.quick else "")
 
-    # The best an epsilon-greedy learner can show: epsilon-greedy on Q*
-    # (planning.epsilon_greedy_optimum), for all the points needed in one batch.
-    def eg_one(gamma, epsilon, t):
+    # Two exact references for training success (measured while exploring),
+    # for every point needed, in one batch each: epsilon-greedy on Q* (the
+    # limit of epsilon-greedy Q-learning; not a bound) and the best
+    # epsilon-greedy success (a bound on every epsilon-greedy learner).
+    def limit_one(gamma, epsilon, t):
         policy = planning.epsilon_greedy_policy_matrix(planning.value_iteration(model, gamma).q, epsilon)
         return planning.success_probability_policy(model, policy, t)[start]
+
+    def bound_one(epsilon, t):
+        return planning.success_probability_best_epsilon(model, epsilon, t)[start]
 
     points = ([(BASE["gamma"], BASE["epsilon"], 100)] + [(g, BASE["epsilon"], 100) for g in grid["gamma"]]
               + [(BASE["gamma"], e, 100) for e in grid["epsilon"]]
@@ -148,65 +219,103 @@ def main(argv=None) -> int:
               + [(g, e, 100) for g in grid["gamma"] for e in grid["epsilon"]])
     g_arr, e_arr, t_arr = (jnp.asarray([p[i] for p in points], jnp.float32 if i < 2 else jnp.int32)
                            for i in range(3))
-    values = [float(v) for v in np.asarray(jax.jit(jax.vmap(eg_one))(g_arr, e_arr, t_arr))]
-    eg_table = dict(zip(((round(float(g), 6), round(float(e), 6), int(t)) for g, e, t in points), values))
+    limits = [float(v) for v in np.asarray(jax.jit(jax.vmap(limit_one))(g_arr, e_arr, t_arr))]
+    bounds = [float(v) for v in np.asarray(jax.jit(jax.vmap(bound_one))(e_arr, t_arr))]
+    point_keys = [(round(float(g), 6), round(float(e), 6), int(t)) for g, e, t in points]
+    limit_table, bound_table = dict(zip(point_keys, limits)), dict(zip(point_keys, bounds))
 
-    def eg_opt(gamma, epsilon, t):
-        return eg_table[(round(float(gamma), 6), round(float(epsilon), 6), int(t))]
+    def limit_of(gamma, epsilon, t):
+        return limit_table[(round(float(gamma), 6), round(float(epsilon), 6), int(t))]
 
-    refs = {
-        "alpha": [eg_opt(BASE["gamma"], BASE["epsilon"], 100)] * len(grid["alpha"]),
-        "gamma": [eg_opt(g, BASE["epsilon"], 100) for g in grid["gamma"]],
-        "epsilon": [eg_opt(BASE["gamma"], e, 100) for e in grid["epsilon"]],
-        "max_steps": [eg_opt(BASE["gamma"], BASE["epsilon"], t) for t in HORIZONS],
-    }
-    sweep["epsilon_greedy_optimum_gamma"] = ("gamma", np.asarray(refs["gamma"], np.float32))
-    sweep["epsilon_greedy_optimum_epsilon"] = ("epsilon", np.asarray(refs["epsilon"], np.float32))
-    horizon["epsilon_greedy_optimum"] = ("max_steps", np.asarray(refs["max_steps"], np.float32))
+    def bound_of(gamma, epsilon, t):
+        return bound_table[(round(float(gamma), 6), round(float(epsilon), 6), int(t))]
+
+    def along(fn):
+        return {
+            "alpha": [fn(BASE["gamma"], BASE["epsilon"], 100)] * len(grid["alpha"]),
+            "gamma": [fn(g, BASE["epsilon"], 100) for g in grid["gamma"]],
+            "epsilon": [fn(BASE["gamma"], e, 100) for e in grid["epsilon"]],
+            "max_steps": [fn(BASE["gamma"], BASE["epsilon"], t) for t in HORIZONS],
+        }
+
+    refs, bound = along(limit_of), along(bound_of)
+    sweep["epsilon_greedy_on_q_star_gamma"] = ("gamma", np.asarray(refs["gamma"], np.float32))
+    sweep["epsilon_greedy_on_q_star_epsilon"] = ("epsilon", np.asarray(refs["epsilon"], np.float32))
+    sweep["best_epsilon_greedy_epsilon"] = ("epsilon", np.asarray(bound["epsilon"], np.float32))
+    horizon["epsilon_greedy_on_q_star"] = ("max_steps", np.asarray(refs["max_steps"], np.float32))
+    horizon["best_epsilon_greedy"] = ("max_steps", np.asarray(bound["max_steps"], np.float32))
+    horizon["optimal"] = ("max_steps", np.asarray([optimum[t] for t in HORIZONS], np.float32))
+    for ds in (sweep, horizon):
+        for name in [k for k in ds.data_vars if k.startswith(("epsilon_greedy_on_q_star", "best_epsilon_greedy"))]:
+            ds[name].attrs["long_name"] = (
+                "P(success within T) of epsilon-greedy on Q*: the limit of epsilon-greedy Q-learning (not a bound)"
+                if name.startswith("epsilon_greedy") else
+                "the highest P(success within T) of any epsilon-greedy policy: a bound on training success")
     save_netcdf(sweep, out_path("seed003_sweep.nc"))
     save_netcdf(horizon, out_path("seed003_horizon.nc"))
 
-    fig, axes = plt.subplots(1, 4, figsize=(19, 4))
-    for ax, dim in zip(axes, ("alpha", "gamma", "epsilon")):
-        select = {k: v for k, v in BASE.items() if k != dim}
-        sensitivity(sweep, dim, select=select, ax=ax, reference=refs[dim], even=dim == "gamma",
-                    reference_label="exact optimum (eps-greedy on Q*)")
-    sensitivity(horizon, "max_steps", ax=axes[3], reference=refs["max_steps"],
-                reference_label="exact optimum (eps-greedy on Q*)", logx=True)
-    fig.suptitle(f"seed 003: final training success vs each hyperparameter ({args.seeds} seeds, "
-                 f"{args.episodes} episodes)", fontsize=10)
+    limit_label, bound_label = "epsilon-greedy on Q* (limit of Q-learning)", "best epsilon-greedy (bound)"
+    fig, axes = plt.subplots(2, 4, figsize=(19, 8))
+    for col, dim in enumerate(("alpha", "gamma", "epsilon", "max_steps")):
+        ds = horizon if dim == "max_steps" else sweep
+        select = {} if dim == "max_steps" else {k: v for k, v in BASE.items() if k != dim}
+        kw = dict(select=select, even=dim == "gamma", logx=True if dim == "max_steps" else None)
+        sensitivity(ds, dim, ax=axes[0, col], reference=refs[dim], reference_label=limit_label, bound=bound[dim],
+                    bound_label=bound_label, title=f"training success vs {dim} (last 10%, exploring)", **kw)
+        p_star = [optimum[t] for t in HORIZONS] if dim == "max_steps" else [optimum[100]] * len(grid[dim])
+        sensitivity(ds, dim, variable="greedy_success_mean", ax=axes[1, col], reference=p_star,
+                    reference_label="optimal P*_T", title=f"test phase vs {dim}: greedy, averaged table", **kw)
+        axes[1, col].set_ylabel("P(greedy reaches the goal within T)")
+    fig.suptitle(f"seed 003: final training success (top) and test-phase success (bottom) vs each hyperparameter "
+                 f"({args.seeds} seeds, {args.episodes} episodes)", fontsize=10)
     fig.tight_layout()
     save_figure(fig, out_path("seed003_sensitivity.png"), dpi=100, bbox_inches="tight", close=True)
-    save_figure(param_heatmaps(sweep, fixed=BASE), out_path("seed003_param_heatmaps.png"), dpi=100, bbox_inches="tight", close=True)
+    save_figure(param_heatmaps(sweep, fixed=BASE), out_path("seed003_param_heatmaps.png"), dpi=100,
+                bbox_inches="tight", close=True)
+    save_figure(param_heatmaps(sweep, fixed=BASE, variable="greedy_success_mean"),
+                out_path("seed003_param_heatmaps_test.png"), dpi=100, bbox_inches="tight", close=True)
     fig = learning_curves(horizon, "success", by="max_steps", smoothing=max(1, args.episodes // 50),
-                          reference=dict(zip(HORIZONS, refs["max_steps"])))
+                          reference=dict(zip(HORIZONS, refs["max_steps"])), reference_label=limit_label,
+                          bound=dict(zip(HORIZONS, bound["max_steps"])), bound_label=bound_label)
     save_figure(fig, out_path("seed003_learning_curves.png"), dpi=100, bbox_inches="tight", close=True)
 
     from jaxqnav.plotting import final_window
 
-    lines.append("final training success (last 10% of episodes; mean [95% band] over seeds) "
-                 "beside the exact optimum (eps-greedy on Q*):")
+    lines.append("final training success (last 10% of episodes, exploring; mean [95% band] over seeds) beside "
+                 "(limit: epsilon-greedy on Q*, the limit of epsilon-greedy Q-learning; bound: the best "
+                 "epsilon-greedy success), then the test phase (greedy success of the averaged table, exact; "
+                 "mean over seeds; optimal P*_T beside):")
     for dim in ("alpha", "gamma", "epsilon"):
         select = {k: v for k, v in BASE.items() if k != dim}
         per_seed = final_window(sweep["success"].sel(select), 0.1)
+        test = sweep["greedy_success_mean"].sel(select).mean("seed")
         parts = []
-        for v, ref in zip(grid[dim], refs[dim]):
+        for v, ref, top in zip(grid[dim], refs[dim], bound[dim]):
             m, lo, hi = _band(per_seed.sel({dim: v}).values)
-            parts.append(f"{v:g}: {m:.3f} [{lo:.3f}, {hi:.3f}] (opt {ref:.3f})")
+            parts.append(f"{v:g}: {m:.3f} [{lo:.3f}, {hi:.3f}] (limit {ref:.3f}, bound {top:.3f}; "
+                         f"test {float(test.sel({dim: v})):.3f})")
         lines.append(f"  {dim}: " + "; ".join(parts))
     per_seed = final_window(horizon["success"], 0.1)
+    test = horizon["greedy_success_mean"].mean("seed")
     parts = []
-    for t, ref in zip(HORIZONS, refs["max_steps"]):
+    for t, ref, top in zip(HORIZONS, refs["max_steps"], bound["max_steps"]):
         m, lo, hi = _band(per_seed.sel(max_steps=t).values)
-        parts.append(f"{t}: {m:.3f} [{lo:.3f}, {hi:.3f}] (opt {ref:.3f})")
+        parts.append(f"{t}: {m:.3f} [{lo:.3f}, {hi:.3f}] (limit {ref:.3f}, bound {top:.3f}; "
+                     f"test {float(test.sel(max_steps=t)):.3f}, optimal {optimum[t]:.3f})")
     lines.append("  T: " + "; ".join(parts))
     final = final_window(sweep["success"], 0.1).mean("seed")
     best = final.argmax(...)
     best_cfg = {d: float(final[d].values[i]) for d, i in best.items()}
-    lines.append(f"parameter-combination heatmaps: best (alpha, gamma, epsilon) = "
-                 f"({best_cfg['alpha']:g}, {best_cfg['gamma']:g}, {best_cfg['epsilon']:g}), final success "
-                 f"{float(final.isel(best)):.3f} (opt {eg_opt(best_cfg['gamma'], best_cfg['epsilon'], 100):.3f}); "
-                 f"worst {float(final.min()):.3f}")
+    test = sweep["greedy_success_mean"].mean("seed")
+    best_test = test.argmax(...)
+    test_cfg = {d: float(test[d].values[i]) for d, i in best_test.items()}
+    lines.append(f"parameter-combination heatmaps: best training success at (alpha, gamma, epsilon) = "
+                 f"({best_cfg['alpha']:g}, {best_cfg['gamma']:g}, {best_cfg['epsilon']:g}): "
+                 f"{float(final.isel(best)):.3f} (limit {limit_of(best_cfg['gamma'], best_cfg['epsilon'], 100):.3f}, "
+                 f"bound {bound_of(best_cfg['gamma'], best_cfg['epsilon'], 100):.3f}), worst {float(final.min()):.3f}; "
+                 f"test phase: best ({test_cfg['alpha']:g}, {test_cfg['gamma']:g}, {test_cfg['epsilon']:g}) "
+                 f"{float(test.isel(best_test)):.3f}, worst {float(test.min()):.3f}, {float((test >= 0.99).mean()):.0%} "
+                 f"of the {test.size} combinations >= 0.99")
 
     # ---------------------------------------------------------------- 3. averaged vs final Q-table
     t0 = time.perf_counter()
@@ -273,7 +382,7 @@ def main(argv=None) -> int:
         for k, name in (("q", "final"), ("q_mean", "averaged")):
             m, lo, hi = _band(results[f"exact_{k}"][i])
             parts.append(f"{name} {m:.3f} [{lo:.3f}, {hi:.3f}] (MC {results[f'mc_{k}'][i].mean():.3f})")
-        lines.append(f"  alpha={a:g}: " + "; ".join(parts) + f" (opt {optimum[100]:.3f})")
+        lines.append(f"  alpha={a:g}: " + "; ".join(parts) + f" (optimal P*_100 {optimum[100]:.3f})")
 
     # ---------------------------------------------------------------- 4. one episode
     path = jq.rollout(env, params, jnp.asarray(tables["q"][i0, 0]), jax.random.key(2), max_steps=100)

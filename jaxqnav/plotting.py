@@ -495,7 +495,9 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
         if d not in (param, by, "seed", "episode"):
             select.setdefault(d, da[d].values[0])
     da = da.sel({k: v for k, v in select.items() if k in da.dims})
-    per_seed = final_window(da, window)
+    # a per-episode metric is scored on its final window; a per-agent one
+    # (the test phase, e.g. "greedy_success_mean") is used as it is
+    per_seed = final_window(da, window) if "episode" in da.dims else da.astype(np.float64)
     if ax is None:
         fig, ax = plt.subplots(figsize=(5, 3.6))
     else:
@@ -528,10 +530,12 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
     if len(x) <= 8 or even:
         ax.set_xticks(x, [_fmt(v) for v in da[param].values])
         ax.minorticks_off()
-    if variable == "success":
+    if variable in ("success", "greedy_success", "greedy_success_mean"):
         ax.set_ylim(-0.03, 1.03)
     ylabels = {"success": "final success rate", "length": "final episode length (steps)",
-               "return": "final episode return", "collisions": "final collisions per episode"}
+               "return": "final episode return", "collisions": "final collisions per episode",
+               "greedy_success_mean": "greedy test success (averaged table)",
+               "greedy_success": "greedy test success (last table)"}
     names = {"max_steps": "horizon T (max steps)"}
     ax.set_xlabel(names.get(param, param))
     ax.set_ylabel(ylabels.get(variable, f"final {variable}"))

@@ -3,6 +3,8 @@
 import importlib.util
 import os
 
+import numpy as np
+
 
 EXPERIMENTS = os.path.join(os.path.dirname(__file__), "..", "experiments")
 
@@ -61,16 +63,26 @@ def test_seed003_quick(tmp_path, capsys):
     assert _load("seed003_dynamic_obstacles").main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     for t in (100, 200, 500, 1000):
-        assert f"heatmap T={t}: random" in out
-    assert "alpha: 0.01:" in out and "(opt " in out and "averaged" in out and "optimal P*_100 = " in out
+        assert f"heatmap T={t}: random_fixed" in out
+    assert "alpha: 0.01:" in out and "(limit " in out and "bound " in out and "test " in out
+    assert "averaged" in out and "optimal P*_100 = " in out and "the paper's regime" in out
+    assert "obstacle_overlap=True" in out and "tested on the last table" in out
+    assert "optimum" not in out
     hm = xr.load_dataset(tmp_path / "seed003_heatmap.nc")
-    assert list(hm["policy"].values) == ["random", "learned", "optimal"]
+    assert list(hm["policy"].values) == ["random_fixed", "random", "learned", "optimal"]
     assert list(hm["max_steps"].values) == [100, 200, 500, 1000]
+    assert list(hm["num_episodes"].values) == [2, 10] and hm.attrs["table"] == "mean"
+    assert xr.load_dataset(tmp_path / "seed003_heatmap_final.nc").attrs["table"] == "final"
+    assert "obstacle_overlap': True" in xr.load_dataset(tmp_path / "seed003_heatmap_overlap.nc").attrs["env_spec"]
     sw = xr.load_dataset(tmp_path / "seed003_sweep.nc")
     assert sw["success"].dims == ("alpha", "gamma", "epsilon", "seed", "episode")
+    assert sw["greedy_success_mean"].dims == ("alpha", "gamma", "epsilon", "seed")
+    assert {"epsilon_greedy_on_q_star_epsilon", "best_epsilon_greedy_epsilon"} <= set(sw.data_vars)
+    assert np.all(sw["best_epsilon_greedy_epsilon"].values >= sw["epsilon_greedy_on_q_star_epsilon"].values - 1e-6)
     qt = xr.load_dataset(tmp_path / "seed003_qtables.nc")
     assert {"exact_q", "exact_q_mean", "mc_q", "mc_q_mean"} <= set(qt.data_vars)
-    for name in ("heatmaps", "sensitivity", "param_heatmaps", "learning_curves", "qtables", "rollout"):
+    for name in ("heatmaps", "heatmaps_budget2", "budget", "sensitivity", "param_heatmaps", "param_heatmaps_test",
+                 "learning_curves", "qtables", "rollout"):
         assert (tmp_path / f"seed003_{name}.png").exists()
     assert not any(p.name.startswith(".tmp-") for p in tmp_path.iterdir())
 

@@ -568,8 +568,14 @@ class GridWorld:
         elif self.spec.obstacle_sampling == "marginal":
             occupied = tuple(jnp.zeros((), bool) for _ in targets)  # drawn at the step
         elif not self.spec.obstacle_overlap:
-            cells = self._distinct_layout(layout_key, anchor, goal_cell)
-            occupied = tuple(jnp.any(cells == t) for t in targets)
+            cells = self._distinct_cells(layout_key, anchor, goal_cell)
+            occupied = []
+            for t in targets:
+                hit = jnp.zeros((), bool)
+                for c in cells:
+                    hit = hit | (c == t)
+                occupied.append(hit)
+            occupied = tuple(occupied)
         else:
             occupied = self._layout_hits(layout_key, anchor, goal_cell, targets)
         mask = jnp.int32(0)
@@ -583,23 +589,35 @@ class GridWorld:
         return state.cell * 16 + (state.blocked & 15)
 
     def _distinct_layout(self, key, start_cell, goal_cell):
-        """K distinct cells, a uniform random subset of the cells other than
-        ``start_cell`` and ``goal_cell`` (R. Floyd's algorithm on the first K
-        words of ``key``'s stream: K draws, no rejection). The initial wander
-        obstacles, and every distinct teleport layout (anchored at the robot)."""
+        """K distinct cells, int32 ``[K]``, a uniform random subset of the cells
+        other than ``start_cell`` and ``goal_cell`` (:meth:`_distinct_cells`).
+        The initial wander obstacles, and every distinct teleport layout
+        (anchored at the robot)."""
+        cells = self._distinct_cells(key, start_cell, goal_cell)
+        return jnp.stack(cells, axis=-1) if cells else jnp.zeros(jnp.shape(start_cell) + (0,), jnp.int32)
+
+    def _distinct_cells(self, key, start_cell, goal_cell) -> list:
+        """R. Floyd's algorithm on the first K words of ``key``'s stream (K
+        draws, no rejection): draw ``i`` picks ``t`` uniformly in ``[0, n-K+i]``
+        and takes ``n-K+i`` instead when ``t`` was taken before; the indices
+        are then mapped onto the ``n = H*W - 2`` cells other than the two
+        given. A Python list of K scalars, so that every test is one
+        elementwise expression over a batch of agents (no scatter)."""
         k = self.spec.n_obstacles
         n = self.spec.num_cells - 2
         words = rng.stream_words(*key, k)
-        chosen = jnp.full((k,), -1, jnp.int32)
+        chosen = []
         for i in range(k):
             j = n - k + i
             t = rng.uniform_index(words[i], j + 1)
-            t = jnp.where(jnp.any(chosen == t), j, t)
-            chosen = chosen.at[i].set(t)
+            taken = jnp.zeros(jnp.shape(t), bool)
+            for c in chosen:
+                taken = taken | (c == t)
+            chosen.append(jnp.where(taken, j, t))
         lo = jnp.minimum(start_cell, goal_cell)
         hi = jnp.maximum(start_cell, goal_cell)
-        cells = chosen + (chosen >= lo).astype(jnp.int32)
-        return cells + (cells >= hi).astype(jnp.int32)
+        cells = [c + (c >= lo).astype(jnp.int32) for c in chosen]
+        return [c + (c >= hi).astype(jnp.int32) for c in cells]
 
     def _wander_move(self, key, obstacles, robot_cell, goal_cell, move_probability):
         """Every obstacle in index order (each sees those before it at their new
