@@ -301,7 +301,7 @@ def _references_of(env, params, config: dict, base):
     return limit, best_epsilon_greedy_success(env, p, float(hp.epsilon), int(hp.max_steps))
 
 
-def _optima(ds, by, select):
+def _references(ds, by, select):
     import jaxqnav as jq
     from .hparams import HParams
 
@@ -319,7 +319,7 @@ def _optima(ds, by, select):
     return out
 
 
-def _figure(ds, grid, optima=True):
+def _figure(ds, grid, references=True):
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -334,7 +334,7 @@ def _figure(ds, grid, optima=True):
     best_idx = {d: best[d].values[i] for d, i in zip(best.dims, np.unravel_index(flat, best.shape))}
     by = max(grid, key=lambda k: len(grid[k]))
     select = {d: v for d, v in best_idx.items() if d != by}
-    refs = _optima(ds, by, select) if optima else {"success": None, "length": None, "bound": None}
+    refs = _references(ds, by, select) if references else {"success": None, "length": None, "bound": None}
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     label = "epsilon-greedy on Q* (limit of Q-learning)"
     learning_curves(ds, "success", by=by, select=select, ax=axes[0], reference=refs["success"],

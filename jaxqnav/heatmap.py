@@ -55,6 +55,7 @@ from ._devices import compiler_options
 from . import planning, rng
 from .envs.maps import reachable_cells
 from .evaluation import _evaluate_impl, greedy_policy
+from .greedy_success import greedy_success_probability
 from .hparams import HPARAM_FIELDS, HParams, validate_hparams
 from .sweeping import run_batch, seed_key
 
@@ -236,8 +237,9 @@ def _exact_fns(env):
         return planning.success_probability_policy(m, planning.random_walk_policy(m), horizons)
 
     def learned(params, goal, q, horizon):
-        m = model(params, goal)
-        return planning.success_probability_policy(m, planning.greedy_policy_matrix(q), horizon)
+        # q: [seeds, S, A] tables of one goal; the exact greedy success from the start
+        start = (params.start[0] * env.spec.width + params.start[1]).astype(jnp.int32)
+        return greedy_success_probability(model(params, goal), q, horizon, start)
 
     return (jax.jit(jax.vmap(optimal, in_axes=(None, 0, None))),
             jax.jit(jax.vmap(walker, in_axes=(None, 0, None))),
@@ -396,12 +398,13 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
                 per_seed = np.full((n_t, n_goals, num_seeds), np.nan)
                 if exact_available:
                     for ti, horizon in enumerate(horizons):
-                        sel = np.flatnonzero(t_idx == ti)
-                        for i in range(0, len(sel), 2048):
-                            part = sel[i:i + 2048]
-                            vals = learned_fn(params, jnp.asarray(g_all[g_idx[part]]), jnp.asarray(q[part]),
-                                              jnp.int32(horizon))
-                            per_seed[ti, g_idx[part], s_idx[part]] = np.asarray(vals)[:, start_cell]
+                        # agents are in (T, goal, seed) order: the tables of T as [goal, seed, S, A]
+                        tables = q[t_idx == ti].reshape((n_goals, num_seeds) + q.shape[1:])
+                        step = max(1, 4096 // num_seeds)
+                        for g0 in range(0, n_goals, step):
+                            vals = learned_fn(params, jnp.asarray(g_all[g0:g0 + step]),
+                                              jnp.asarray(tables[g0:g0 + step]), jnp.int32(horizon))
+                            per_seed[ti, g0:g0 + step] = np.asarray(vals)
                 if monte_carlo or not exact_available:
                     per_seed_mc = np.full_like(per_seed, np.nan)
                     eval_keys = jax.vmap(lambda s: jax.random.fold_in(eval_root, s))(jnp.asarray(s_idx))

@@ -1,0 +1,70 @@
+"""The test phase of a sweep: the fast greedy DP equals the planner's, the method
+is chosen right, bad input."""
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jaxqnav as jq
+from jaxqnav import planning
+from jaxqnav.greedy_success import greedy_success_method, greedy_success_of, greedy_success_probability
+
+
+def _tables(n, cells, actions, seed):
+    """Random tables with exact ties: some rows all zero (unvisited), some with
+    two equal maxima."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(n, cells, actions)).astype(np.float32)
+    q[:, ::3] = 0.0
+    q[:, 1::5, 1] = q[:, 1::5, 0] = 2.0
+    return q
+
+
+@pytest.mark.parametrize("name", ["TeleportGrid-10x10", "StaticGrid-20x20"])
+def test_fast_greedy_dp_equals_the_planner(name):
+    env, params = jq.make(name)
+    model = planning.cell_model(env, params)
+    start = int(params.start[0]) * env.spec.width + int(params.start[1])
+    q = jnp.asarray(_tables(24, env.num_states, env.num_actions, 0))
+    for horizon in (1, 7, 60, 400):
+        fast = np.asarray(jax.jit(greedy_success_probability, static_argnums=2)(model, q, horizon, start))
+        slow = np.asarray(jax.vmap(lambda qq: planning.success_probability_policy(
+            model, planning.greedy_policy_matrix(qq), horizon)[start])(q))
+        np.testing.assert_allclose(fast, slow, atol=1e-6)
+    # a policy that walks straight to the goal: success 1 once T covers the path and no block can stop it
+    if name == "StaticGrid-20x20":
+        vi = planning.value_iteration(model, 1.0)
+        length = len(planning.shortest_path(params.obstacle_map, (0, 1), (18, 19), 8).path) - 1
+        ok = np.asarray(greedy_success_probability(model, vi.q[None], length, start))
+        short = np.asarray(greedy_success_probability(model, vi.q[None], length - 1, start))
+        assert ok[0] == pytest.approx(1.0) and short[0] == 0.0
+
+
+def test_method_follows_the_cell_model():
+    env, params = jq.make("TeleportGrid-10x10")
+    assert greedy_success_method(env, params) == "exact"
+    assert greedy_success_method(env, params, {"reward_step": [-0.01, -0.1]}) == "exact"
+    assert greedy_success_method(env, params, {"move_probability": [0.5, 1.0]}) == "monte_carlo"
+    assert greedy_success_method(*jq.make("TeleportGrid-10x10", observation="cell+neighbours")) == "monte_carlo"
+    assert greedy_success_method(*jq.make("WanderGrid-10x10")) == "monte_carlo"
+    assert greedy_success_method(*jq.make("PointRobot-Lidar")) == "monte_carlo"
+
+
+def test_groups_by_horizon_and_swept_values():
+    """Agents of different horizons in one block each get their own T."""
+    env, params = jq.make("TeleportGrid-10x10")
+    model = planning.cell_model(env, params)
+    q = _tables(6, 100, 4, 1)
+    max_steps = np.array([5, 40, 5, 300, 40, 300])
+    a, b = greedy_success_of({"q": q, "q_mean": q[::-1]}, env, params, max_steps=max_steps,
+                             swept={"reward_step": np.full(6, -0.02, np.float32)},
+                             key_words=np.zeros((6, 2), np.uint32), method="exact")
+    for i, t in enumerate(max_steps):
+        for got, table in ((a[i], q[i]), (b[i], q[::-1][i])):
+            expected = planning.success_probability_policy(model, planning.greedy_policy_matrix(jnp.asarray(table)),
+                                                           int(t))[0]
+            assert float(got) == pytest.approx(float(expected), abs=1e-6)
+    with pytest.raises(ValueError, match="method: must be one of"):
+        greedy_success_of({"q": q, "q_mean": q}, env, params, max_steps=max_steps, swept=None,
+                          key_words=np.zeros((6, 2), np.uint32), method="dp")
