@@ -9,8 +9,10 @@ the start within T steps, for four policies:
   do / Randomly place 20 obstacles on the grid") on cells other than the
   start and the goal, distinct unless ``GridSpec.obstacle_overlap``, and stay
   fixed while the walker moves to a uniformly chosen in-grid neighbour and is
-  bounced back by obstacles. Monte Carlo only (the layout persists, so the
-  cell is not Markov), with a 95 % Wilson interval;
+  bounced back by obstacles (Algorithm 2's "move robot to a valid adjacent
+  cell": that "valid" means on the grid and the choice is uniform is chosen
+  here). Monte Carlo only (the layout persists, so the cell is not Markov),
+  with a 95 % Wilson interval;
 * ``"random"``: the same walker in the environment's own dynamics (on a
   teleport grid the obstacles are re-drawn after every step: the reading
   jaxqnav used before, and the one the learned agents face);
