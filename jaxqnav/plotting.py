@@ -249,7 +249,7 @@ def success_by_budget(ds, max_steps=None, regime=(0.2, 0.3), regime_label="the p
         raise ValueError("ds: expected a num_episodes dim (success_heatmap(..., num_episodes=[...]))")
     horizons = list(ds["max_steps"].values) if max_steps is None else list(max_steps)
     budgets = np.asarray(ds["num_episodes"].values, float)
-    fig, axes = plt.subplots(1, len(horizons), figsize=(3.6 * len(horizons), 3.4), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(1, len(horizons), figsize=(3.6 * len(horizons), 3.9), squeeze=False, sharey=True)
 
     def over_goals(da):
         return da.sel(row=goal[0], col=goal[1]) if goal is not None else da.mean(("row", "col"))
@@ -264,23 +264,30 @@ def success_by_budget(ds, max_steps=None, regime=(0.2, 0.3), regime_label="the p
             (line,) = ax.plot(budgets, mean, "o-", ms=4, label=_policy_title(ds, "learned"))
             ax.fill_between(budgets, np.clip(lo, 0, 1), np.clip(hi, 0, 1), color=line.get_color(), alpha=0.25,
                             linewidth=0)
+            for b, m in zip(budgets, mean):
+                ax.annotate(f"{m:.2f}", (b, m), textcoords="offset points", xytext=(0, 5), ha="center",
+                            fontsize=6, color=line.get_color())
         for policy, (colour, ls) in styles.items():
             if policy in ds["policy"].values:
                 value = float(over_goals(ds["success"].sel(policy=policy, max_steps=t).isel(num_episodes=0)))
-                ax.axhline(value, color=colour, ls=ls, lw=1.2, label=f"{_policy_title(ds, policy)}: {value:.2f}")
+                ax.axhline(value, color=colour, ls=ls, lw=1.2, label=_policy_title(ds, policy))
+                ax.annotate(f"{value:.2f}", (budgets[0], value), textcoords="offset points", xytext=(-2, 2),
+                            ha="right", fontsize=6, color=colour)
         ax.set_xscale("log")
         ax.set_xticks(budgets, [f"{b:g}" for b in budgets])
         ax.minorticks_off()
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlim(budgets[0] / 1.6, budgets[-1] * 1.3)
+        ax.set_ylim(-0.02, 1.05)
         ax.set_xlabel("training episodes (budget)")
         ax.set_title(f"T = {t}", fontsize=9)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6, loc="lower right")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=7, frameon=False)
     axes[0, 0].set_ylabel("P(reach the goal within T)" + ("" if goal is not None else ", mean over goal cells"))
     where = f"goal {tuple(goal)}" if goal is not None else "mean over goal cells"
     fig.suptitle(f"{ds.attrs.get('env', '')}: learned success by training budget ({where}; "
                  f"{ds.sizes['seed']} seeds)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     return fig
 
 

@@ -82,12 +82,13 @@ def test_success_by_budget_draws_learned_against_budget_beside_both_walkers():
     np.testing.assert_allclose(learned.get_xdata(), [1, 4, 9])
     expected = hm["learned_by_seed"].sel(max_steps=6).mean(("row", "col", "seed")).values
     np.testing.assert_allclose(learned.get_ydata(), expected, rtol=1e-6)
-    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert any("2-3 times in 10" in t for t in labels)
-    fixed = float(hm["success"].sel(policy="random_fixed", max_steps=6).isel(num_episodes=0).mean())
-    assert any(t.startswith("random walker, obstacles fixed per trial") and t.endswith(f"{fixed:.2f}")
-               for t in labels)
+    assert any(t.startswith("random walker, obstacles fixed per trial") for t in labels)
     assert any("re-drawn" in t for t in labels) and any("optimal" in t for t in labels)
+    fixed = float(hm["success"].sel(policy="random_fixed", max_steps=6).isel(num_episodes=0).mean())
+    dashed = [line for line in ax.lines if line.get_linestyle() == "--"]
+    assert len(dashed) == 1 and dashed[0].get_ydata()[0] == pytest.approx(fixed)
     with pytest.raises(ValueError, match="num_episodes"):
         success_by_budget(hm.isel(num_episodes=0))
 
