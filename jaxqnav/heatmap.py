@@ -14,8 +14,8 @@ the start within T steps, for four policies:
   here). Monte Carlo only (the layout persists, so the cell is not Markov),
   with a 95 % Wilson interval;
 * ``"random"``: the same walker in the environment's own dynamics (on a
-  teleport grid the obstacles are re-drawn after every step: the reading
-  jaxqnav used before, and the one the learned agents face);
+  teleport grid the obstacles are re-drawn after every step, as in the world
+  the learned agents train in);
 * ``"learned"``: Q-learning agents trained for that goal and horizon, one per
   seed (all goals x seeds x horizons in one batch), tested greedily on the
   table of the paper's test phase: the average of the per-episode tables
