@@ -153,26 +153,34 @@ def _parser() -> _Parser:
                     help="number of processes sharing --out (default: jax.process_count())")
     sw.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
-    hm = sub.add_parser("heatmap", help="success probability for every goal cell: random, learned, optimal",
+    hm = sub.add_parser("heatmap", help="success probability for every goal cell: random walkers, learned, optimal",
                         description="For every goal cell and horizon T: the success probability of seed 003's "
-                                    "random walker, of greedy Q-learning agents trained for that goal (one per "
-                                    "seed) and the exact optimum; writes <out>/heatmap.nc and <out>/heatmap.png. "
-                                    "The defaults are the full seed-003 heatmap (about 75 s on 2 cores).")
+                                    "random walker with the obstacles fixed per trial (random_fixed, its Algorithm 2 "
+                                    "as written) and re-drawn every step (random), of greedy Q-learning agents "
+                                    "trained for that goal (one per seed, tested on the averaged or the last "
+                                    "Q-table, at one or several training budgets) and the exact optimum; writes "
+                                    "<out>/heatmap.nc and <out>/heatmap.png.")
     hm.add_argument("--env", default="TeleportGrid-10x10", help="registered environment id (default: %(default)s)")
     _map_flags(hm)
     hm.add_argument("--max-steps", dest="max_steps", type=_int_list, default=[100, 200, 500, 1000],
                     help="horizons T, comma-separated (default: 100,200,500,1000)")
     hm.add_argument("--seeds", type=_positive_int, default=100, help="learned agents per goal and T (default: 100)")
-    hm.add_argument("--episodes", type=_positive_int, default=500, help="training episodes per agent (default: 500)")
+    hm.add_argument("--episodes", type=_int_list, default=None,
+                    help="training episodes per agent, or increasing budgets, comma-separated (e.g. 10,20,50,100,500: "
+                         "one training run, the table recorded at each; default: 500)")
+    hm.add_argument("--table", choices=["mean", "final"], default="mean",
+                    help="the learned agents' test table: mean = the average of the per-episode Q-tables (seed 003's "
+                         "test phase), final = the last one (default: %(default)s)")
     hm.add_argument("--trials", type=_positive_int, default=1000,
                     help="Monte Carlo episodes per estimate (default: 1000)")
-    hm.add_argument("--policies", type=_str_list, default=["random", "learned", "optimal"],
-                    help="any of random, learned, optimal (default: all)")
+    hm.add_argument("--policies", type=_str_list, default=["random_fixed", "random", "learned", "optimal"],
+                    help="any of random_fixed, random, learned, optimal (default: all)")
     hm.add_argument("--alpha", type=float, default=0.1, help="learning rate of the learned agents (default: 0.1)")
     hm.add_argument("--gamma", type=float, default=0.95, help="discount factor (default: 0.95)")
     hm.add_argument("--epsilon", type=float, default=0.1, help="epsilon-greedy exploration (default: 0.1)")
     hm.add_argument("--root-seed", dest="root_seed", type=int, default=0, help="root key seed (default 0)")
-    hm.add_argument("--quick", action="store_true", help="toy sizes: 2 seeds, 50 episodes, 50 trials, T 20,50")
+    hm.add_argument("--quick", action="store_true",
+                    help="toy sizes: 2 seeds, 50 episodes (unless --episodes is given), 50 trials, T 20,50")
     hm.add_argument("--out", default="results", help="output folder (default: %(default)s)")
     hm.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
@@ -560,8 +568,10 @@ def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, s
 
 
 class _Optima:
-    """Exact optima (epsilon-greedy on Q*) per configuration and the printed
-    report, cached in ``DIR/optima.json`` under the sweep's config digest, so
+    """The exact references per configuration (epsilon-greedy on Q*, the
+    limit of epsilon-greedy Q-learning, and the best epsilon-greedy success,
+    a bound; :func:`_references_of`) and the printed report, cached in
+    ``DIR/optima.json`` under the sweep's config digest, so
     a finished sweep is reported without solving or summarising again (a
     cache of another sweep, e.g. before ``--overwrite``, is ignored)."""
 
@@ -587,14 +597,16 @@ class _Optima:
 
     def __call__(self, config: dict):
         key = self.key(config)
-        if key in self.cache:
-            value = self.cache[key]
-            return None if value is None else tuple(value)
+        value = self.cache.get(key, "missing")
+        if value is None:
+            return None
+        if isinstance(value, list) and len(value) == 3:  # older caches (2 numbers) are computed again
+            return (value[0], value[1]), value[2]
         if self.env is None:
             return None
-        value = _optimum_of(self.env, self.params, {k: (v.item() if hasattr(v, "item") else v)
-                                                      for k, v in config.items()}, _base_hparams())
-        self.cache[key] = None if value is None else list(value)
+        value = _references_of(self.env, self.params, {k: (v.item() if hasattr(v, "item") else v)
+                                                         for k, v in config.items()}, _base_hparams())
+        self.cache[key] = None if value is None else [value[0][0], value[0][1], value[1]]
         self.changed = True
         return value
 
@@ -623,7 +635,10 @@ def _base_hparams():
 
 def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[str]:
     """Print (with ``echo``) and return the best configurations by final
-    success rate, each beside its exact optimum."""
+    training success, each with its test phase (``greedy_success_mean``,
+    ``greedy_success``) and, where the cell model applies, its two exact
+    references: epsilon-greedy on Q* (the limit of epsilon-greedy
+    Q-learning) and the best epsilon-greedy success (a bound)."""
     from .summary import final_window
 
     if optima is None and env is not None:
@@ -632,53 +647,64 @@ def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[st
     success, length = final["success"], final["length"]
     flat_s = success.stack(config=list(grid)).to_series()
     flat_l = length.stack(config=list(grid)).to_series()
+    tests = {k: ds[k].mean("seed").stack(config=list(grid)).to_series()
+             for k in ("greedy_success_mean", "greedy_success") if k in ds}
     # rank by success, then by shorter episodes
     order = sorted(flat_s.index, key=lambda c: (-flat_s[c], flat_l[c]))[:5]
     n = ds.sizes["episode"]
-    lines = [f"best configurations (mean over seeds and the last {max(1, n // 10)} episodes):"]
+    lines = [f"best configurations (training success and length: mean over seeds and the last {max(1, n // 10)} "
+             "episodes, while exploring):"]
     for cfg in order:
         values = cfg if isinstance(cfg, tuple) else (cfg,)
         label = ", ".join(f"{k}={v}" for k, v in zip(grid, values))
-        line = f"  {label}: success {flat_s[cfg]:.3f}, episode length {flat_l[cfg]:.1f}"
-        if optima is not None:
-            opt = optima({k: (v.item() if hasattr(v, "item") else v) for k, v in zip(grid, values)})
-            if opt is not None:
-                line += f"  (exact optimum, epsilon-greedy on Q*: {opt[0]:.3f}, {opt[1]:.1f})"
+        line = f"  {label}: training success {flat_s[cfg]:.3f}, episode length {flat_l[cfg]:.1f}"
+        if tests:
+            line += (f"; greedy test success {tests['greedy_success_mean'][cfg]:.3f} (averaged table), "
+                     f"{tests['greedy_success'][cfg]:.3f} (last table)")
         lines.append(line)
+        refs = None if optima is None else optima({k: (v.item() if hasattr(v, "item") else v)
+                                                   for k, v in zip(grid, values)})
+        if refs is not None:
+            (limit_s, limit_l), bound = refs
+            lines.append(f"      exact: epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning) {limit_s:.3f}, "
+                         f"{limit_l:.1f} steps; best epsilon-greedy (bound) {bound:.3f}")
     if echo:
         print("\n".join(lines))
     return lines
 
 
-def _optimum_of(env, params, config: dict, base):
-    """(success, length) of epsilon-greedy on Q* for one configuration, or None."""
+def _references_of(env, params, config: dict, base):
+    """``((success, length) of epsilon-greedy on Q*, best epsilon-greedy
+    success)`` for one configuration, or None (no cell model, Boltzmann
+    exploration or an epsilon schedule)."""
     from .hparams import HParams
-    from .planning import epsilon_greedy_optimum, has_exact_model
+    from .planning import best_epsilon_greedy_success, epsilon_greedy_on_q_star, has_exact_model
     from .sweeping import sweepable_params
 
     hp = base.replace(**{k: v for k, v in config.items() if k in HParams.__dataclass_fields__})
     if not has_exact_model(env, params) or hp.exploration != 0 or hp.epsilon_schedule != 0:
         return None
     p = params.replace(**{k: v for k, v in config.items() if k in sweepable_params(params)})
-    if hasattr(env, "spec") and getattr(env.spec, "motion", None) == "teleport" and \
-            float(getattr(p, "move_probability", 1.0)) != 1.0:
+    if not has_exact_model(env, p):
         return None
-    return epsilon_greedy_optimum(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
+    limit = epsilon_greedy_on_q_star(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
+    return limit, best_epsilon_greedy_success(env, p, float(hp.epsilon), int(hp.max_steps))
 
 
 def _optima(ds, by, select, optima=None):
-    """``{"success": {value of by: optimum}, "length": {...}}`` for the figure
-    (None where no exact optimum is known)."""
+    """``{"success": {value of by: epsilon-greedy on Q*}, "length": {...},
+    "bound": {value of by: best epsilon-greedy}}`` for the figure (None where
+    no exact reference is known)."""
     if optima is None:
-        return {"success": None, "length": None}
-    out = {"success": {}, "length": {}}
+        return {"success": None, "length": None, "bound": None}
+    out = {"success": {}, "length": {}, "bound": {}}
     for v in ds[by].values:
         config = dict(select)
         config[by] = v
         config = {k: (x.item() if hasattr(x, "item") else x) for k, x in config.items()}
-        opt = optima(config)
-        if opt is not None:
-            out["success"][config[by]], out["length"][config[by]] = opt
+        refs = optima(config)
+        if refs is not None:
+            (out["success"][config[by]], out["length"][config[by]]), out["bound"][config[by]] = refs
     return out
 
 
@@ -704,9 +730,9 @@ def _figure(ds, grid, optima=None):
     select = {d: v for d, v in best_idx.items() if d != by}
     refs = _optima(ds, by, select, optima)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    label = "exact optimum (epsilon-greedy on Q*)"
+    label = "epsilon-greedy on Q* (limit of Q-learning)"
     learning_curves(ds, "success", by=by, select=select, ax=axes[0], reference=refs["success"],
-                    reference_label=label)
+                    reference_label=label, bound=refs["bound"])
     learning_curves(ds, "length", by=by, select=select, ax=axes[1], reference=refs["length"],
                     reference_label=label)
     fig.suptitle(f"{ds.attrs.get('env', '')}: {ds.sizes['seed']} seeds per configuration", fontsize=10)
@@ -986,10 +1012,13 @@ def _heatmap(args) -> int:
     import jax
 
     import jaxqnav as jq
-    from .heatmap import POLICIES
+    from .heatmap import POLICIES, _budgets
 
     if args.quick:
-        args.seeds, args.episodes, args.trials, args.max_steps = 2, 50, 50, [20, 50]
+        args.seeds, args.trials, args.max_steps = 2, 50, [20, 50]
+        args.episodes = args.episodes or [50]
+    args.episodes = args.episodes or [500]
+    episodes = args.episodes[0] if len(args.episodes) == 1 else args.episodes
     try:
         settings = {"env": args.env, "map": args.map, "motion": args.motion, "connectivity": args.connectivity,
                     "n_obstacles": args.n_obstacles}
@@ -1003,14 +1032,18 @@ def _heatmap(args) -> int:
         for p in args.policies:
             if p not in POLICIES:
                 raise ValueError(f"--policies: unknown policy {p!r}; valid: {list(POLICIES)}")
+        try:
+            _budgets(episodes)
+        except ValueError as err:
+            raise ValueError(f"--episodes: {str(err).split(': ', 1)[1]}") from None
         os.makedirs(args.out, exist_ok=True)
     except (ValueError, OSError) as err:
         sys.stderr.write(f"jaxqnav heatmap: error: {err}\n")
         return 2
     t0 = time.perf_counter()
     ds = jq.success_heatmap(env, params, hp, jax.random.key(args.root_seed), max_steps=args.max_steps,
-                            num_seeds=args.seeds, num_episodes=args.episodes, num_trials=args.trials,
-                            policies=args.policies)
+                            num_seeds=args.seeds, num_episodes=episodes, num_trials=args.trials,
+                            policies=args.policies, table=args.table)
     elapsed = time.perf_counter() - t0
     ds.attrs["command"] = " ".join(["jaxqnav"] + (sys.argv[1:] if sys.argv else ["heatmap"]))
     ds.attrs["wall_seconds"] = round(elapsed, 3)
@@ -1022,19 +1055,27 @@ def _heatmap(args) -> int:
     save_netcdf(ds, nc_path, compress=False)
     save_figure(success_heatmaps(ds), png_path, bbox_inches="tight")
     if not args.quiet:
-        n_goals = int(np.isfinite(ds["success"].isel(policy=0, max_steps=0).values).sum())
+        first = ds["success"].isel(policy=0, max_steps=0)
+        n_goals = int(np.isfinite(first.isel(num_episodes=0) if "num_episodes" in first.dims else first).sum())
         print(f"jaxqnav heatmap: {env_label}, {n_goals} goal cells x {len(args.max_steps)} horizons; "
-              f"{args.seeds} seeds x {args.episodes} episodes, {args.trials} trials; {elapsed:.1f} s")
-        for t in ds["max_steps"].values:
-            parts = []
-            for p in ds["policy"].values:
-                parts.append(f"{p} {float(ds['success'].sel(policy=p, max_steps=t).mean()):.3f}")
-            line = f"  T={t}: mean success " + ", ".join(parts)
-            if {"learned", "optimal"} <= set(ds["policy"].values) and ds.attrs.get("exact"):
-                gap = (ds["success"].sel(policy="optimal", max_steps=t) - ds["success"].sel(policy="learned", max_steps=t))
-                ok = float((gap.values[np.isfinite(gap.values)] <= 0.05).mean())
-                line += f"; learned within 0.05 of optimal on {100 * ok:.0f}% of cells"
-            print(line)
+              f"{args.seeds} seeds x {episodes} episodes (test table: {args.table}), {args.trials} trials; "
+              f"{elapsed:.1f} s")
+        budgets = list(ds["num_episodes"].values) if "num_episodes" in ds.dims else [None]
+        for e in budgets:
+            sub = ds if e is None else ds.sel(num_episodes=e)
+            if e is not None:
+                print(f"  after {e} training episodes:")
+            for t in sub["max_steps"].values:
+                parts = []
+                for p in sub["policy"].values:
+                    parts.append(f"{p} {float(sub['success'].sel(policy=p, max_steps=t).mean()):.3f}")
+                line = f"  T={t}: mean success " + ", ".join(parts)
+                if {"learned", "optimal"} <= set(sub["policy"].values) and ds.attrs.get("exact"):
+                    gap = (sub["success"].sel(policy="optimal", max_steps=t)
+                           - sub["success"].sel(policy="learned", max_steps=t))
+                    ok = float((gap.values[np.isfinite(gap.values)] <= 0.05).mean())
+                    line += f"; learned within 0.05 of optimal on {100 * ok:.0f}% of cells"
+                print(line)
         print(f"wrote {nc_path} and {png_path}")
     return 0
 

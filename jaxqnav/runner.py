@@ -142,19 +142,20 @@ def bytes_per_agent(env, num_episodes: int, keep_q: bool = True, *, params=None,
       variant: the code paths (None: every path, traces included).
     """
     variant = Variant() if variant is None else variant
-    variant = variant._replace(q_mean=bool(keep_q))
+    variant = variant._replace(q_mean=bool(keep_q) or bool(variant.snapshots))
     if params is None:
         params = env.default_params()
     hp = hparams_as_arrays(HParams())
     key = rng.words_key(jnp.uint32(0), jnp.uint32(0))
     state = jax.eval_shape(lambda p, h, k: init_agent(env, p, h, k, num_episodes, variant), params, hp, key)
-    out = jax.eval_shape(lambda st: finish(st, num_episodes), state)
+    out = jax.eval_shape(lambda st: finish(st, num_episodes, variant.snapshots), state)
 
     def nbytes(tree):
         return sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
 
     inputs = nbytes(hp) + 8 + 4 + nbytes(jax.tree.map(np.asarray, params))
-    host = num_episodes * (4 + 4 + 1 + 4) + (2 * env.num_states * env.num_actions * 4 if keep_q else 0)
+    table = env.num_states * env.num_actions * 4
+    host = num_episodes * (4 + 4 + 1 + 4) + (2 * table if keep_q else 0) + 2 * len(variant.snapshots) * table
     return inputs + 2 * nbytes(state) + nbytes(out) + host
 
 
@@ -170,6 +171,7 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
     if n_dev > len(jax.local_devices()):
         raise ValueError(f"plan: {n_dev} devices planned, this process has {len(jax.local_devices())}")
 
+    snapshots = plan.variant.snapshots
     runner, sharding = compiled_runner(env, num_episodes, plan.variant, plan.block_steps, tile, n_dev)
     results = {k: np.zeros((n_agents, num_episodes), dtype=d) for k, d in
                (("return", np.float32), ("length", np.int32), ("success", bool), ("collisions", np.int32))}
@@ -177,6 +179,10 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         q_shape = (n_agents, env.num_states, env.num_actions)
         results["q"] = np.zeros(q_shape, np.float32)
         results["q_mean"] = np.zeros(q_shape, np.float32)
+    if snapshots:
+        snap_shape = (n_agents, len(snapshots), env.num_states, env.num_actions)
+        results["q_snapshots"] = np.zeros(snap_shape, np.float32)
+        results["q_mean_snapshots"] = np.zeros(snap_shape, np.float32)
 
     for start in range(0, n_agents, chunk):
         idx = order[start:start + chunk]
@@ -198,4 +204,7 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         if keep_q:
             results["q"][target] = np.asarray(out.q)[active]
             results["q_mean"][target] = np.asarray(out.q_mean)[active]
+        if snapshots:
+            results["q_snapshots"][target] = np.asarray(out.q_snapshots)[active]
+            results["q_mean_snapshots"][target] = np.asarray(out.q_mean_snapshots)[active]
     return results

@@ -40,6 +40,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from . import greedy_success as test_phase
 from . import rng
 from .envs.contract import params_fields, used_params
 from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams, variant_of
@@ -285,7 +286,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
               episode_limits: np.ndarray | None = None, keep_q: bool = True,
               memory_budget: int | None = None, tile: int = DEFAULT_TILE,
               block_steps: int = DEFAULT_BLOCK_STEPS, devices: int | None = None,
-              workers: int | str | None = "auto") -> dict:
+              workers: int | str | None = "auto", snapshots: Sequence[int] | None = None) -> dict:
     """Train a flat batch of B agents, each with its own hyperparameters and key.
 
     The batch is ordered by horizon, cut into tiles, dealt to the devices (or
@@ -308,6 +309,12 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         zero). A run's first ``e`` episodes do not depend on how many follow,
         so this gives "the agent after e episodes" for many ``e`` at once.
       keep_q: also return the final and mean Q-tables.
+      snapshots: optional increasing episode counts in ``[1, num_episodes]``:
+        also return each agent's table and averaged table as they were when
+        it finished that many episodes, recorded during the one run (the
+        averaged table at ``e`` equals that of the same agent trained for
+        ``e`` episodes; an agent stopped earlier by ``episode_limits`` keeps
+        its final tables there).
       memory_budget, tile, block_steps, devices: see :func:`sweep`.
       workers: ``0`` runs in this process on its devices; ``n > 0`` on ``n``
         worker processes pinned one per core (see :mod:`jaxqnav._workers`);
@@ -317,9 +324,12 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     Returns:
       dict of numpy arrays: ``return``, ``length``, ``success``,
       ``collisions`` ``[B, num_episodes]`` and, with ``keep_q``, ``q`` and
-      ``q_mean`` ``[B, num_states, num_actions]``.
+      ``q_mean`` ``[B, num_states, num_actions]``; with ``snapshots``,
+      ``q_snapshots`` and ``q_mean_snapshots`` ``[B, len(snapshots),
+      num_states, num_actions]``.
     """
     validate_run_args(env, num_episodes)
+    snapshots = validate_snapshots(snapshots, num_episodes)
     _check_layout(tile, block_steps)
     validate_hparams(hp)
     stacked = {f: np.asarray(getattr(hp, f)) for f in HPARAM_FIELDS}
@@ -336,7 +346,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     if limits.shape != (n_agents,) or limits.min() < 0 or limits.max() > num_episodes:
         raise ValueError(f"episode_limits: expected {n_agents} integers in [0, {num_episodes}]")
     budget = _default_budget() if memory_budget is None else int(memory_budget)
-    variant = variant_of(HParams(**stacked))._replace(q_mean=bool(keep_q))
+    variant = variant_of(HParams(**stacked))._replace(q_mean=bool(keep_q) or bool(snapshots), snapshots=snapshots)
     per_agent = bytes_per_agent(env, num_episodes, keep_q, params=params, variant=variant)
     if budget < per_agent:
         raise ValueError(
@@ -386,6 +396,21 @@ def _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, k
         for k, v in part.items():
             results[k][idx] = v
     return results
+
+
+def validate_snapshots(snapshots, num_episodes: int, name: str = "snapshots") -> tuple[int, ...]:
+    """``snapshots`` as a tuple of strictly increasing ints in ``[1, num_episodes]``
+    (``()`` for None); ``ValueError`` naming ``name`` otherwise."""
+    if snapshots is None:
+        return ()
+    values = list(snapshots) if isinstance(snapshots, (Sequence, np.ndarray)) and \
+        not isinstance(snapshots, (str, bytes)) else None
+    if not values or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in values):
+        raise ValueError(f"{name}: expected a non-empty list of episode counts (integers), got {snapshots!r}")
+    if any(b <= a for a, b in zip(values, values[1:])) or values[0] < 1 or values[-1] > num_episodes:
+        raise ValueError(f"{name}: expected strictly increasing episode counts in [1, {num_episodes}], "
+                         f"got {[int(v) for v in values]}")
+    return tuple(int(v) for v in values)
 
 
 # Below this many estimated agent-steps, starting worker processes (about 3 s
@@ -453,7 +478,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
           workers: int | str | None = "auto", out: str | os.PathLike | None = None, overwrite: bool = False,
           progress: bool | None = None, chunk_agents: int | None = None,
           process_index: int | None = None, process_count: int | None = None,
-          per_seed_params: Mapping[str, np.ndarray] | None = None, metadata: Mapping[str, str] | None = None):
+          per_seed_params: Mapping[str, np.ndarray] | None = None, metadata: Mapping[str, str] | None = None,
+          greedy_success: bool = True, greedy_trials: int = 100):
     """Train every configuration of ``grid`` x ``num_seeds`` seeds in one batch.
 
     Args:
@@ -498,11 +524,22 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
       metadata: extra string attributes stored in the manifest and the
         Dataset's attrs (not part of the sweep's identity; e.g. the CLI's
         config file).
+      greedy_success: record each agent's test phase at the end of training
+        (:mod:`jaxqnav.greedy_success`): the probability that the greedy
+        policy of its last table (``greedy_success``) and of its averaged
+        table (``greedy_success_mean``, seed 003's test table) reaches the
+        goal within its T; exact by DP where the cell model applies, else
+        Monte Carlo with ``greedy_trials`` episodes (the variables' ``method``
+        attribute says which). False skips it (no averaged table is tracked
+        then, unless ``keep_q``).
+      greedy_trials: Monte Carlo episodes per agent and table.
 
     Returns:
       ``xarray.Dataset`` with dims ``(*grid, "seed", "episode")`` and variables
-      ``return``, ``length``, ``success``, ``collisions`` (and ``q``, ``q_mean``
-      with dims ``(*grid, "seed", "state", "action")`` when ``keep_q``). With
+      ``return``, ``length``, ``success``, ``collisions`` (training, while
+      exploring), ``greedy_success``, ``greedy_success_mean`` ``(*grid,
+      "seed")`` (the test phase) and ``q``, ``q_mean`` with dims ``(*grid,
+      "seed", "state", "action")`` when ``keep_q``. With
       several processes, the process that finds every chunk on disk at its
       end returns the merged Dataset and the others return ``None``
       (``jaxqnav.load(out)`` merges them at any time).
@@ -515,6 +552,13 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     _check_layout(tile, block_steps)
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
     per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
+    if isinstance(greedy_trials, bool) or not isinstance(greedy_trials, (int, np.integer)) or greedy_trials < 1:
+        raise ValueError(f"greedy_trials: must be an integer >= 1, got {greedy_trials!r}")
+    test_method = None
+    if greedy_success:
+        test_method = test_phase.greedy_success_method(
+            env, params, {n: v for n, v in zip(names, values) if n not in HPARAM_FIELDS})
+    need_q = bool(keep_q) or test_method is not None
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
     n_agents = n_configs * num_seeds
@@ -531,8 +575,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     # Flat agent arrays in (config, seed) order.
     stacked = {f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds) for f in HPARAM_FIELDS}
     # The code paths of the whole sweep (not of one chunk): one program for all.
-    variant = variant_of(HParams(**stacked))._replace(q_mean=bool(keep_q))
-    per_agent = bytes_per_agent(env, num_episodes, keep_q, params=params, variant=variant)
+    variant = variant_of(HParams(**stacked))._replace(q_mean=need_q)
+    per_agent = bytes_per_agent(env, num_episodes, need_q, params=params, variant=variant)
     if budget < per_agent:
         raise ValueError(f"memory_budget: {budget} bytes is less than one agent needs ({per_agent} bytes)")
     if chunk_agents is not None and (isinstance(chunk_agents, bool) or not isinstance(chunk_agents, (int, np.integer))
@@ -542,7 +586,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
 
     base = HParams() if hp is None else hp
     manifest = _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents,
-                               chunk, per_seed, metadata)
+                               chunk, per_seed, metadata,
+                               _greedy_description(test_method, greedy_trials))
     store = None
     if out is not None:
         store = store_lib.SweepStore.open(os.fspath(out), manifest, overwrite=overwrite)
@@ -580,7 +625,14 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
                 t0 = time.perf_counter()
                 blocks.append(_run_planned(env, params, {f: v[start:stop] for f, v in stacked.items()},
                                            keys[start:stop], {n: v[start:stop] for n, v in swept.items()},
-                                           limits[start:stop], num_episodes, keep_q, plan, n_workers))
+                                           limits[start:stop], num_episodes, need_q, plan, n_workers))
+                if test_method is not None:  # the test phase of this block's agents
+                    blocks[-1]["greedy_success"], blocks[-1]["greedy_success_mean"] = test_phase.greedy_success_of(
+                        blocks[-1], env, params, max_steps=stacked["max_steps"][start:stop],
+                        swept={n: v[start:stop] for n, v in swept.items()}, key_words=keys[start:stop],
+                        method=test_method, num_trials=int(greedy_trials))
+                    if not keep_q:
+                        del blocks[-1]["q"], blocks[-1]["q_mean"]
                 seconds += time.perf_counter() - t0
                 steps += int(blocks[-1]["length"].sum(dtype=np.int64))
                 bar.set_postfix_str(f"chunk {i + 1}/{num_chunks}, {steps / max(seconds, 1e-9) / 1e6:.1f} M "
@@ -604,8 +656,13 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     return store_lib.assemble_dataset(manifest, arrays)
 
 
+def _greedy_description(test_method, greedy_trials) -> str:
+    """The manifest's ``greedy_success`` entry: how the test phase is computed."""
+    return "off" if test_method is None else test_phase.method_description(test_method, int(greedy_trials))
+
+
 def _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents, chunk,
-                    per_seed, metadata) -> dict:
+                    per_seed, metadata, greedy: str = "off") -> dict:
     """The manifest of a sweep (:mod:`jaxqnav.results`): its config and chunk plan."""
     from . import results as store_lib
 
@@ -628,7 +685,7 @@ def _build_manifest(env, params, names, values, base, key, num_seeds, num_episod
     extra = {"per_seed_params": {n: v.tolist() for n, v in per_seed.items()}} if per_seed else {}
     manifest = json.loads(_json(dict(
         attrs, format=store_lib.FORMAT, attrs_keys=sorted(attrs), grid_names=names, grid_values=values,
-        keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk,
+        keep_q=bool(keep_q), num_agents=n_agents, chunk_agents=chunk, greedy_success=greedy,
         num_chunks=store_lib.chunk_plan(n_agents, chunk), num_states=env.num_states,
         action_names=list(getattr(env, "action_names", range(env.num_actions))), **extra,
     )))
@@ -638,7 +695,8 @@ def _build_manifest(env, params, names, values, base, key, num_seeds, num_episod
 def sweep_manifest(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episodes: int, *,
                    hp: HParams | None = None, key: jax.Array | None = None, keep_q: bool = False,
                    per_seed_params: Mapping[str, np.ndarray] | None = None,
-                   metadata: Mapping[str, str] | None = None) -> dict:
+                   metadata: Mapping[str, str] | None = None, greedy_success: bool = True,
+                   greedy_trials: int = 100) -> dict:
     """The manifest :func:`sweep` would write for these arguments, without
     running anything (its chunk plan is a placeholder: only the config keys
     of :data:`jaxqnav.results.CONFIG_KEYS` are meaningful). With
@@ -649,8 +707,13 @@ def sweep_manifest(env, params, grid: Mapping[str, Sequence], num_seeds: int, nu
     per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
     key = jax.random.key(0) if key is None else key
     n_agents = len(hps) * num_seeds
+    test_method = None
+    if greedy_success:
+        test_method = test_phase.greedy_success_method(
+            env, params, {n: v for n, v in zip(names, values) if n not in HPARAM_FIELDS})
     return _build_manifest(env, params, names, values, HParams() if hp is None else hp, key, num_seeds,
-                           num_episodes, keep_q, n_agents, n_agents, per_seed, metadata)
+                           num_episodes, keep_q, n_agents, n_agents, per_seed, metadata,
+                           _greedy_description(test_method, greedy_trials))
 
 
 def _version() -> str:

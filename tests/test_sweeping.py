@@ -24,7 +24,9 @@ def test_dataset_layout(small):
     env, params, grid, ds = small
     assert tuple(ds["length"].dims) == ("alpha", "gamma", "epsilon", "max_steps", "seed", "episode")
     assert ds["length"].shape == (2, 2, 2, 2, 6, 15)
-    assert set(ds.data_vars) == {"return", "length", "success", "collisions", "q", "q_mean"}
+    assert set(ds.data_vars) == {"return", "length", "success", "collisions", "q", "q_mean", "greedy_success",
+                                 "greedy_success_mean"}
+    assert ds["greedy_success"].dims == ("alpha", "gamma", "epsilon", "max_steps", "seed")
     assert tuple(ds["q"].dims[-2:]) == ("state", "action")
     assert list(ds["action"].values) == ["up", "down", "left", "right"]
     for name, values in grid.items():
@@ -56,7 +58,7 @@ def test_compiles_once_across_chunks_and_horizons(teleport, monkeypatch):
     _count_traces(monkeypatch)
     per_agent = runner.bytes_per_agent(env, 7)
     ds = jq.sweep(env, params, grid={"alpha": [0.1, 0.3, 0.5], "max_steps": [10, 30]}, num_seeds=9,
-                  num_episodes=7, memory_budget=per_agent * 8, tile=4)
+                  num_episodes=7, memory_budget=per_agent * 9, tile=4)  # 6 chunks of 9 agents
     assert ds["length"].shape == (3, 2, 9, 7)
     runner.compiled_runner.cache_clear()
 
@@ -275,3 +277,105 @@ def test_any_scalar_env_param_can_be_swept_and_is_validated():
         jq.sweep(env, params, grid={"step_length": [1.0, -1.0]}, num_seeds=2, num_episodes=2, hp=hp)
     with pytest.raises(ValueError, match=r"grid: unknown key 'centers'"):
         jq.sweep(env, params, grid={"centers": [0.0]}, num_seeds=2, num_episodes=2, hp=hp)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.7])
+def test_snapshots_record_the_tables_at_each_budget_of_one_run(teleport, lam):
+    """One run with snapshots (3, 7, 12) gives, at each budget e, the table
+    after e episodes and the plain mean of the tables after episodes 1..e,
+    both computed here from runs stopped after 1, 2, ..., 12 episodes."""
+    env, params = teleport
+    hp = jq.HParams(max_steps=30, alpha=0.3, lam=lam)
+    key = jq.seed_key(jax.random.key(0), 5)
+    episodes, budgets = 12, (3, 7, 12)
+
+    def batch(n):
+        return jq.HParams(**{f: np.full(n, getattr(hp, f)) for f in hp.__dataclass_fields__}), jnp.stack([key] * n)
+
+    prefixes = jq.run_batch(env, params, *batch(episodes), episodes, episode_limits=np.arange(1, episodes + 1))
+    snap = jq.run_batch(env, params, *batch(2), episodes, snapshots=budgets, episode_limits=np.array([12, 5]))
+    assert snap["q_snapshots"].shape == (2, 3, env.num_states, env.num_actions)
+    for j, e in enumerate(budgets):
+        np.testing.assert_allclose(snap["q_snapshots"][0, j], prefixes["q"][e - 1], rtol=1e-5, atol=1e-7)
+        direct_mean = prefixes["q"][:e].mean(axis=0)
+        np.testing.assert_allclose(snap["q_mean_snapshots"][0, j], direct_mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(snap["q"][0], prefixes["q"][-1], rtol=1e-5, atol=1e-7)
+    # an agent stopped after 5 episodes keeps its final tables at the budgets 7 and 12
+    np.testing.assert_allclose(snap["q_snapshots"][1, 0], prefixes["q"][2], rtol=1e-5, atol=1e-7)
+    for j in (1, 2):
+        np.testing.assert_allclose(snap["q_snapshots"][1, j], prefixes["q"][4], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(snap["q_mean_snapshots"][1, j], prefixes["q"][:5].mean(axis=0), rtol=1e-5,
+                                   atol=1e-6)
+    assert np.array_equal(snap["length"][0], prefixes["length"][-1])
+
+
+def test_bad_snapshots(teleport):
+    env, params = teleport
+    stacked = jq.HParams(**{f: np.full(2, getattr(jq.HParams(), f)) for f in jq.HParams.__dataclass_fields__})
+    keys = jnp.stack([jax.random.key(0)] * 2)
+    for bad in ([], [5, 3], [3, 3], [0, 4], [4, 11], [2.5], "10"):
+        with pytest.raises(ValueError, match="snapshots: expected"):
+            jq.run_batch(env, params, stacked, keys, 10, snapshots=bad)
+
+
+def test_test_phase_is_the_exact_greedy_success_of_each_table(small):
+    """greedy_success[_mean] of every agent equals the DP of the greedy policy of
+    its kept table (planning.success_probability_policy), within its own T."""
+    from jaxqnav import planning
+
+    env, params, grid, ds = small
+    assert ds["greedy_success"].attrs["method"].startswith("exact")
+    model = planning.cell_model(env, params)
+    for t in grid["max_steps"]:
+        for var, table in (("greedy_success", "q"), ("greedy_success_mean", "q_mean")):
+            q = ds[table].sel(max_steps=t).values.reshape((-1,) + ds[table].shape[-2:])
+            expected = jax.jit(jax.vmap(lambda qq: planning.success_probability_policy(
+                model, planning.greedy_policy_matrix(qq), t)[0]))(jnp.asarray(q))
+            np.testing.assert_allclose(ds[var].sel(max_steps=t).values.ravel(), np.asarray(expected), atol=1e-6)
+
+
+def test_test_phase_without_q_and_off():
+    from jaxqnav import planning
+
+    env = jq.GridWorld(jq.GridSpec(height=4, width=4, n_obstacles=2, motion="teleport"), name="Tiny4")
+    params = env.make_params(start=(0, 0), goal=(3, 3))
+    grid = {"alpha": [0.3], "max_steps": [8]}
+    kept = jq.sweep(env, params, grid=grid, num_seeds=8, num_episodes=20, keep_q=True)
+    plain = jq.sweep(env, params, grid=grid, num_seeds=8, num_episodes=20)
+    model = planning.cell_model(env, params)
+    q = jnp.asarray(kept["q_mean"].values.reshape(8, 16, 4))
+    expected = jax.vmap(lambda qq: planning.success_probability_policy(model, planning.greedy_policy_matrix(qq),
+                                                                       8)[0])(q)
+    np.testing.assert_allclose(kept["greedy_success_mean"].values.ravel(), np.asarray(expected), atol=1e-6)
+    values = kept["greedy_success_mean"].values
+    assert values.min() < 0.5 < values.max()  # learned and unlearned agents: the values differ
+    assert "q" not in plain and "q_mean" not in plain
+    for var in ("greedy_success", "greedy_success_mean"):
+        np.testing.assert_array_equal(plain[var].values, kept[var].values)
+    off = jq.sweep(env, params, grid=grid, num_seeds=8, num_episodes=20, greedy_success=False)
+    assert "greedy_success" not in off and np.array_equal(off["length"].values, plain["length"].values)
+    with pytest.raises(ValueError, match="greedy_trials: must be an integer >= 1"):
+        jq.sweep(env, params, grid=grid, num_seeds=3, num_episodes=6, greedy_trials=0)
+
+
+def test_test_phase_by_monte_carlo_where_no_cell_model_applies():
+    """WanderGrid (obstacles persist): greedy success by Monte Carlo, agent i's
+    trials keyed by fold_in(hash32(seed key), 0xFFFFFFFE): equal to
+    jq.evaluate with that key, and the same agent alone gives the same value."""
+    from jaxqnav import rng
+    from jaxqnav.greedy_success import TEST_KEY_TAG
+
+    env, params = jq.make("WanderGrid-10x10", height=4, width=4, n_obstacles=1)
+    ds = jq.sweep(env, params, grid={"max_steps": [15]}, num_seeds=3, num_episodes=30, keep_q=True, greedy_trials=40)
+    assert ds["greedy_success"].attrs["method"].startswith("monte carlo: the fraction of 40 greedy episodes")
+    for s in range(3):
+        words = rng.key_words(jq.seed_key(jax.random.key(0), s))
+        key = rng.words_key(*rng.fold_words(*words, TEST_KEY_TAG))
+        for var, table in (("greedy_success", "q"), ("greedy_success_mean", "q_mean")):
+            q = jnp.asarray(ds[table].isel(max_steps=0, seed=s).values)
+            expected = float(jq.evaluate(env, params, q, key, 40, 15).success)
+            assert float(ds[var].isel(max_steps=0, seed=s)) == pytest.approx(expected, abs=1e-6)
+    alone = jq.sweep(env, params, grid={"max_steps": [15]}, num_seeds=1, num_episodes=30, greedy_trials=40)
+    for var in ("greedy_success", "greedy_success_mean"):
+        assert float(alone[var].isel(max_steps=0, seed=0)) == float(ds[var].isel(max_steps=0, seed=0))
+    assert len(np.unique(ds["greedy_success"].values)) > 1
