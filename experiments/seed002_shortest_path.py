@@ -1,21 +1,39 @@
 """Seed 002: Q-learning finds the shortest path on a 20x20 map with 8 moves.
 
-The paper (seed 002) trains one agent for 100 iterations with alpha = 0.9 and
+The paper (seed 002) trains one agent with alpha = 0.9 and a second parameter
+"b = 0.6" for 100 cycles (iterations, start to goal), starting from Q = 0, and
 reports a shortest path of 29.4 after 57 iterations. Here, on
 ``StaticGrid-20x20`` (start (0,1), goal (18,19); its exact shortest path is
-11 diagonal + 14 straight moves = 29.56), many seeds are trained side by side
-and, after every episode, each agent's greedy path is followed and measured.
+11 diagonal + 14 straight moves = 29.56, or 7 + 22 = 31.90 when a diagonal
+may not cut a wall's corner), 200 seeds are trained side by side and after
+every episode each agent's greedy path is checked exactly
+(:func:`jaxqnav.planning.greedy_path_check`: every greedy move, ties
+included, lies on a shortest path), so "the first episode at which the
+greedy path is the shortest one" is measured, not sampled.
 
-Rewards are chosen so that return-maximising paths are the shortest ones
-(gamma = 1, a move costs its length: -1 straight, -sqrt(2) diagonal; a
-collision costs -1 and the robot stays; reaching the goal adds +10). The
-paper's second parameter "0.6" is not identified in its text; gamma = 1 is our
-choice because any gamma < 1 trades length against the time of the goal bonus.
+Settings, side by side (all: alpha 0.9, Q = 0, 100 episodes):
 
-Outputs (in --out): ``seed002.nc`` (greedy path length per seed and episode),
-``seed002_curves.png`` (greedy path length and the fraction of seeds whose
-greedy path is optimal, per episode, beside the exact shortest path) and
-``seed002_path.png`` (a learned path and the exact shortest path on the map).
+* paper protocol, "b" read as gamma: gamma 0.6, epsilon as our variant's;
+* paper protocol, "b" read as epsilon: epsilon 0.6, gamma as our variant's;
+* variant (documented here): gamma 1, epsilon 1 (the behaviour is a uniform
+  random walk; Q-learning is off-policy, so the learned table's greedy path
+  is what is measured);
+* each of the last two with the paper's "track path in memory to avoid small
+  loops" (``HParams(track_memory="avoid_revisits")``), and the variant
+  without corner cutting (``diagonal_rule="no_corner_cutting"``).
+
+Rewards (chosen here; the paper gives only "the reward value of oblique
+motion [is] 1"): a move costs its length (-1 straight, -sqrt(2) diagonal), a
+collision -1 (the robot stays), the goal +100. With gamma = 1 the return of
+a path to the goal is 100 minus its length, so return-maximising paths are
+the shortest ones; 100 exceeds every path's length, so Q = 0 starts below
+Q* everywhere. An episode ends at the goal or after --horizon moves.
+
+Outputs (in --out): ``seed002.nc`` (greedy-path length and optimality per
+setting, seed and episode, training steps per episode), ``seed002_curves.png``
+(share of seeds whose greedy path is optimal, per episode, and the median
+greedy-path length beside the exact shortest path) and ``seed002_path.png``
+(a learned path and both exact shortest paths on the map).
 
 Usage: python experiments/seed002_shortest_path.py [--out DIR] [--quick]
 """
@@ -29,32 +47,28 @@ import time
 
 import numpy as np
 
+PAPER_B = 0.6
 
-def greedy_path_lengths(env, params, tables, key, horizon):
-    """Length (sum of move lengths) of each table's greedy path; inf if the
-    goal is not reached within ``horizon`` steps. Deterministic map, ties broken
-    by the greedy sampler with ``key``."""
-    import jax
-    import jax.numpy as jnp
 
-    from jaxqnav.evaluation import _rollout_impl, greedy_policy
+def settings(variant_epsilon: float, variant_gamma: float) -> dict:
+    """name -> (HParams overrides, GridSpec diagonal rule, paper protocol?)."""
+    off, memory = "off", "avoid_revisits"
+    return {
+        "paper: b = gamma": (dict(gamma=PAPER_B, epsilon=variant_epsilon, track_memory=off), "corner_cutting", True),
+        "paper: b = epsilon": (dict(gamma=variant_gamma, epsilon=PAPER_B, track_memory=off), "corner_cutting", True),
+        "paper: b = epsilon, track memory": (dict(gamma=variant_gamma, epsilon=PAPER_B, track_memory=memory),
+                                             "corner_cutting", True),
+        "variant": (dict(gamma=variant_gamma, epsilon=variant_epsilon, track_memory=off), "corner_cutting", False),
+        "variant, track memory": (dict(gamma=variant_gamma, epsilon=variant_epsilon, track_memory=memory),
+                                  "corner_cutting", False),
+        "variant, no corner cutting": (dict(gamma=variant_gamma, epsilon=variant_epsilon, track_memory=off),
+                                       "no_corner_cutting", False),
+    }
 
-    diag = jnp.asarray(np.abs(env.action_deltas).sum(axis=1) == 2)
 
-    def one(q):
-        path = _rollout_impl(env, params, q, key, max_steps=horizon, policy=greedy_policy)
-        steps = jnp.arange(horizon) < path.length
-        moved = steps & ~path.collisions
-        length = jnp.sum(jnp.where(moved, jnp.where(diag[path.actions], math.sqrt(2.0), 1.0), 0.0))
-        return jnp.where(path.success, length, jnp.inf), path.cells
-
-    fn = jax.jit(jax.vmap(one))
-    lengths, cells = [], []
-    for i in range(0, len(tables), 512):
-        a, b = fn(jnp.asarray(tables[i:i + 512]))
-        lengths.append(np.asarray(a))
-        cells.append(np.asarray(b))
-    return np.concatenate(lengths), np.concatenate(cells)
+def first_optimal(optimal: np.ndarray) -> np.ndarray:
+    """1-based first episode at which each row is True; 0 where never."""
+    return np.where(optimal.any(axis=-1), np.argmax(optimal, axis=-1) + 1, 0)
 
 
 def main(argv=None) -> int:
@@ -62,115 +76,155 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="results/seed002", help="output folder")
     parser.add_argument("--quick", action="store_true", help="toy sizes")
     parser.add_argument("--seeds", type=int, default=200)
-    parser.add_argument("--episodes", type=int, default=600, help="episodes (the paper's iterations)")
-    parser.add_argument("--every", type=int, default=10, help="measure the greedy path every N episodes")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes (the paper's 100 cycles)")
     parser.add_argument("--alpha", type=float, default=0.9, help="learning rate (seed 002: 0.9)")
-    parser.add_argument("--epsilon", type=float, default=0.3, help="epsilon-greedy exploration")
+    parser.add_argument("--epsilon", type=float, default=1.0, help="the variant's epsilon")
+    parser.add_argument("--gamma", type=float, default=1.0, help="the variant's gamma")
+    parser.add_argument("--horizon", type=int, default=20_000, help="moves per episode at most")
+    parser.add_argument("--reward-goal", type=float, default=100.0)
     args = parser.parse_args(argv)
     from jaxqnav import use_cpu_cores
 
     use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.quick:
-        args.seeds, args.episodes, args.every = 8, 40, 10
+        args.seeds, args.episodes, args.horizon = 3, 4, 300
 
     import jax
+    import jax.numpy as jnp
     import xarray as xr
 
     import jaxqnav as jq
-    from jaxqnav.plotting import save_figure
-    from jaxqnav.results import save_netcdf
+    from jaxqnav import planning
     from jaxqnav.envs.maps import STATIC_20X20, parse_ascii_map
-    from jaxqnav.planning import shortest_path
-    from jaxqnav.plotting import _pyplot
+    from jaxqnav.plotting import _pyplot, save_figure
+    from jaxqnav.results import save_netcdf
+    from jaxqnav.training import train_with_probe
 
     os.makedirs(args.out, exist_ok=True)
-    env, params = jq.make("StaticGrid-20x20", reward_step=-1.0, reward_diagonal_step=-math.sqrt(2.0),
-                          reward_collision=-1.0, reward_goal=10.0)
     omap = parse_ascii_map(STATIC_20X20)
-    exact = shortest_path(omap, (0, 1), (18, 19), 8)
-    horizon = 400
-    hp = jq.HParams(alpha=args.alpha, gamma=1.0, epsilon=args.epsilon, max_steps=horizon)
-
-    # Agent (seed s, e episodes) for every checkpoint e: the first e episodes of
-    # a run do not depend on how many follow, so this is "seed s after episode e".
+    rewards = dict(reward_step=-1.0, reward_diagonal_step=-math.sqrt(2.0), reward_collision=-1.0,
+                   reward_goal=args.reward_goal)
+    exact = {rule: planning.shortest_path(omap, (0, 1), (18, 19), 8, corner_cutting=rule == "corner_cutting")
+             for rule in ("corner_cutting", "no_corner_cutting")}
+    table = settings(args.epsilon, args.gamma)
+    names = list(table)
     seeds, episodes = args.seeds, args.episodes
-    checkpoints = np.unique(np.append(np.arange(args.every, episodes + 1, args.every), episodes))
-    e_idx, s_idx = np.meshgrid(checkpoints, np.arange(seeds), indexing="ij")
-    e_idx, s_idx = e_idx.ravel(), s_idx.ravel()
-    stacked = jq.HParams(**{f: np.full(len(e_idx), getattr(hp, f)) for f in hp.__dataclass_fields__})
-    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(0), s))(jax.numpy.asarray(s_idx))
-    t0 = time.perf_counter()
-    out = jq.run_batch(env, params, stacked, keys, episodes, episode_limits=e_idx, keep_q=True)
-    lengths, cells = greedy_path_lengths(env, params, out["q"], jax.random.key(1), horizon)
-    elapsed = time.perf_counter() - t0
-    lengths = lengths.reshape(len(checkpoints), seeds).T  # [seed, checkpoint]
-    optimal = np.abs(lengths - exact.length) < 1e-3
-    # "optimal by episode k": optimal at k and at every later episode of the run
-    settled = np.flip(np.cumprod(np.flip(optimal, axis=1), axis=1), axis=1).astype(bool)
+    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(0), s))(jnp.arange(seeds))
+    optimal = np.zeros((len(names), seeds, episodes), bool)
+    length = np.zeros((len(names), seeds, episodes), np.float32)
+    steps = np.zeros((len(names), seeds, episodes), np.int32)
+    final_q = {}
+    timings = {}
+    worlds = {}
+    for rule in exact:
+        env, params = jq.make("StaticGrid-20x20", diagonal_rule=rule, **rewards)
+        model = planning.cell_model(env, params)
+        costs, lengths = planning.cost_to_goal(env, params), planning.move_lengths(env)
+        start = int(params.start[0]) * env.spec.width + int(params.start[1])
 
+        def probe(q, model=model, costs=costs, lengths=lengths, start=start):
+            return planning.greedy_path_check(model, q, start, costs, lengths, max_steps=400)
+
+        worlds[rule] = (env, params, model, probe)  # one probe object per world: one compile
+    for i, name in enumerate(names):
+        overrides, rule, _ = table[name]
+        env, params, _, probe = worlds[rule]
+        hp = jq.HParams(alpha=args.alpha, max_steps=args.horizon, **overrides)
+        t0 = time.perf_counter()
+        out, check = train_with_probe(env, params, hp, keys, episodes, probe)
+        optimal[i], length[i] = np.asarray(check.optimal), np.asarray(check.length)
+        steps[i] = np.asarray(out.metrics["length"])
+        timings[name] = time.perf_counter() - t0
+        final_q[name] = (env, params, np.asarray(out.q[0]))
+
+    first = first_optimal(optimal)  # [setting, seed]
+    # What "b = gamma" optimises: the exact return-maximising policy at gamma 0.6 (value iteration)
+    env, params, model, probe = worlds["corner_cutting"]
+    vi = planning.value_iteration(model, PAPER_B)
+    vi_b = probe(vi.q)
     ds = xr.Dataset(
-        {"greedy_path_length": (("seed", "episode"), lengths.astype(np.float32)),
-         "greedy_path_optimal": (("seed", "episode"), optimal),
-         "optimal_from_here_on": (("seed", "episode"), settled)},
-        coords={"seed": np.arange(seeds), "episode": checkpoints},
-        attrs={"shortest_path_length": exact.length, "env": "StaticGrid-20x20",
-               "hparams": f"alpha={args.alpha}, gamma=1, epsilon={args.epsilon}, T={horizon}",
-               "rewards": "step -1 (straight) / -sqrt(2) (diagonal), collision -1, goal +10"},
+        {"greedy_path_optimal": (("setting", "seed", "episode"), optimal),
+         "greedy_path_length": (("setting", "seed", "episode"), length),
+         "first_optimal_episode": (("setting", "seed"), first.astype(np.int32)),
+         "training_steps": (("setting", "seed", "episode"), steps)},
+        coords={"setting": names, "seed": np.arange(seeds), "episode": np.arange(1, episodes + 1)},
+        attrs={"env": "StaticGrid-20x20", "alpha": args.alpha, "horizon": args.horizon,
+               "shortest_path_corner_cutting": exact["corner_cutting"].length,
+               "shortest_path_no_corner_cutting": exact["no_corner_cutting"].length,
+               "settings": str({n: (table[n][0], table[n][1]) for n in names}),
+               "rewards": f"step -1 (straight) / -sqrt(2) (diagonal), collision -1, goal +{args.reward_goal:g}",
+               "first_optimal_episode": "1-based; 0 = never within the episodes"},
     )
     save_netcdf(ds, os.path.join(args.out, "seed002.nc"), compress=False)
 
-    frac = settled.mean(axis=0)
-    budget = next((int(checkpoints[k]) for k, f in enumerate(frac) if f >= 0.99), None)
-    first_opt = [int(checkpoints[np.argmax(row)]) if row.any() else None for row in optimal]
-
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    finite = np.where(np.isfinite(lengths), lengths, np.nan)
-    reached = np.isfinite(lengths).any(axis=0)
-    x = checkpoints
-    med = np.full(len(x), np.nan)
-    p10, p90 = med.copy(), med.copy()
-    med[reached] = np.nanmedian(finite[:, reached], axis=0)
-    p10[reached] = np.nanpercentile(finite[:, reached], 10, axis=0)
-    p90[reached] = np.nanpercentile(finite[:, reached], 90, axis=0)
-    axes[0].plot(x, med, label="median greedy path (seeds that reach the goal)")
-    axes[0].fill_between(x, p10, p90, alpha=0.25, label="10-90 % of those seeds")
-    axes[0].axhline(exact.length, color="k", ls="--", label=f"exact shortest path {exact.length:.2f}")
-    axes[0].set_xlabel("episode (iteration)")
-    axes[0].set_ylabel("greedy path length")
-    axes[0].set_ylim(exact.length - 2, exact.length + 30)
-    axes[0].legend(fontsize=8)
-    axes[1].plot(x, frac, label="greedy path optimal from this episode on")
-    axes[1].plot(x, np.isfinite(lengths).mean(axis=0), label="greedy path reaches the goal")
-    axes[1].axhline(0.99, color="k", ls=":", lw=1)
-    axes[1].set_xlabel("episode (iteration)")
-    axes[1].set_ylabel(f"fraction of {seeds} seeds")
-    axes[1].legend(fontsize=8)
-    fig.suptitle(f"seed 002 on StaticGrid-20x20 (alpha {args.alpha}, gamma 1, epsilon {args.epsilon})", fontsize=10)
+    x = np.arange(1, episodes + 1)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for i, name in enumerate(names):
+        ls = "--" if table[name][2] else "-"
+        axes[0].plot(x, optimal[i].mean(axis=0), ls=ls, label=name)
+        finite = np.where(np.isfinite(length[i]), length[i], np.nan)
+        reached = np.isfinite(length[i]).any(axis=0)
+        med = np.full(episodes, np.nan)
+        med[reached] = np.nanmedian(finite[:, reached], axis=0)
+        axes[1].plot(x, med, ls=ls, label=name)
+    axes[0].axvline(57, color="grey", ls=":", lw=1, label="the paper's 57 iterations")
+    axes[0].set_ylabel(f"share of {seeds} seeds whose greedy path is optimal")
+    for rule, style in (("corner_cutting", "k--"), ("no_corner_cutting", "k:")):
+        axes[1].axhline(exact[rule].length, color="k", ls=style[1:], lw=1,
+                        label=f"exact shortest, {rule.replace('_', ' ')}: {exact[rule].length:.2f}")
+    axes[1].set_ylabel("median greedy-path length (seeds that reach the goal)")
+    axes[1].set_ylim(exact["corner_cutting"].length - 1, exact["corner_cutting"].length + 25)
+    for ax in axes:
+        ax.set_xlabel("episode (iteration)")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"seed 002 on StaticGrid-20x20: alpha {args.alpha}, Q = 0, {seeds} seeds", fontsize=10)
     fig.tight_layout()
     save_figure(fig, os.path.join(args.out, "seed002_curves.png"))
 
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.imshow(omap, cmap="Greys", origin="upper")
-    seed0_cells = cells.reshape(len(checkpoints), seeds, -1)[-1, 0]
-    path = [divmod(int(c), 20) for c in dict.fromkeys(seed0_cells.tolist())]
-    ax.plot([c for _, c in path], [r for r, _ in path], "o-", ms=3, label=f"learned (seed 0), {lengths[0, -1]:.2f}")
-    ax.plot([c for _, c in exact.path], [r for r, _ in exact.path], "--", color="tab:red",
-            label=f"exact shortest, {exact.length:.2f}")
+    env, params, q = final_q["variant"]
+    cells = np.asarray(jq.rollout(env, params, jnp.asarray(q), jax.random.key(1), max_steps=200).cells)
+    path = [divmod(int(c), 20) for c in dict.fromkeys(cells.tolist())]
+    ax.plot([c for _, c in path], [r for r, _ in path], "o-", ms=3,
+            label=f"learned (variant, seed 0), {length[names.index('variant'), 0, -1]:.2f}")
+    for rule, color in (("corner_cutting", "tab:red"), ("no_corner_cutting", "tab:green")):
+        p = exact[rule].path
+        ax.plot([c for _, c in p], [r for r, _ in p], "--", color=color,
+                label=f"exact shortest, {rule.replace('_', ' ')}: {exact[rule].length:.2f}")
     ax.plot(1, 0, "g^", ms=10)
     ax.plot(19, 18, "r*", ms=12)
-    ax.legend(loc="lower left", fontsize=8)
-    ax.set_title("greedy path after the last episode")
+    ax.legend(loc="lower left", fontsize=7)
+    ax.set_title(f"greedy path after episode {episodes}")
     save_figure(fig, os.path.join(args.out, "seed002_path.png"), bbox_inches="tight")
 
-    steps = int(out["length"][e_idx == episodes].sum())
-    print(f"seed 002: {seeds} seeds x {episodes} episodes, greedy path measured every {args.every} "
-          f"episodes (alpha {args.alpha}, gamma 1, epsilon {args.epsilon}); {elapsed:.1f} s")
-    print(f"exact shortest path: {exact.length:.4f} (11 diagonal + 14 straight; the paper: 29.4 with sqrt(2) ~ 1.4)")
-    print(f"greedy path optimal after the last episode: {optimal[:, -1].mean():.3f} of seeds; "
-          f"median first optimal episode {np.median([f for f in first_opt if f is not None]) if any(first_opt) else 'never'}")
-    print(f"episode budget for >= 99% of seeds optimal from then on: {budget if budget else 'not reached'} "
-          f"(of {episodes}); training steps of the full runs: {steps:,}")
+    cuts = sum(1 for (r, c), (r2, c2) in zip(exact["corner_cutting"].path[:-1], exact["corner_cutting"].path[1:])
+               if r2 != r and c2 != c and (omap[r2, c] or omap[r, c2]))
+    print(f"seed 002 on StaticGrid-20x20: {seeds} seeds x {episodes} episodes, alpha {args.alpha}, Q = 0, rewards "
+          f"-1 / -sqrt(2) per move, -1 per collision, +{args.reward_goal:g} at the goal; at most {args.horizon} "
+          f"moves per episode")
+    print(f"exact shortest path: {exact['corner_cutting'].length:.4f} (11 diagonal + 14 straight; {cuts} of its "
+          f"diagonals cut a wall corner; the paper: 29.4 with sqrt(2) ~ 1.4); without corner cutting "
+          f"{exact['no_corner_cutting'].length:.4f} (7 diagonal + 22 straight)")
+    mid = min(57, episodes)
+    print(f"setting                              gamma  eps  memory  diagonals          median first-optimal "
+          f"episode   optimal after ep {mid} / ep {episodes}   median greedy path at ep {episodes}   training steps "
+          f"(mean per episode)")
+    for i, name in enumerate(names):
+        overrides, rule, _ = table[name]
+        never = int((first[i] == 0).sum())
+        med = np.median(np.where(first[i] == 0, np.inf, first[i]))
+        med_s = f"{med:g}" if np.isfinite(med) else f"> {episodes}"
+        at57 = optimal[i, :, mid - 1].mean()
+        fin = length[i, :, -1]
+        med_len = np.median(fin) if np.isfinite(np.median(fin)) else math.inf
+        print(f"{name:36s} {overrides['gamma']:5.2f} {overrides['epsilon']:4.2f}  {'on' if overrides['track_memory'] != 'off' else 'off':6s}"
+              f"  {rule:17s}  {med_s:>6s} (never: {never:3d})           {at57:5.1%} / {optimal[i, :, -1].mean():5.1%}"
+              f"              {med_len:7.2f}                  {steps[i].mean():9.1f}")
+    print(f"the exact return-maximising policy at gamma {PAPER_B} (value iteration, these rewards): greedy path "
+          f"{float(vi_b.length):.2f} long, {'a' if bool(vi_b.optimal) else 'not a'} shortest path")
+    print("timings (s, measured under load): " + ", ".join(f"{n}: {t:.0f}" for n, t in timings.items()))
     return 0
 
 

@@ -77,7 +77,7 @@ def goal_cells(env, params) -> tuple[np.ndarray, np.ndarray]:
     start = tuple(int(v) for v in np.asarray(params.start))
     cells = [(r, c) for r in range(spec.height) for c in range(spec.width)
              if (r, c) != start and not omap[r, c]]
-    reach = reachable_cells(omap, start, spec.connectivity)
+    reach = reachable_cells(omap, start, spec.connectivity, corner_cutting=spec.diagonal_rule == "corner_cutting")
     return np.array(cells, np.int32).reshape(-1, 2), np.array([reach[r, c] for r, c in cells], bool)
 
 

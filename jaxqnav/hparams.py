@@ -21,10 +21,11 @@ from .learning.exploration import EXPLORATION_KINDS
 from .learning.schedules import SCHEDULE_KINDS
 
 __all__ = ["HParams", "Variant", "validate_hparams", "hparams_as_arrays", "variant_of", "CODE_FIELDS",
-           "TRACE_KINDS", "TRACE_CUTS", "PRESETS"]
+           "TRACE_KINDS", "TRACE_CUTS", "TRACK_MEMORY", "PRESETS"]
 
 TRACE_KINDS = {"replacing": 0, "accumulating": 1}
 TRACE_CUTS = {"watkins": 0, "none": 1}
+TRACK_MEMORY = {"off": 0, "avoid_revisits": 1}
 # Fields stored as int codes, with their name -> code tables.
 CODE_FIELDS = {
     "exploration": EXPLORATION_KINDS,
@@ -32,6 +33,7 @@ CODE_FIELDS = {
     "temperature_schedule": SCHEDULE_KINDS,
     "traces": TRACE_KINDS,
     "trace_cut": TRACE_CUTS,
+    "track_memory": TRACK_MEMORY,
 }
 _INT_FIELDS = ("max_steps", "epsilon_decay_episodes", "temperature_decay_episodes")
 
@@ -76,6 +78,15 @@ class HParams:
         (e(s, a) <- e(s, a) + 1) eligibility traces.
       trace_cut: ``"watkins"`` (cut all traces after an exploratory action) or
         ``"none"`` (never cut, as seed 000 writes its algorithm).
+      track_memory: ``"off"`` or ``"avoid_revisits"``: the agent remembers
+        the cells of its current episode (those it stood on and those it
+        bumped into) and its behaviour policy (greedy and exploratory
+        choices alike) picks only among the moves whose target is not one of
+        them, or among all moves when every target is (seed 002's "keeping
+        the track path in memory to avoid small loops").
+        Only the behaviour changes: the update is still Q-learning's, so the
+        learned table's greedy policy is measured as before. Needs an env
+        with cells (``env.track_targets``: the grid worlds).
     """
 
     alpha: Any = 0.1
@@ -97,6 +108,7 @@ class HParams:
     lam: Any = 0.0
     traces: Any = "replacing"
     trace_cut: Any = "watkins"
+    track_memory: Any = "off"
 
     def __post_init__(self):
         # Names -> codes. Unflattening inside jit passes arrays/tracers, which
@@ -197,6 +209,7 @@ class Variant(NamedTuple):
     random_q_init: bool = True
     q_mean: bool = True
     traces: bool = True
+    track_memory: bool = True
 
 
 def _codes_present(value, all_codes) -> tuple:
@@ -218,8 +231,9 @@ def variant_of(hp: HParams) -> Variant:
     tau = _codes_present(hp.temperature_schedule, SCHEDULE_KINDS.values())
     random_init = bool(np.any(np.asarray(hp.q_init_low) != np.asarray(hp.q_init_high)))
     traces = bool(np.any(np.asarray(hp.lam, dtype=np.float64) > 0))
+    memory = bool(np.any(np.asarray(hp.track_memory) == TRACK_MEMORY["avoid_revisits"]))
     return Variant(exploration=exploration, epsilon_schedule=eps, temperature_schedule=tau,
-                   random_q_init=random_init, traces=traces)
+                   random_q_init=random_init, traces=traces, track_memory=memory)
 
 
 # Named hyperparameter presets of the seed papers: ``HParams(**PRESETS[name])``

@@ -7,7 +7,10 @@ either fixed (``motion="static"``) or re-drawn independently after every step
 
 * fails (the robot stays, ``reward_collision``) with probability ``q(s, a)``:
   1 off the grid or into a static obstacle, ``p = 1 - (1 - 1/(H*W-2))**K``
-  into any non-goal cell of a teleport grid, 0 into the goal;
+  into any non-goal cell of a teleport grid, 0 into the goal (a diagonal
+  under ``diagonal_rule="no_corner_cutting"`` also needs its two orthogonal
+  cells free: ``1 - (1 - m/(H*W-2))**K`` with ``m`` the non-goal cells of
+  the three);
 * otherwise reaches ``t`` with the move's step reward, plus ``reward_goal``
   if ``t`` is the goal (terminal).
 
@@ -48,6 +51,10 @@ __all__ = [
     "random_walk_policy",
     "shortest_path",
     "ShortestPath",
+    "cost_to_goal",
+    "move_lengths",
+    "greedy_path_check",
+    "GreedyPathCheck",
     "graph_value_iteration",
     "graph_bfs_hops",
     "graph_dijkstra",
@@ -112,11 +119,22 @@ def cell_model(env, params) -> CellModel:
     target = jnp.stack(targets, axis=1).astype(jnp.int32)
     off_grid = jnp.stack(off, axis=1)
     obstacle = params.obstacle_map.reshape(-1)
+    # The cells a move needs free: its target and, for a diagonal without
+    # corner cutting, the targets of its two orthogonal components.
+    needed = [[a] for a in range(len(deltas))]
+    if getattr(spec, "diagonal_rule", "corner_cutting") == "no_corner_cutting":
+        orthogonal = {tuple(d): a for a, d in enumerate(deltas.tolist()) if abs(d[0]) + abs(d[1]) == 1}
+        needed = [[a] + ([orthogonal[(dr, 0)], orthogonal[(0, dc)]] if dr and dc else [])
+                  for a, (dr, dc) in enumerate(deltas.tolist())]
     if spec.motion == "teleport":
-        p_block = jnp.float32(blocked_probability(h, w, spec.n_obstacles))
-        fail = jnp.where(target == goal, 0.0, p_block)
+        # m needed cells other than the goal (never occupied), all distinct
+        # and other than the robot's: blocked with probability 1 - (1 - m/n)^K.
+        m = jnp.stack([sum((target[:, b] != goal).astype(jnp.int32) for b in cells) for cells in needed], axis=1)
+        p_block = jnp.asarray([blocked_probability(h, w, spec.n_obstacles, k) for k in range(4)], jnp.float32)
+        fail = p_block[m]
     else:
-        fail = jnp.where(obstacle[target], 1.0, 0.0)
+        fail = jnp.stack([jnp.any(jnp.stack([obstacle[target[:, b]] for b in cells]), axis=0)
+                          for cells in needed], axis=1).astype(jnp.float32)
     fail = jnp.where(off_grid, 1.0, fail).astype(jnp.float32)
     diagonal = jnp.asarray(np.abs(deltas).sum(axis=1) == 2)
     step = jnp.where(diagonal[None, :], params.reward_diagonal_step, params.reward_step)
@@ -281,10 +299,19 @@ class ShortestPath(NamedTuple):
     distance: np.ndarray
 
 
-def shortest_path(obstacle_map, start, goal, connectivity: int = 8) -> ShortestPath:
+def shortest_path(obstacle_map, start, goal, connectivity: int = 8, *, corner_cutting: bool = True) -> ShortestPath:
     """Exact shortest path on a static map (Dijkstra): orthogonal steps cost 1,
-    diagonal steps sqrt(2); a diagonal step needs only its target free (as in
-    :class:`jaxqnav.GridWorld`). The ground truth for seed 002's "29.4"."""
+    diagonal steps sqrt(2). The ground truth for seed 002's "29.4".
+
+    Args:
+      obstacle_map: bool ``[H, W]``; start, goal: (row, col).
+      connectivity: 4 or 8.
+      corner_cutting: True: a diagonal step needs only its target free
+        (:class:`jaxqnav.GridWorld`'s default ``diagonal_rule``); False: also
+        both orthogonal cells it passes (``"no_corner_cutting"``).
+    """
+    if connectivity not in (4, 8):
+        raise ValueError(f"connectivity: must be 4 or 8, got {connectivity!r}")
     grid = np.asarray(obstacle_map, dtype=bool)
     h, w = grid.shape
     moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0)]
@@ -302,7 +329,11 @@ def shortest_path(obstacle_map, start, goal, connectivity: int = 8) -> ShortestP
             continue
         for dr, dc, cost in moves:
             rr, cc = r + dr, c + dc
-            if 0 <= rr < h and 0 <= cc < w and not grid[rr, cc] and d + cost < dist[rr, cc] - 1e-12:
+            if not (0 <= rr < h and 0 <= cc < w) or grid[rr, cc]:
+                continue
+            if dr and dc and not corner_cutting and (grid[r + dr, c] or grid[r, c + dc]):
+                continue
+            if d + cost < dist[rr, cc] - 1e-12:
                 dist[rr, cc] = d + cost
                 prev[(rr, cc)] = (r, c)
                 heapq.heappush(queue, (d + cost, (rr, cc)))
@@ -312,6 +343,101 @@ def shortest_path(obstacle_map, start, goal, connectivity: int = 8) -> ShortestP
     while path[-1] != s:
         path.append(prev[path[-1]])
     return ShortestPath(length=float(dist[g]), path=path[::-1], distance=dist)
+
+
+def move_lengths(env) -> np.ndarray:
+    """float32 ``[num_actions]``: the length of each move of a grid world (1
+    orthogonal, sqrt(2) diagonal)."""
+    return np.hypot(*np.asarray(env.action_deltas, np.float64).T).astype(np.float32)
+
+
+def cost_to_goal(env, params) -> np.ndarray:
+    """float64 ``[H*W]``: the exact shortest-path length from every cell to the
+    goal of a static grid world (Dijkstra from the goal: moves are symmetric
+    under both diagonal rules), inf where the goal is unreachable."""
+    if env.spec.motion != "static":
+        raise ValueError(f"motion: cost_to_goal needs a static map, got {env.spec.motion!r}")
+    goal = tuple(int(v) for v in np.asarray(params.goal))
+    sp = shortest_path(np.asarray(params.obstacle_map), goal, goal, env.spec.connectivity,
+                       corner_cutting=env.spec.diagonal_rule == "corner_cutting")
+    return sp.distance.reshape(-1)
+
+
+class GreedyPathCheck(NamedTuple):
+    """Output of :func:`greedy_path_check` (leading batch axes as the tables).
+
+    Attributes:
+      optimal: bool: every greedy move (every action tied for the row
+        maximum) from every cell the greedy policy can reach from the start
+        succeeds and lies on a shortest path, so however ties are broken the
+        greedy policy walks a shortest path to the goal.
+      length: float32 length of the greedy path with ties broken toward the
+        lowest action index (inf if it does not reach the goal within
+        ``max_steps`` moves).
+    """
+
+    optimal: jax.Array
+    length: jax.Array
+
+
+def greedy_path_check(model: CellModel, q: jax.Array, start, costs: jax.Array, lengths: jax.Array, *,
+                      max_steps: int, atol: float = 1e-3) -> GreedyPathCheck:
+    """Whether the greedy policy of a Q-table walks a shortest path, exactly.
+
+    For a static map (moves succeed or fail with certainty). Seed 002
+    measures the path its learner follows after every iteration; this is
+    that measure without sampling: a move ``a`` from cell ``s`` lies on a
+    shortest path when it succeeds and ``costs[s] = lengths[a] +
+    costs[target]`` (within ``atol``, far below the 0.012 by which two path
+    lengths ``m + n sqrt(2) <= 60`` can differ). The cells reachable along
+    greedy moves are found by propagation; a greedy move off every shortest
+    path from any of them makes the answer False.
+
+    Args:
+      model: :func:`cell_model` of a static map.
+      q: float ``[C, A]`` a Q-table over cells (may be traced; vmap for a batch).
+      start: int32 start cell.
+      costs: float ``[C]`` shortest-path length to the goal (:func:`cost_to_goal`).
+      lengths: float ``[A]`` move lengths (:func:`move_lengths`).
+      max_steps: static bound on the moves of the tie-broken greedy path.
+      atol: tolerance of the cost comparison.
+
+    Returns:
+      :class:`GreedyPathCheck`.
+    """
+    q = jnp.asarray(q, jnp.float32)
+    costs = jnp.asarray(costs, jnp.float32)
+    lengths = jnp.asarray(lengths, jnp.float32)
+    n = model.target.shape[0]
+    is_goal = jnp.arange(n) == model.goal
+    ties = q == jnp.max(q, axis=1, keepdims=True)
+    on_path = (model.fail == 0.0) & (jnp.abs(costs[:, None] - lengths[None, :] - costs[model.target]) <= atol)
+    wrong = jnp.any(ties & ~on_path, axis=1) & ~is_goal
+    follow = ties & on_path & ~is_goal[:, None]
+
+    def spread(carry):
+        reach, _ = carry
+        moved = jnp.zeros((n,), bool).at[model.target].max(reach[:, None] & follow)
+        new = reach | moved
+        return new, jnp.any(new != reach)
+
+    reach0 = jnp.zeros((n,), bool).at[start].set(True)
+    reach, _ = jax.lax.while_loop(lambda c: c[1], spread, (reach0, jnp.bool_(True)))
+    optimal = ~jnp.any(reach & wrong)
+
+    def walk(_, carry):
+        cell, length, done = carry
+        a = jnp.argmax(q[cell])
+        ok = model.fail[cell, a] == 0.0
+        moving = ~done & ok
+        length = length + jnp.where(moving, lengths[a], 0.0)
+        cell = jnp.where(moving, model.target[cell, a], cell)
+        return cell, length, done | (cell == model.goal)
+
+    cell, length, done = jax.lax.fori_loop(0, max_steps, walk,
+                                           (jnp.asarray(start, jnp.int32), jnp.float32(0.0),
+                                            jnp.asarray(start) == model.goal))
+    return GreedyPathCheck(optimal=optimal, length=jnp.where(done, length, jnp.inf))
 
 
 def has_exact_model(env, params) -> bool:

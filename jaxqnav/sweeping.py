@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from . import rng
 from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams
 from .runner import bytes_per_agent, run_local
-from .training import DEFAULT_BLOCK_STEPS, validate_run_args
+from .training import DEFAULT_BLOCK_STEPS, check_track_memory, validate_run_args
 
 __all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE"]
 
@@ -230,6 +230,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     if isinstance(tile, bool) or not isinstance(tile, int) or tile < 1:
         raise ValueError(f"tile: must be an integer >= 1, got {tile!r}")
     validate_hparams(hp)
+    check_track_memory(env, hp)
     stacked = {f: np.asarray(getattr(hp, f)) for f in HPARAM_FIELDS}
     n_agents = max(np.size(v) for v in stacked.values())
     stacked = {f: np.ascontiguousarray(np.broadcast_to(v, (n_agents,))) for f, v in stacked.items()}
@@ -394,6 +395,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ValueError(f"num_seeds: must be an integer >= 1, got {num_seeds!r}")
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
+    for config_hp in hps:
+        check_track_memory(env, config_hp)
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
     n_agents = n_configs * num_seeds

@@ -42,6 +42,7 @@ from __future__ import annotations
 import functools
 from typing import Any
 
+import numpy as np
 import jax
 import jax.numpy as jnp
 
@@ -49,14 +50,16 @@ from ._devices import compiler_options
 from ._fusion import materialize
 from ._pytree import pytree_dataclass
 from . import rng
-from .hparams import TRACE_CUTS, TRACE_KINDS, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
+from .hparams import (TRACE_CUTS, TRACE_KINDS, TRACK_MEMORY, HParams, Variant, hparams_as_arrays, validate_hparams,
+                      variant_of)
 from .learning import exploration as explore
 from .learning.q_lambda import mark_trace, trace_update
 from .learning.q_learning import q_learning_td_error
 from .learning.schedules import schedule_value
 
-__all__ = ["TrainOutput", "AgentState", "train", "record_episode", "init_agent", "run_block", "agent_done",
-           "finish", "run_agents", "METRIC_FIELDS", "validate_run_args", "step_autoreset", "select_action"]
+__all__ = ["TrainOutput", "AgentState", "train", "train_with_probe", "record_episode", "init_agent", "run_block",
+           "agent_done", "finish", "run_agents", "METRIC_FIELDS", "validate_run_args", "step_autoreset",
+           "select_action", "check_track_memory"]
 
 METRIC_FIELDS = ("return", "length", "success", "collisions")
 MIN_BATCH = 2  # see _train_impl
@@ -105,6 +108,8 @@ class AgentState:
       limit: int32 episodes this agent runs (``<= E``; 0 pads a batch).
       traces: float32 ``[S, A]`` eligibility traces of Q(lambda) (``[0, 0]`` when
         every lambda is 0: ``Variant.traces`` False).
+      visited: bool ``[env.track_cells]``, the cells of the current episode
+        (``HParams.track_memory``; ``[0]`` when no agent uses it).
     """
 
     tables: Any
@@ -120,6 +125,7 @@ class AgentState:
     metrics: Any
     limit: Any
     traces: Any
+    visited: Any
 
 
 def validate_run_args(env, num_episodes) -> None:
@@ -129,17 +135,58 @@ def validate_run_args(env, num_episodes) -> None:
         raise ValueError(f"num_episodes: must be an integer >= 1, got {num_episodes!r}")
 
 
-def _action_from_words(words, q_values, hp: HParams, episode, variant: Variant):
+def check_track_memory(env, hp: HParams) -> None:
+    """Refuse ``track_memory="avoid_revisits"`` for an env without cells to remember.
+
+    Raises:
+      ValueError: naming the field.
+    """
+    if variant_of(hp).track_memory and not _has_track(env):
+        raise ValueError(f"track_memory: 'avoid_revisits' needs an env with cells to remember "
+                         f"(env.track_targets, e.g. the grid worlds); {getattr(env, 'name', type(env).__name__)} "
+                         f"has none")
+
+
+def _has_track(env) -> bool:
+    return hasattr(env, "track_targets") and hasattr(env, "track_cells")
+
+
+def _uses_track(env, variant: Variant) -> bool:
+    return variant.track_memory and _has_track(env)
+
+
+def _track_allowed(env, env_state, visited, hp: HParams):
+    """bool ``[A]``: the moves whose target cell is not on this episode's track
+    (cells visited or bumped into), or every move when all of them are (or
+    the agent keeps no memory)."""
+    _, targets = env.track_targets(env_state)
+    fresh = ~visited[targets]
+    use = (hp.track_memory == TRACK_MEMORY["avoid_revisits"]) & jnp.any(fresh)
+    return jnp.where(use, fresh, True)
+
+
+def _track_visit(env, env_state, visited, restart, tried=None, collision=None):
+    """The track after a step: the target of a move that collided (``tried``,
+    so the robot does not bump into it again), then emptied when a new
+    episode starts, then the robot's cell added."""
+    if tried is not None:
+        visited = visited.at[tried].set(visited[tried] | collision)
+    here, _ = env.track_targets(env_state)
+    visited = jnp.where(restart, jnp.zeros_like(visited), visited)
+    return visited.at[here].set(True)
+
+
+def _action_from_words(words, q_values, hp: HParams, episode, variant: Variant, allowed=None):
     actions = {}
     if explore.EPSILON_GREEDY in variant.exploration:
         epsilon = schedule_value(hp.epsilon_schedule, hp.epsilon, hp.epsilon_end, hp.epsilon_decay,
                                  hp.epsilon_decay_episodes, episode, variant.epsilon_schedule)
-        actions[explore.EPSILON_GREEDY] = explore.epsilon_greedy_action(words, q_values, epsilon)
+        actions[explore.EPSILON_GREEDY] = explore.epsilon_greedy_action(words, q_values, epsilon, allowed)
     if explore.BOLTZMANN in variant.exploration:
         tau = schedule_value(hp.temperature_schedule, hp.temperature, hp.temperature_end,
                              hp.temperature_decay, hp.temperature_decay_episodes, episode,
                              variant.temperature_schedule)
-        actions[explore.BOLTZMANN] = explore.boltzmann_action(words[1], q_values, tau)
+        actions[explore.BOLTZMANN] = explore.boltzmann_action(words[1], q_values, tau, allowed)
     codes = sorted(actions)
     action = actions[codes[-1]]
     for code in codes[:-1]:
@@ -228,6 +275,10 @@ def init_agent(env, params, hp: HParams, key: jax.Array, num_episodes: int,
     tables = jnp.stack([q, jnp.zeros((s, a), jnp.float32)] if variant.q_mean else [q], axis=-1)
     episode_key = rng.fold_words(*agent_key, 0)
     obs, env_state = env.reset(rng.words_key(*episode_key), params)
+    if _uses_track(env, variant):
+        visited = _track_visit(env, env_state, jnp.zeros((env.track_cells,), bool), True)
+    else:
+        visited = jnp.zeros((0,), bool)
     return AgentState(
         tables=tables,
         env_state=env_state,
@@ -242,13 +293,15 @@ def init_agent(env, params, hp: HParams, key: jax.Array, num_episodes: int,
         metrics=jnp.zeros((num_episodes, 4), jnp.int32),
         limit=jnp.asarray(num_episodes if limit is None else limit, jnp.int32),
         traces=jnp.zeros((s, a) if variant.traces else (0, 0), jnp.float32),
+        visited=visited,
     )
 
 
-def _decide(state: AgentState, hp: HParams, variant: Variant):
+def _decide(env, state: AgentState, hp: HParams, variant: Variant):
     """The action of this step and the environment's keys (module docstring)."""
     policy_words = rng.stream_words(*rng.fold_words(*state.episode_key, 2 * state.time + 1), 2)
-    action = materialize(_action_from_words(policy_words, state.row[:, 0], hp, state.episode, variant))
+    allowed = _track_allowed(env, state.env_state, state.visited, hp) if _uses_track(env, variant) else None
+    action = materialize(_action_from_words(policy_words, state.row[:, 0], hp, state.episode, variant, allowed))
     env_key = rng.words_key(*rng.fold_words(*state.episode_key, 2 * state.time))
     next_episode_key = rng.fold_words(*state.agent_key, state.episode + 1)
     return action, env_key, next_episode_key
@@ -256,7 +309,7 @@ def _decide(state: AgentState, hp: HParams, variant: Variant):
 
 def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, state: AgentState) -> AgentState:
     active = state.episode < state.limit
-    action, env_key, next_episode_key = _decide(state, hp, variant)
+    action, env_key, next_episode_key = _decide(env, state, hp, variant)
     time = state.time + 1
     truncated = time >= hp.max_steps
     obs, next_obs, env_state, reward, terminated, info = step_autoreset(
@@ -294,6 +347,10 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
     time, episode_return, episode_collisions, episode_key = _tree_where(done, restarted, stepped)
     episode = state.episode + done.astype(jnp.int32)
     obs = materialize(next_obs)
+    visited = state.visited
+    if _uses_track(env, variant):
+        tried = env.track_targets(state.env_state)[1][action]
+        visited = _track_visit(env, env_state, visited, done, tried, info.collision)
     return AgentState(
         tables=tables,
         env_state=env_state,
@@ -308,6 +365,7 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
         metrics=metrics,
         limit=state.limit,
         traces=traces,
+        visited=visited,
     )
 
 
@@ -446,6 +504,7 @@ def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
     """
     validate_run_args(env, num_episodes)
     validate_hparams(hp)
+    check_track_memory(env, hp)
     if any(jnp.ndim(leaf) for leaf in jax.tree.leaves(hp)):
         raise ValueError("hp: train() runs one agent, so every HParams field must be a scalar; "
                          "use jaxqnav.sweep for grids of values")
@@ -483,6 +542,7 @@ def record_episode(env, params, hp: HParams, key: jax.Array, episode: int, max_s
       episode is still running.
     """
     validate_hparams(hp)
+    check_track_memory(env, hp)
     fn = functools.partial(_record_impl, env, episode=episode, max_steps=max_steps, variant=variant_of(hp))
     return jax.jit(fn)(params, hparams_as_arrays(hp), key)
 
@@ -497,10 +557,70 @@ def _record_impl(env, params, hp, key, *, episode, max_steps, variant):
     def body(s, _):
         live = s.episode == episode
         # the state the step reaches, before any automatic reset
-        action, env_key, _ = _decide(s, hp, variant)
+        action, env_key, _ = _decide(env, s, hp, variant)
         _, reached, *_ = env.step(env_key, s.env_state, action, params)
         s = _agent_step(env, params, hp, num_episodes, variant, s)
         return s, (reached, live)
 
     _, (states, live) = jax.lax.scan(body, state, None, length=max_steps)
     return states, live
+
+
+def train_with_probe(env, params, hp: HParams, keys: jax.Array, num_episodes: int, probe, *,
+                     block_steps: int = DEFAULT_BLOCK_STEPS):
+    """Train a batch of agents as :func:`train` does, and evaluate ``probe`` on
+    every agent's Q-table after each of its episodes.
+
+    Agent ``i`` runs ``train(env, params, hp_i, keys[i], num_episodes)``'s
+    steps, one episode at a time (the agents of the batch wait for each
+    other at every episode's end), so "the greedy path after episode e" is
+    read off one run instead of ``e`` re-runs. Its final table and metrics
+    equal those of :func:`train` (tested).
+
+    Args:
+      env, params: environment and shared params.
+      hp: :class:`HParams` whose fields are scalars or arrays with leading
+        axis B (validated here).
+      keys: B JAX keys.
+      num_episodes: episodes per agent (static).
+      probe: a jittable function of one Q-table ``[S, A]`` returning a pytree
+        of arrays (e.g. :func:`jaxqnav.planning.greedy_path_check`); pass the
+        same function object again to reuse the compiled program.
+      block_steps: steps per loop iteration (speed only).
+
+    Returns:
+      ``(out, probes)``: :class:`TrainOutput` with leading axis B, and the
+      probe's outputs with leading axes ``[B, num_episodes]``.
+    """
+    validate_run_args(env, num_episodes)
+    validate_hparams(hp)
+    check_track_memory(env, hp)
+    n_agents = int(np.shape(keys)[0])
+    stacked = HParams(**{f: np.broadcast_to(np.asarray(getattr(hp, f)), (n_agents,))
+                         for f in hp.__dataclass_fields__})
+    variant = variant_of(stacked)._replace(q_mean=True)
+    fn = _compiled_probe(env, num_episodes, variant, probe, block_steps)
+    return fn(params, hparams_as_arrays(stacked), keys)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_probe(env, num_episodes, variant, probe, block_steps):
+    return jax.jit(jax.vmap(functools.partial(_probe_impl, env, num_episodes=num_episodes, variant=variant,
+                                              probe=probe, block_steps=block_steps), in_axes=(None, 0, 0)))
+
+
+def _probe_impl(env, params, hp, key, *, num_episodes, variant, probe, block_steps):
+    state = init_agent(env, params, hp, key, num_episodes, variant)
+
+    def guarded_step(e, s, _):
+        # Steps past the end of episode e leave the whole state as it is, so
+        # that episode e + 1 starts exactly where train's does.
+        return _tree_where(s.episode <= e, _agent_step(env, params, hp, num_episodes, variant, s), s), None
+
+    def episode(state, e):
+        block = lambda s: jax.lax.scan(functools.partial(guarded_step, e), s, None, length=block_steps)[0]
+        state = jax.lax.while_loop(lambda s: s.episode <= e, block, state)
+        return state, probe(state.tables[..., 0])
+
+    state, probes = jax.lax.scan(episode, state, jnp.arange(num_episodes, dtype=jnp.int32))
+    return finish(state, num_episodes), probes

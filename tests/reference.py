@@ -19,7 +19,7 @@ class RefGrid:
 
     def __init__(self, height, width, n_obstacles, motion, connectivity=4, start=(0, 0), goal=None,
                  obstacle_map=None, reward_goal=1.0, reward_collision=-0.1, reward_step=-0.01,
-                 reward_diagonal_step=None, move_probability=1.0, rng=None):
+                 reward_diagonal_step=None, move_probability=1.0, rng=None, diagonal_rule="corner_cutting"):
         self.h, self.w, self.k = height, width, n_obstacles
         self.motion = motion
         self.moves = ACTIONS_8 if connectivity == 8 else ACTIONS_4
@@ -30,6 +30,7 @@ class RefGrid:
         self.r_diag = reward_step * np.sqrt(2) if reward_diagonal_step is None else reward_diagonal_step
         self.p_move = move_probability
         self.rng = rng if rng is not None else np.random.default_rng()
+        self.corner_cutting = diagonal_rule == "corner_cutting"
 
     def _free_cells(self, robot):
         return [(r, c) for r in range(self.h) for c in range(self.w) if (r, c) != robot and (r, c) != self.goal]
@@ -68,6 +69,9 @@ class RefGrid:
         dr, dc = self.moves[action]
         target = (self.robot[0] + dr, self.robot[1] + dc)
         collision = self.blocked(target)
+        if dr and dc and not self.corner_cutting:  # also both cells the diagonal passes
+            collision = collision or self.blocked((self.robot[0] + dr, self.robot[1])) or \
+                self.blocked((self.robot[0], self.robot[1] + dc))
         if not collision:
             self.robot = target
         success = self.robot == self.goal

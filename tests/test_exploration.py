@@ -94,3 +94,25 @@ def test_samplers_jit_and_plain_agree():
     plain = [int(ex.epsilon_greedy_action(wi, q, 0.5)) for wi in w]
     jitted = np.asarray(jax.jit(jax.vmap(lambda wi: ex.epsilon_greedy_action(wi, q, 0.5)))(w))
     assert plain == jitted.tolist()
+
+
+@pytest.mark.parametrize("eps", [0.0, 0.3, 1.0])
+def test_epsilon_greedy_with_allowed_mask(eps):
+    """Both choices among the allowed actions only: by hand, eps / |allowed| on
+    each allowed action plus (1 - eps) on the best allowed (action 3 holds the
+    row maximum but is not allowed)."""
+    q = jnp.array([1.0, 2.0, 0.5, 9.0])
+    allowed = jnp.array([True, True, False, False])
+    _, actions = _frequencies(lambda w, qq: ex.epsilon_greedy_action(w, qq, eps, allowed), q)
+    _check(actions, [eps / 2, eps / 2 + (1 - eps), 0.0, 0.0], len(actions))
+    ties = jnp.array([3.0, 1.0, 3.0, 3.0])  # allowed ties: 0 and 2 (3 is masked)
+    _, actions = _frequencies(lambda w, qq: ex.epsilon_greedy_action(w, qq, eps, jnp.array([1, 1, 1, 0], bool)), ties)
+    _check(actions, [eps / 3 + (1 - eps) / 2, eps / 3, eps / 3 + (1 - eps) / 2, 0.0], len(actions))
+
+
+def test_boltzmann_with_allowed_mask():
+    q = jnp.array([1.0, 0.5, -1.0, 5.0])
+    allowed = jnp.array([True, True, True, False])
+    _, actions = _frequencies(lambda w, qq: ex.boltzmann_action(w[1], qq, 0.7, allowed), q)
+    weights = np.exp(np.array([1.0, 0.5, -1.0]) / 0.7)
+    _check(actions, list(weights / weights.sum()) + [0.0], len(actions))

@@ -440,3 +440,124 @@ def test_marginal_sampling_identical_in_distribution_to_full():
     assert stats.chi2_contingency(table).pvalue > 1e-3
     assert stats.ks_2samp(c_f, c_m).pvalue > 1e-3
     assert abs(s_f.mean() - s_m.mean()) < 4 * np.sqrt(s_f.mean() * (1 - s_f.mean()) / 10_000) + 1e-9
+
+
+# ------------------------------------------------------- diagonal rule (seed 002)
+def _corner_env(rule):
+    env = GridWorld(GridSpec(height=3, width=4, n_obstacles=0, connectivity=8, motion="static",
+                             diagonal_rule=rule))
+    params = env.make_params(start=(0, 0), goal=(2, 3), obstacle_map=SMALL_MAP, reward_collision=-5.0,
+                             reward_step=-1.0, reward_diagonal_step=-1.5)
+    return env, params
+
+
+def test_diagonal_rule_by_hand():
+    """SMALL_MAP has one wall at (1, 1). From (1, 0) the move up-right to (0, 1)
+    and down-right to (2, 1) graze it: allowed with corner cutting, collisions
+    without; from (0, 0) down-right is into the wall under both rules."""
+    for rule, grazes in (("corner_cutting", False), ("no_corner_cutting", True)):
+        env, params = _corner_env(rule)
+        step = jax.jit(env.step)
+        _, state = env.reset(_key(0), params)
+        _, state, r, _, _, info = step(_key(1), state, DOWN, params)  # to (1, 0)
+        assert int(state.cell) == 4 and not bool(info.collision)
+        for action, target in ((UP_RIGHT, 1), (DOWN_RIGHT, 9)):
+            obs, moved, r, _, _, info = step(_key(2), state, action, params)
+            assert bool(info.collision) == grazes, (rule, action)
+            assert int(obs) == (4 if grazes else target)
+            assert float(r) == (-5.0 if grazes else -1.5)
+        bits = [(int(state.blocked) >> a) & 1 for a in range(8)]
+        # from (1, 0): left, up-left, down-left off the grid, right the wall; up-right and
+        # down-right graze it
+        assert bits == [0, 0, 1, 1, 1, int(grazes), 1, int(grazes)]
+        _, state0 = env.reset(_key(0), params)
+        assert (int(state0.blocked) >> DOWN_RIGHT) & 1 == 1
+
+
+def test_no_corner_cutting_matches_reference_step_by_step():
+    omap = parse_ascii_map(STATIC_20X20)
+    env, params = jq.make("StaticGrid-20x20", diagonal_rule="no_corner_cutting", reward_collision=-1.0,
+                          reward_step=-1.0, reward_diagonal_step=-1.4, reward_goal=5.0)
+    ref = RefGrid(20, 20, 0, "static", connectivity=8, start=(0, 1), goal=(18, 19), obstacle_map=omap,
+                  reward_goal=5.0, reward_collision=-1.0, reward_step=-1.0, reward_diagonal_step=-1.4,
+                  diagonal_rule="no_corner_cutting")
+    actions = np.random.default_rng(1).integers(0, 8, size=1500)
+    _, state = env.reset(_key(0), params)
+    ref.reset()
+    step = jax.jit(env.step)
+    grazes = 0
+    for t, a in enumerate(actions):
+        r0, c0 = ref.robot
+        obs, state, r, term, _, info = step(_key(t), state, int(a), params)
+        cell, rr, rterm, rcol, _ = ref.step(int(a))
+        dr, dc = env.action_deltas[a]
+        if dr and dc and 0 <= r0 + dr < 20 and 0 <= c0 + dc < 20 and not omap[r0 + dr, c0 + dc] and rcol:
+            grazes += 1
+        assert int(obs) == cell[0] * 20 + cell[1]
+        assert float(r) == pytest.approx(rr, abs=1e-6)
+        assert (bool(term), bool(info.collision)) == (rterm, rcol)
+        if rterm:
+            _, state = env.reset(_key(t), params)
+            ref.reset()
+    assert grazes > 5  # the rule was exercised
+
+
+def test_no_corner_cutting_teleport_collision_probability():
+    """A diagonal move of a teleport grid without corner cutting needs three
+    cells free: it collides with probability 1 - (1 - 3/98)^20, one next to
+    the goal with 1 - (1 - 2/98)^20 (the goal is never occupied)."""
+    env = GridWorld(GridSpec(height=10, width=10, n_obstacles=20, connectivity=8, motion="teleport",
+                             diagonal_rule="no_corner_cutting"))
+    params = env.default_params()
+    _, state0 = env.reset(_key(0), params)
+
+    def rate(cell, action, n=60_000):
+        st0 = state0.replace(cell=jnp.int32(cell), layout_anchor=jnp.int32(cell))
+
+        @jax.jit
+        def collide(i):
+            key = jax.random.fold_in(jax.random.key(11), i)
+            st_ = st0.replace(layout_key=rng.key_words(key))
+            st_ = st_.replace(blocked=env._blocked_moves(st_.cell, st_.layout_key, st_.layout_anchor,
+                                                          st_.obstacles, params))
+            return env.step(key, st_, action, params)[5].collision
+
+        return float(np.mean(np.asarray(jax.vmap(collide)(jnp.arange(n))))), n
+
+    for cell, action, m in ((44, DOWN_RIGHT, 3), (88, DOWN_RIGHT, 2), (44, RIGHT, 1)):
+        hits, n = rate(cell, action)
+        p = 1 - (1 - m / 98) ** 20
+        assert abs(hits - p) < 4 * np.sqrt(p * (1 - p) / n), (cell, action, hits, p)
+    assert blocked_probability(10, 10, 20, cells=3) == pytest.approx(1 - (95 / 98) ** 20)
+
+
+def test_no_corner_cutting_can_make_a_goal_unreachable():
+    gap = ".#.\n#..\n..."  # (0, 0) leaves only by the diagonal between two walls
+    for rule, ok in (("corner_cutting", True), ("no_corner_cutting", False)):
+        env = GridWorld(GridSpec(height=3, width=3, n_obstacles=0, connectivity=8, motion="static",
+                                 diagonal_rule=rule))
+        if ok:
+            env.make_params(start=(0, 0), goal=(2, 2), obstacle_map=gap)
+        else:
+            with pytest.raises(ValueError, match="goal: .* unreachable .* no corner cutting"):
+                env.make_params(start=(0, 0), goal=(2, 2), obstacle_map=gap)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(connectivity=8, diagonal_rule="strict"), "diagonal_rule: must be one of"),
+    (dict(connectivity=4, diagonal_rule="no_corner_cutting"), "diagonal_rule: 'no_corner_cutting' needs connectivity=8"),
+    (dict(connectivity=8, diagonal_rule="no_corner_cutting", obstacle_sampling="marginal"),
+     "diagonal_rule: 'no_corner_cutting' needs obstacle_sampling='full'"),
+])
+def test_bad_diagonal_rule(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        GridSpec(**kwargs)
+
+
+def test_track_targets():
+    env, params = _corner_env("corner_cutting")
+    _, state = env.reset(_key(0), params)
+    cell, targets = env.track_targets(state)
+    # from (0, 0): up, left and the three diagonals up/left are off the grid (the robot's own cell)
+    assert int(cell) == 0 and np.asarray(targets).tolist() == [0, 4, 0, 1, 0, 0, 0, 5]
+    assert env.track_cells == 12

@@ -85,3 +85,14 @@ def test_variant_of_concrete_and_traced():
     seen = []
     jax.jit(lambda a: seen.append(variant_of(jq.HParams(alpha=a))) or a)(0.1)
     assert seen[0] == Variant()
+
+
+def test_track_memory_kind():
+    assert int(jq.HParams(track_memory="avoid_revisits").track_memory) == 1
+    assert int(jq.HParams().track_memory) == 0
+    with pytest.raises(ValueError, match="track_memory: unknown kind 'always'"):
+        jq.HParams(track_memory="always")
+    with pytest.raises(ValueError, match="track_memory: 2 is outside"):
+        validate_hparams(jq.HParams(track_memory=2))
+    assert not variant_of(jq.HParams()).track_memory
+    assert variant_of(jq.HParams(track_memory=np.array([0, 1]))).track_memory

@@ -207,3 +207,134 @@ def test_expected_steps_and_epsilon_greedy_policy(teleport):
     exact = float(planning.success_probability_policy(model, pol, 40)[0])
     res = evaluate(env, params, vi.q, jax.random.key(7), 4000, 40, policy=epsilon_greedy_policy(0.2))
     assert abs(float(res.success) - exact) < 4 * math.sqrt(exact * (1 - exact) / 4000) + 1e-6
+
+
+# ------------------------------------------------------- diagonal rule (seed 002)
+def _relaxation_distances(omap, source, corner_cutting):
+    """Brute-force shortest-path lengths from ``source``: relax every move of
+    every cell until nothing changes (Bellman-Ford; no priority queue)."""
+    h, w = omap.shape
+    dist = np.full((h, w), np.inf)
+    dist[source] = 0.0
+    changed = True
+    while changed:
+        changed = False
+        for r, c in itertools.product(range(h), range(w)):
+            if omap[r, c] or not np.isfinite(dist[r, c]):
+                continue
+            for dr, dc in itertools.product((-1, 0, 1), repeat=2):
+                rr, cc = r + dr, c + dc
+                if (dr, dc) == (0, 0) or not (0 <= rr < h and 0 <= cc < w) or omap[rr, cc]:
+                    continue
+                if dr and dc and not corner_cutting and (omap[r + dr, c] or omap[r, c + dc]):
+                    continue
+                d = dist[r, c] + (math.sqrt(2) if dr and dc else 1.0)
+                if d < dist[rr, cc] - 1e-12:
+                    dist[rr, cc] = d
+                    changed = True
+    return dist
+
+
+def test_shortest_path_both_diagonal_rules_seed002():
+    omap = parse_ascii_map(STATIC_20X20)
+    for corner_cutting, (diag, straight) in ((True, (11, 14)), (False, (7, 22))):
+        sp = planning.shortest_path(omap, (0, 1), (18, 19), 8, corner_cutting=corner_cutting)
+        ref = _relaxation_distances(omap, (0, 1), corner_cutting)
+        np.testing.assert_allclose(sp.distance, ref, rtol=0, atol=1e-9)
+        assert sp.length == pytest.approx(diag * math.sqrt(2) + straight)
+        steps = np.diff(np.array(sp.path), axis=0)
+        n_diag = int((np.abs(steps).sum(axis=1) == 2).sum())
+        assert (n_diag, len(steps) - n_diag) == (diag, straight)
+        cuts = sum(1 for (r, c), (dr, dc) in zip(sp.path[:-1], steps)
+                   if dr and dc and (omap[r + dr, c] or omap[r, c + dc]))
+        # the README: 4 of the 11 diagonals of the corner-cutting path cut a wall corner
+        assert cuts == (4 if corner_cutting else 0)
+
+
+def test_cell_model_and_value_iteration_without_corner_cutting():
+    omap = parse_ascii_map(STATIC_20X20)
+    env, params = jq.make("StaticGrid-20x20", diagonal_rule="no_corner_cutting", reward_goal=0.0,
+                          reward_step=-1.0, reward_diagonal_step=-math.sqrt(2), reward_collision=-5.0)
+    model = planning.cell_model(env, params)
+    fail = np.asarray(model.fail).reshape(20, 20, 8)
+    for (r, c), (a, (dr, dc)) in itertools.product(itertools.product(range(20), range(20)),
+                                                   enumerate(env.action_deltas.tolist())):
+        rr, cc = r + dr, c + dc
+        blocked = not (0 <= rr < 20 and 0 <= cc < 20) or omap[rr, cc] or \
+            (dr != 0 and dc != 0 and (omap[r + dr, c] or omap[r, c + dc]))
+        assert fail[r, c, a] == float(blocked), (r, c, a)
+    res = planning.value_iteration(model, 1.0, tol=1e-7)
+    assert -float(res.v[1]) == pytest.approx(7 * math.sqrt(2) + 22, rel=1e-5)
+    np.testing.assert_allclose(planning.cost_to_goal(env, params),
+                               _relaxation_distances(omap, (18, 19), False).ravel(), atol=1e-9)
+
+
+def test_cell_model_teleport_without_corner_cutting():
+    env = GridWorld(GridSpec(height=10, width=10, n_obstacles=20, connectivity=8, motion="teleport",
+                             diagonal_rule="no_corner_cutting"))
+    model = planning.cell_model(env, env.default_params())
+    fail = np.asarray(model.fail)
+    p = [1 - (1 - m / 98) ** 20 for m in range(4)]
+    assert fail[44, 7] == pytest.approx(p[3]) and fail[44, 3] == pytest.approx(p[1])
+    assert fail[88, 7] == pytest.approx(p[2])  # into the goal (9, 9): its two orthogonal cells only
+    assert fail[89, 1] == 0.0 and fail[0, 4] == 1.0  # (8, 9) down into the goal; off the grid
+
+
+# ------------------------------------------------------------ greedy path check
+def _greedy_check_reference(omap, q, start, goal, costs):
+    """Every tied greedy move from every greedily reachable cell lies on a
+    shortest path (depth-first search over the tie graph, NumPy)."""
+    h, w = omap.shape
+    deltas = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]
+    seen, stack = {start}, [start]
+    while stack:
+        r, c = stack.pop()
+        if (r, c) == goal:
+            continue
+        row = q[r * w + c]
+        for a in np.flatnonzero(row == row.max()):
+            dr, dc = deltas[a]
+            rr, cc = r + dr, c + dc
+            if not (0 <= rr < h and 0 <= cc < w) or omap[rr, cc]:
+                return False
+            if abs(costs[r, c] - (math.sqrt(2) if dr and dc else 1.0) - costs[rr, cc]) > 1e-6:
+                return False
+            if (rr, cc) not in seen:
+                seen.add((rr, cc))
+                stack.append((rr, cc))
+    return True
+
+
+def test_greedy_path_check_on_optimal_and_perturbed_tables():
+    omap = parse_ascii_map(STATIC_20X20)
+    env, params = jq.make("StaticGrid-20x20", reward_goal=0.0, reward_step=-1.0,
+                          reward_diagonal_step=-math.sqrt(2), reward_collision=-5.0)
+    model = planning.cell_model(env, params)
+    costs = planning.cost_to_goal(env, params)
+    lengths = planning.move_lengths(env)
+    check = jax.jit(lambda q: planning.greedy_path_check(model, q, 1, costs, lengths, max_steps=100))
+    # Q* from the exact costs (rounded so that equal values tie exactly): optimal
+    target, fail = np.asarray(model.target), np.asarray(model.fail)
+    q_opt = np.where(fail == 0, -(lengths[None, :].astype(np.float64) + costs[target]), -1000.0)
+    q_opt = np.round(np.where(np.isfinite(q_opt), q_opt, -1000.0), 6).astype(np.float32)
+    out = check(q_opt)
+    assert bool(out.optimal) and float(out.length) == pytest.approx(11 * math.sqrt(2) + 14, rel=1e-6)
+    rng_ = np.random.default_rng(0)
+    ref_costs = costs.reshape(20, 20)
+    outcomes = set()
+    for trial in range(40):
+        q = q_opt.copy()
+        # raise random moves of random cells to the row maximum (new ties), sometimes above it
+        for cell in rng_.choice(400, size=rng_.integers(1, 6), replace=False):
+            a = rng_.integers(8)
+            q[cell, a] = q[cell].max() + (0.0 if trial % 2 else 1.0)
+        got = bool(check(q).optimal)
+        assert got == _greedy_check_reference(omap, q, (0, 1), (18, 19), ref_costs), trial
+        outcomes.add(got)
+    assert outcomes == {True, False}
+    # a greedy loop (0, 1) -> (1, 1) -> (0, 1): not optimal, and the path never arrives
+    q = q_opt.copy()
+    q[1, DOWN] = 100.0
+    q[21, UP] = 100.0
+    out = check(q)
+    assert not bool(out.optimal) and float(out.length) == math.inf

@@ -1,5 +1,5 @@
-"""StreetGraph (seed 004): generator, heading choice, rewards, 8-state view,
-planners vs a NumPy BFS, the value-iteration robot, training, bad inputs."""
+"""StreetGraph (seed 004): generator, heading choice and heading error,
+rewards, 8-state view, planners vs a NumPy BFS, training, bad inputs."""
 
 from collections import deque
 
@@ -17,7 +17,6 @@ from jaxqnav.envs.street_graph import (
     goal_of_episode,
     graph_from_edges,
     random_street_graph,
-    run_value_iteration_agent,
     street_directions,
     street_rewards,
     validate_graph,
@@ -111,6 +110,25 @@ def test_heading_picks_closest_street(heading_deg, expected_node):
     assert int(params.neighbours[0, slot]) == expected_node
     slot_jit = jax.jit(env.choose_street)(params, jnp.int32(0), jnp.int32(heading_deg // 10))
     assert int(slot_jit) == int(slot)
+
+
+def test_heading_error_uniform_by_hand():
+    """Heading 20 degrees with an error uniform in [-10, 10): the robot faces
+    [10, 30) and takes the east street (0 deg) below 22.5, the north-east one
+    (45 deg) above: P(east) = 12.5 / 20 = 0.625. Without the error the key
+    does not matter."""
+    env, params = star_env(goal=3, heading_error=10.0)
+    _, state = env.reset(jax.random.key(0), params)
+    step = jax.jit(jax.vmap(lambda k: env.step(k, state, jnp.int32(2), params)[1].node))
+    n = 20_000
+    nodes = np.asarray(step(jax.vmap(lambda i: jax.random.fold_in(jax.random.key(8), i))(jnp.arange(n))))
+    assert set(nodes.tolist()) == {1, 2}
+    p = 0.625
+    assert abs((nodes == 1).mean() - p) < 4 * np.sqrt(p * (1 - p) / n)
+    env0, params0 = star_env(goal=3)
+    nodes0 = jax.vmap(lambda i: env0.step(jax.random.fold_in(jax.random.key(8), i), state, jnp.int32(2),
+                                          params0)[1].node)(jnp.arange(100))
+    assert set(np.asarray(nodes0).tolist()) == {1}
 
 
 def test_single_street_node_always_moves():
@@ -225,21 +243,6 @@ def test_dijkstra_on_line():
     np.testing.assert_allclose(graph_dijkstra(xy, nb, mask, 3), [3, 2, 1, 0])
 
 
-def test_value_iteration_robot_converges_to_shortest_path():
-    xy, nb, mask = random_street_graph(11, 3, 4)
-    env = StreetGraph(StreetGraphSpec(num_nodes=12, max_degree=8, view="node"))
-    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=11)
-    steps, success, _ = jax.jit(run_value_iteration_agent, static_argnums=(2, 3))(
-        jax.random.key(0), params, 30, 200, reinit_on_goal_move=False)
-    hops = bfs_reference(nb, mask, 11)
-    assert np.asarray(success).all()
-    assert int(steps[-1]) == hops[0] and int(steps[0]) >= hops[0]
-    # moving goal with re-initialisation: each segment starts from scratch
-    moving = params.replace(next_goals=jnp.array([5], jnp.int32), goal_period=jnp.int32(15))
-    steps_r, success_r, _ = run_value_iteration_agent(jax.random.key(0), moving, 30, 200, reinit_on_goal_move=True)
-    assert np.asarray(success_r).all() and int(steps_r[-1]) == bfs_reference(nb, mask, 5)[0]
-
-
 # ------------------------------------------------------------------ training
 def test_train_learns_to_reach_goal_on_small_graph():
     xy, nb, mask = random_street_graph(2, 4, 4, removal=0.5)
@@ -328,6 +331,9 @@ def test_bad_graphs_raise():
     ({"goal_period": -1}, "goal_period: must be an integer >= 0"),
     ({"reward_nearer": float("nan")}, "reward_nearer: must be finite"),
     ({"reward_farther": "x"}, "reward_farther: must be a number"),
+    ({"heading_error": -1.0}, r"heading_error: must be in \[0, 180\) degrees, got -1.0"),
+    ({"heading_error": 180.0}, r"heading_error: must be in \[0, 180\)"),
+    ({"heading_error": float("nan")}, "heading_error: must be finite"),
     ({"bogus": 1}, "unknown street-graph parameter"),
 ])
 def test_bad_params_raise(overrides, message):

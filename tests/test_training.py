@@ -11,6 +11,7 @@ from scipy import stats
 
 import jaxqnav as jq
 from jaxqnav import rng
+from jaxqnav.envs.maps import parse_ascii_map
 from jaxqnav.evaluation import evaluate
 from jaxqnav.learning import exploration as ex
 from jaxqnav.learning.q_learning import q_learning_update
@@ -251,3 +252,86 @@ def test_presets():
     assert jq.HParams.preset("seed001_softmax", alpha=0.3).alpha == 0.3
     with pytest.raises(ValueError, match="preset: unknown name"):
         jq.HParams.preset("seed999")
+
+
+# ------------------------------------------------------------ track memory (seed 002)
+def _static(rows, start, goal, connectivity=4):
+    omap = parse_ascii_map("\n".join(rows))
+    env = jq.GridWorld(jq.GridSpec(height=omap.shape[0], width=omap.shape[1], n_obstacles=0,
+                                   connectivity=connectivity, motion="static"))
+    return env, env.make_params(start=start, goal=goal, obstacle_map=omap)
+
+
+@pytest.mark.parametrize("exploration", ["epsilon_greedy", "boltzmann"])
+def test_track_memory_walks_a_corridor_without_turning_back(exploration):
+    """A corridor of 6 cells above a wall: from every cell the moves are left
+    (the track), up (off the grid: the robot's own, visited cell), right
+    (fresh) and down (the wall: fresh until bumped once). A random walker
+    that avoids revisits therefore never moves left: every episode is the 5
+    moves right plus its bumps (without the memory it also walks back)."""
+    env, params = _static(["......", "######"], (0, 0), (0, 5))
+    for memory, exact in (("avoid_revisits", True), ("off", False)):
+        hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=1.0, exploration=exploration, temperature=100.0,
+                        max_steps=200, track_memory=memory)
+        out = jq.train(env, params, hp, jax.random.key(0), 30)
+        moves = np.asarray(out.metrics["length"]) - np.asarray(out.metrics["collisions"])
+        if exact:
+            assert (moves == 5).all() and np.asarray(out.metrics["collisions"]).max() <= 5
+        else:
+            assert (moves > 5).any()
+
+
+def test_track_memory_remembers_a_bumped_wall():
+    """2 x 2 with a wall at (0, 1): from the start the fresh moves are right (the
+    wall) and down. A bump marks the wall, so each episode is [down, right]
+    (2 steps) or [right: bump, down, right] (3 steps, 1 collision), never more."""
+    env, params = _static(["s#", ".."], (0, 0), (1, 1))
+    hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=1.0, max_steps=50, track_memory="avoid_revisits")
+    out = jq.train(env, params, hp, jax.random.key(1), 200)
+    length, cols = np.asarray(out.metrics["length"]), np.asarray(out.metrics["collisions"])
+    assert set(length.tolist()) == {2, 3} and np.array_equal(cols, length - 2)
+    assert 0.35 < (length == 3).mean() < 0.65  # the first move is a fair coin
+
+
+def test_track_memory_is_sweepable_and_a_cell_equals_its_run_alone():
+    env, params = _static(["......", ".####.", "......"], (0, 0), (2, 5), connectivity=8)
+    grid = {"track_memory": ["off", "avoid_revisits"]}
+    base = jq.HParams(alpha=0.5, gamma=0.95, epsilon=0.5, max_steps=60)
+    ds = jq.sweep(env, params, grid, 3, 8, hp=base, workers=0)
+    for memory in grid["track_memory"]:
+        for seed in range(3):
+            alone = jq.train(env, params, base.replace(track_memory=memory), jq.seed_key(jax.random.key(0), seed), 8)
+            cell = ds.sel(track_memory=memory, seed=seed)
+            assert np.array_equal(cell["length"].values, np.asarray(alone.metrics["length"]))
+    assert not np.array_equal(ds.sel(track_memory="off")["length"].values,
+                              ds.sel(track_memory="avoid_revisits")["length"].values)
+
+
+def test_track_memory_needs_cells():
+    env, params = jq.make("StreetGraph-Irregular")
+    hp = jq.HParams(track_memory="avoid_revisits")
+    with pytest.raises(ValueError, match="track_memory: 'avoid_revisits' needs an env with cells"):
+        jq.train(env, params, hp, jax.random.key(0), 2)
+    with pytest.raises(ValueError, match="track_memory: 'avoid_revisits' needs an env with cells"):
+        jq.sweep(env, params, {"alpha": [0.1, 0.2]}, 1, 2, hp=hp)
+
+
+# ------------------------------------------------------------------ train_with_probe
+def test_train_with_probe_equals_train_after_every_episode():
+    """The probe after episode e sees the table of train(..., num_episodes=e),
+    re-run from scratch for every e (independent of the probe loop)."""
+    from jaxqnav.training import train_with_probe
+
+    env, params = _static(["......", ".####.", "......"], (0, 0), (2, 5), connectivity=8)
+    hp = jq.HParams(alpha=0.5, gamma=0.95, epsilon=0.3, max_steps=40)
+    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(2), s))(jnp.arange(3))
+    out, probes = train_with_probe(env, params, hp, keys, 6, lambda q: (q, jnp.max(q)))
+    tables, maxima = probes
+    assert tables.shape == (3, 6, env.num_states, env.num_actions) and maxima.shape == (3, 6)
+    for i in range(3):
+        full = jq.train(env, params, hp, keys[i], 6)
+        assert np.array_equal(np.asarray(out.q[i]), np.asarray(full.q))
+        for k in out.metrics:
+            assert np.array_equal(np.asarray(out.metrics[k][i]), np.asarray(full.metrics[k])), k
+        for e in range(1, 7):
+            assert np.array_equal(np.asarray(tables[i, e - 1]), np.asarray(jq.train(env, params, hp, keys[i], e).q))

@@ -33,6 +33,7 @@ __all__ = [
     "MOTIONS",
     "OBSERVATIONS",
     "OBSTACLE_SAMPLINGS",
+    "DIAGONAL_RULES",
     "GridSpec",
     "GridParams",
     "GridState",
@@ -51,20 +52,28 @@ ACTIONS_8 = ACTIONS_4 + (
 MOTIONS = ("static", "teleport", "wander")
 OBSERVATIONS = ("cell", "cell+neighbours")
 OBSTACLE_SAMPLINGS = ("full", "marginal")
+# What a diagonal move needs free: its target only ("corner_cutting", it may
+# slip between two obstacles that touch at a corner or graze a wall's corner),
+# or also both orthogonal cells it passes ("no_corner_cutting").
+DIAGONAL_RULES = ("corner_cutting", "no_corner_cutting")
 
 # Neighbour order of the "cell+neighbours" observation bits: up, down, left, right.
 _NEIGHBOURS = tuple(delta for _, delta in ACTIONS_4)
 
 
-def blocked_probability(height: int, width: int, n_obstacles: int) -> float:
-    """P(a given non-goal cell other than the robot's holds a teleport obstacle).
+def blocked_probability(height: int, width: int, n_obstacles: int, cells: int = 1) -> float:
+    """P(at least one of ``cells`` given distinct non-goal cells other than the
+    robot's holds a teleport obstacle).
 
     Each of the K obstacles is drawn independently and uniformly among the
-    ``H*W - 2`` cells other than the robot's and the goal, so the probability
-    that at least one lands on a given such cell is ``1 - (1 - 1/(H*W-2))**K``.
+    ``n = H*W - 2`` cells other than the robot's and the goal, so it misses
+    ``m`` given such cells with probability ``1 - m/n`` and the probability
+    that at least one lands on one of them is ``1 - (1 - m/n)**K`` (``m = 1``:
+    a move's target; ``m`` up to 3: a diagonal move under
+    ``diagonal_rule="no_corner_cutting"``).
     """
     n = height * width - 2
-    return 1.0 - (1.0 - 1.0 / n) ** n_obstacles
+    return 1.0 - (1.0 - cells / n) ** n_obstacles
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +94,10 @@ class GridSpec:
         (``teleport`` only: draw just "is the target cell blocked", which is
         Bernoulli with the exact probability :func:`blocked_probability`; see
         ``GridWorld`` for when the two are identical in distribution).
+      diagonal_rule: ``"corner_cutting"`` (a diagonal move needs only its
+        target free) or ``"no_corner_cutting"`` (also both orthogonal cells
+        it passes, e.g. up-right needs the cells up and right free); needs
+        ``connectivity=8`` and full obstacle sampling.
     """
 
     height: int = 10
@@ -94,6 +107,7 @@ class GridSpec:
     motion: str = "teleport"
     observation: str = "cell"
     obstacle_sampling: str = "full"
+    diagonal_rule: str = "corner_cutting"
 
     def __post_init__(self):
         for name in ("height", "width"):
@@ -114,6 +128,14 @@ class GridSpec:
             raise ValueError(
                 f"obstacle_sampling: must be one of {OBSTACLE_SAMPLINGS}, got {self.obstacle_sampling!r}"
             )
+        if self.diagonal_rule not in DIAGONAL_RULES:
+            raise ValueError(f"diagonal_rule: must be one of {DIAGONAL_RULES}, got {self.diagonal_rule!r}")
+        if self.diagonal_rule == "no_corner_cutting" and self.connectivity != 8:
+            raise ValueError(f"diagonal_rule: 'no_corner_cutting' needs connectivity=8 (there are no "
+                             f"diagonal moves), got connectivity={self.connectivity}")
+        if self.diagonal_rule == "no_corner_cutting" and self.obstacle_sampling == "marginal":
+            raise ValueError("diagonal_rule: 'no_corner_cutting' needs obstacle_sampling='full' (the "
+                             "marginal sampler draws the target cell only)")
         k = self.n_obstacles
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
             raise ValueError(f"n_obstacles: must be an integer >= 0, got {k!r}")
@@ -228,11 +250,14 @@ class GridWorld:
 
     Actions (``num_actions`` = connectivity): 0 up, 1 down, 2 left, 3 right,
       and with 8-connectivity 4 up-left, 5 up-right, 6 down-left, 7 down-right.
-      A diagonal move needs only its target cell free.
+      A diagonal move needs its target cell free, and with
+      ``diagonal_rule="no_corner_cutting"`` also the two orthogonal cells it
+      passes (up-right: the cells up and right).
 
     Dynamics of one step, in order:
       1. The target cell is the robot's cell moved by the action.
-      2. A target off the grid or holding an obstacle is a *collision*: the robot
+      2. A target off the grid or holding an obstacle (or, without corner
+         cutting, a diagonal past an obstacle) is a *collision*: the robot
          stays and gets ``reward_collision``. Obstacles never sit on the goal.
       3. Otherwise the robot moves and gets ``reward_step`` (orthogonal) or
          ``reward_diagonal_step`` (diagonal), plus ``reward_goal`` if it
@@ -291,6 +316,19 @@ class GridWorld:
         """int ``[num_actions, 2]`` (d_row, d_col) of each action."""
         table = ACTIONS_8 if self.spec.connectivity == 8 else ACTIONS_4
         return np.array([delta for _, delta in table], dtype=np.int32)
+
+    @property
+    def track_cells(self) -> int:
+        """Number of cells a track memory covers (``HParams.track_memory``)."""
+        return self.spec.num_cells
+
+    def track_targets(self, state: GridState):
+        """``(cell, targets)``: the robot's cell and, int32 ``[num_actions]``, the
+        cell each move would reach (its own cell for a move off the grid), for
+        ``HParams.track_memory``. Obstacles are not consulted: the track memory
+        knows the geometry and remembers the moves that collided."""
+        targets, off_grid = self._targets(state.cell)
+        return state.cell, jnp.stack([jnp.where(off, state.cell, t) for t, off in zip(targets, off_grid)])
 
     # ---------------------------------------------------------------- params
     def default_params(self, **overrides) -> GridParams:
@@ -369,11 +407,14 @@ class GridWorld:
                 f"layout is re-drawn every step (move_probability=1), got {p}"
             )
         if spec.motion == "static":
-            if not maps.reachable(omap, out["start"], out["goal"], spec.connectivity):
+            corner_cutting = spec.diagonal_rule == "corner_cutting"
+            if not maps.reachable(omap, out["start"], out["goal"], spec.connectivity,
+                                  corner_cutting=corner_cutting):
                 raise ValueError(
                     f"goal: {tuple(int(v) for v in out['goal'])} is unreachable from start "
                     f"{tuple(int(v) for v in out['start'])} in the static map with "
                     f"{spec.connectivity}-connectivity"
+                    + ("" if corner_cutting else " and no corner cutting")
                 )
         return GridParams(**{k: jnp.asarray(v) for k, v in out.items()})
 
@@ -488,6 +529,8 @@ class GridWorld:
             occupied = tuple(jnp.zeros((), bool) for _ in targets)  # drawn at the step
         else:
             occupied = self._layout_hits(layout_key, anchor, goal_cell, targets)
+        if self.spec.diagonal_rule == "no_corner_cutting":
+            occupied = _no_corner_cutting(occupied, self.action_deltas)
         mask = jnp.int32(0)
         for a, (off, occ) in enumerate(zip(off_grid, occupied)):
             mask = mask | ((off | occ).astype(jnp.int32) << a)
@@ -685,6 +728,18 @@ class GridWorld:
         if self.spec.observation == "cell+neighbours":
             return obs // 16
         return obs
+
+
+def _no_corner_cutting(occupied, deltas):
+    """Per-action occupancy with each diagonal also blocked by an obstacle on
+    either orthogonal cell it passes (the targets of its two orthogonal
+    components; on the grid whenever the diagonal's target is)."""
+    orthogonal = {delta: a for a, delta in enumerate(_NEIGHBOURS)}
+    out = list(occupied)
+    for a, (dr, dc) in enumerate(deltas.tolist()):
+        if dr and dc:
+            out[a] = occupied[a] | occupied[orthogonal[(dr, 0)]] | occupied[orthogonal[(0, dc)]]
+    return tuple(out)
 
 
 def _tree_select(pred, on_true, on_false):

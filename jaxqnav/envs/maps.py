@@ -69,8 +69,13 @@ def _moves(connectivity: int):
     return moves
 
 
-def reachable_cells(obstacle_map: np.ndarray, start, connectivity: int) -> np.ndarray:
-    """bool ``[H, W]``: the free cells reachable from ``start`` (breadth-first search)."""
+def reachable_cells(obstacle_map: np.ndarray, start, connectivity: int, *,
+                    corner_cutting: bool = True) -> np.ndarray:
+    """bool ``[H, W]``: the free cells reachable from ``start`` (breadth-first search).
+
+    ``corner_cutting=False``: a diagonal move also needs both orthogonal cells
+    it passes free (``GridSpec.diagonal_rule="no_corner_cutting"``).
+    """
     obstacle_map = np.asarray(obstacle_map, dtype=bool)
     h, w = obstacle_map.shape
     seen = np.zeros_like(obstacle_map)
@@ -85,12 +90,14 @@ def reachable_cells(obstacle_map: np.ndarray, start, connectivity: int) -> np.nd
         for dr, dc in moves:
             rr, cc = r + dr, c + dc
             if 0 <= rr < h and 0 <= cc < w and not seen[rr, cc] and not obstacle_map[rr, cc]:
+                if dr and dc and not corner_cutting and (obstacle_map[r + dr, c] or obstacle_map[r, c + dc]):
+                    continue
                 seen[rr, cc] = True
                 queue.append((rr, cc))
     return seen
 
 
-def reachable(obstacle_map: np.ndarray, start, goal, connectivity: int) -> bool:
+def reachable(obstacle_map: np.ndarray, start, goal, connectivity: int, *, corner_cutting: bool = True) -> bool:
     """Whether ``goal`` can be reached from ``start`` through free cells."""
     r, c = (int(v) for v in goal)
-    return bool(reachable_cells(obstacle_map, start, connectivity)[r, c])
+    return bool(reachable_cells(obstacle_map, start, connectivity, corner_cutting=corner_cutting)[r, c])

@@ -13,10 +13,11 @@ largest degree allowed) live in :class:`StreetGraphParams`, so a batch of
 different graphs with the same ``N`` and ``D`` is one ``vmap``.
 
 Also here: a generator of irregular street graphs (:func:`random_street_graph`),
-graph validation (:func:`validate_graph`), the per-street rewards the planners
-need (:func:`street_rewards`) and seed 004's online value-iteration agent
-(:func:`run_value_iteration_agent`). The exact planners on the node graph
-(value iteration, BFS hops, Euclidean Dijkstra) are in :mod:`jaxqnav.planning`.
+graph validation (:func:`validate_graph`) and the per-street rewards the
+planners and seed 004's value-iteration robot need (:func:`street_rewards`).
+The robot itself is a learner: :mod:`jaxqnav.learning.value_iteration_agent`.
+The exact planners on the node graph (value iteration, BFS hops, Euclidean
+Dijkstra) are in :mod:`jaxqnav.planning`.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import pytree_dataclass
+from .. import rng
 from .grid import StepInfo, _finite_float
 
 __all__ = [
@@ -43,17 +45,14 @@ __all__ = [
     "goal_of_episode",
     "graph_from_edges",
     "random_street_graph",
-    "run_value_iteration_agent",
+    "closest_street",
+    "heading_noise",
     "street_directions",
     "street_rewards",
     "validate_graph",
 ]
 
 VIEWS = ("heading", "node")
-# Quadrants of the goal seen from the robot (dx = goal_x - x, dy = goal_y - y),
-# counter-clockwise from the first; a goal on an axis belongs to the quadrant
-# on the ">= 0" side (chosen here).
-QUADRANTS = ("I (dx>=0, dy>=0)", "II (dx<0, dy>=0)", "III (dx<0, dy<0)", "IV (dx>=0, dy<0)")
 # Angular distances are compared after rounding to this many degrees, so that
 # two streets symmetric about the heading tie exactly (float noise otherwise
 # picks one arbitrarily); ties go to the lowest neighbour slot.
@@ -114,6 +113,11 @@ class StreetGraphParams:
         reward "can take +1, -1 or 0": 0).
       reward_goal: bonus added on the move that reaches the goal (not in
         seed 004: 0 by default).
+      heading_error: degrees in [0, 180): the robot turns to the commanded
+        heading plus an error drawn uniformly in ``[-heading_error,
+        heading_error]`` at every move (seed 004's rotation sensor "could
+        obtain an error of +-10 degrees"; uniform: chosen here); 0, the
+        default, is the paper's ideal simulated world.
     """
 
     xy: Any
@@ -127,6 +131,7 @@ class StreetGraphParams:
     reward_farther: Any = -1.0
     reward_equal: Any = 0.0
     reward_goal: Any = 0.0
+    heading_error: Any = 0.0
 
 
 @pytree_dataclass
@@ -207,6 +212,38 @@ def street_rewards(params: StreetGraphParams, goal=None) -> jax.Array:
     return jnp.where(params.mask, r, -jnp.inf).astype(jnp.float32)
 
 
+def closest_street(params: StreetGraphParams, node, heading) -> jax.Array:
+    """int32 neighbour slot of the street from ``node`` closest in direction to
+    ``heading`` (degrees, counter-clockwise from +x; may be traced).
+
+    Angular distances are rounded to 1e-3 degrees and ties go to the lowest
+    slot (see :class:`StreetGraph`).
+    """
+    xy = jnp.asarray(params.xy, jnp.float32)
+    here = xy[node]
+    best_slot = jnp.int32(0)
+    best = jnp.float32(jnp.inf)
+    # Select chains over the D slots (elementwise over a batch).
+    for d in range(np.shape(params.neighbours)[-1]):
+        other = xy[params.neighbours[node, d]]
+        angle = jnp.degrees(jnp.arctan2(other[1] - here[1], other[0] - here[0]))
+        diff = jnp.abs(jnp.mod(angle - heading + 180.0, 360.0) - 180.0)
+        diff = jnp.round(diff / _TIE_DEGREES)
+        diff = jnp.where(params.mask[node, d], diff, jnp.inf)
+        better = diff < best
+        best_slot = jnp.where(better, d, best_slot)
+        best = jnp.where(better, diff, best)
+    return best_slot
+
+
+def heading_noise(key, heading_error) -> jax.Array:
+    """float32 heading error in degrees, uniform in ``[-heading_error,
+    heading_error]``, from word 0 of ``key``'s ``hash32`` stream (0 when
+    ``heading_error`` is 0)."""
+    (word,) = rng.stream_words(*rng.key_words(key), 1)
+    return (heading_error * (2.0 * rng.uniform_unit(word) - 1.0)).astype(jnp.float32)
+
+
 @dataclasses.dataclass(frozen=True)
 class StreetGraph:
     """A robot moving between the intersections of a planar street graph (seed 004).
@@ -228,12 +265,14 @@ class StreetGraph:
       here), so both views have one action space and one dynamics.
 
     Dynamics of one step:
-      The robot turns to the heading and takes the street whose direction is
-      closest to it in angular distance (each intersection has >= 1 street, so
-      every action moves the robot). Distances are compared after rounding to
-      1e-3 degrees and ties (e.g. two streets symmetric about the heading) go
-      to the lowest neighbour slot (chosen here; :func:`random_street_graph`
-      orders slots by direction, counter-clockwise from 0 degrees).
+      The robot turns to the heading (plus a uniform error in
+      ``[-heading_error, heading_error]`` degrees, 0 by default) and takes
+      the street whose direction is closest to it in angular distance (each
+      intersection has >= 1 street, so every action moves the robot).
+      Distances are compared after rounding to 1e-3 degrees and ties (e.g.
+      two streets symmetric about the heading) go to the lowest neighbour
+      slot (chosen here; :func:`random_street_graph` orders slots by
+      direction, counter-clockwise from 0 degrees).
 
     Reward:
       ``reward_nearer`` (+1) if the move brought the robot strictly nearer to
@@ -253,7 +292,8 @@ class StreetGraph:
       moved every 10 iterations" with the Q-table carried over. :meth:`reset`
       always starts episode 0.
 
-    Randomness: none (the keys are accepted and unused).
+    Randomness: only the heading error (word 0 of the step key); with
+    ``heading_error = 0`` the dynamics are deterministic.
     """
 
     spec: StreetGraphSpec = StreetGraphSpec()
@@ -324,6 +364,10 @@ class StreetGraph:
         defaults = StreetGraphParams(xy=None, neighbours=None, mask=None, start=None, goal=None)
         for name in ("reward_nearer", "reward_farther", "reward_equal", "reward_goal"):
             out[name] = _finite_float(name, values.get(name, getattr(defaults, name)))
+        error = _finite_float("heading_error", values.get("heading_error", defaults.heading_error))
+        if not 0.0 <= error < 180.0:
+            raise ValueError(f"heading_error: must be in [0, 180) degrees, got {float(error)}")
+        out["heading_error"] = error
         return StreetGraphParams(**{k: jnp.asarray(v) for k, v in out.items()})
 
     def validate_params(self, params: StreetGraphParams) -> None:
@@ -335,24 +379,11 @@ class StreetGraph:
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
 
     # ------------------------------------------------------------- dynamics
-    def choose_street(self, params: StreetGraphParams, node, action) -> jax.Array:
-        """int32 neighbour slot the robot takes from ``node`` with heading ``action``."""
-        heading = action.astype(jnp.float32) * (360.0 / self.spec.n_headings)
-        xy = jnp.asarray(params.xy, jnp.float32)
-        here = xy[node]
-        best_slot = jnp.int32(0)
-        best = jnp.float32(jnp.inf)
-        # Select chains over the D slots (elementwise over a batch).
-        for d in range(self.spec.max_degree):
-            other = xy[params.neighbours[node, d]]
-            angle = jnp.degrees(jnp.arctan2(other[1] - here[1], other[0] - here[0]))
-            diff = jnp.abs(jnp.mod(angle - heading + 180.0, 360.0) - 180.0)
-            diff = jnp.round(diff / _TIE_DEGREES)
-            diff = jnp.where(params.mask[node, d], diff, jnp.inf)
-            better = diff < best
-            best_slot = jnp.where(better, d, best_slot)
-            best = jnp.where(better, diff, best)
-        return best_slot
+    def choose_street(self, params: StreetGraphParams, node, action, heading_offset=0.0) -> jax.Array:
+        """int32 neighbour slot the robot takes from ``node`` with heading ``action``
+        (turned by ``heading_offset`` degrees: the heading error of this move)."""
+        heading = action.astype(jnp.float32) * (360.0 / self.spec.n_headings) + heading_offset
+        return closest_street(params, node, heading)
 
     def observation(self, params: StreetGraphParams, state: StreetGraphState) -> jax.Array:
         """int32 state index of ``state`` (see the class docstring)."""
@@ -368,8 +399,8 @@ class StreetGraph:
         return StreetGraphState(node=jnp.asarray(params.start, jnp.int32), nearer=jnp.bool_(False),
                                 goal=goal_of_episode(params, episode), episode=jnp.asarray(episode, jnp.int32))
 
-    def _move(self, state: StreetGraphState, action, params):
-        slot = self.choose_street(params, state.node, action)
+    def _move(self, key, state: StreetGraphState, action, params):
+        slot = self.choose_street(params, state.node, action, heading_noise(key, params.heading_error))
         node = params.neighbours[state.node, slot].astype(jnp.int32)
         xy = jnp.asarray(params.xy, jnp.float32)
         goal_xy = xy[state.goal]
@@ -393,13 +424,14 @@ class StreetGraph:
         return self.observation(params, state), state
 
     def step(self, key: jax.Array, state: StreetGraphState, action: jax.Array, params: StreetGraphParams):
-        """Take heading ``action`` (int32 in ``[0, n_headings)``) to the next intersection.
+        """Take heading ``action`` (int32 in ``[0, n_headings)``) to the next intersection
+        (``key``: the heading error, when ``params.heading_error > 0``).
 
         Returns:
           ``(obs, state, reward, terminated, truncated, info)`` with int32 obs,
           float32 reward, bool flags and :class:`jaxqnav.envs.grid.StepInfo`.
         """
-        new_state, reward, success = self._move(state, action, params)
+        new_state, reward, success = self._move(key, state, action, params)
         info = StepInfo(collision=jnp.bool_(False), success=success)
         return self.observation(params, new_state), new_state, reward, success, jnp.bool_(False), info
 
@@ -411,7 +443,7 @@ class StreetGraph:
         Returns:
           ``(obs, next_obs, next_state, reward, terminated, info)`` as the trainer expects.
         """
-        moved, reward, success = self._move(state, action, params)
+        moved, reward, success = self._move(key, state, action, params)
         obs = self.observation(params, moved)
         done = success | truncate
         fresh = self._fresh(params, state.episode + 1)
@@ -622,78 +654,3 @@ def random_street_graph(seed, rows: int = 5, cols: int = 10, *, jitter: float = 
 # Table 3 numbers its intersections 1..50) on a 5 x 10 perturbed lattice.
 IRREGULAR_MAP = {"seed": 4, "rows": 5, "cols": 10, "jitter": 0.2, "diagonal": 0.3, "removal": 0.25,
                  "max_degree": 8}
-
-
-# ------------------------------------------------------- value-iteration agent
-def run_value_iteration_agent(key: jax.Array, params: StreetGraphParams, num_episodes: int, max_steps: int, *,
-                              reinit_on_goal_move, gamma=1.0, step_reward=-1.0):
-    """Seed 004's online value-iteration robot (its section 3.3), one run.
-
-    The robot keeps one value ``V(n)`` per intersection (its "knowledge
-    base"), all 0 at first. At each intersection ``n`` it evaluates every
-    street ``d`` to ``m = neighbours[n, d]`` as ``r + gamma * V(m)``, sets
-    ``V(n)`` to the largest (its Bellman backup, seed 004 eq. (3)) and takes
-    that street (ties broken uniformly at random with ``key``); ``V(goal)``
-    is 0 (terminal). An episode ("iteration") ends at the goal or after
-    ``max_steps`` streets. Goals follow :func:`goal_of_episode`; when the goal
-    moves, ``V`` is kept (seed 004's Tests 4-5) or reset to 0
-    (``reinit_on_goal_move``, Test 6).
-
-    Chosen here (not in the paper): the reward is a constant ``step_reward``
-    per street (-1, with ``gamma = 1``), so the fixed point is ``V(n) = -(BFS
-    hops from n to the goal)`` and the robot is LRTA* with a zero heuristic
-    (Korf 1990), which reaches the goal in every episode of a finite
-    connected graph and converges to a shortest path. With seed 004's +-1
-    nearer/farther reward instead, an irregular graph has cycles of positive
-    return (two short approaches and one long retreat), so the
-    value-maximising robot need not reach the goal at all. Seed 004's
-    "learning end" condition (a node whose backup no longer changes ``V`` is
-    frozen) is also left out: with ``V`` starting at 0, a node's backup can
-    first be unchanged while its neighbours still hold 0, which freezes a
-    wrong value; seed 004's Test 5 found no significant change without it.
-
-    Args:
-      key: a JAX key (the tie-breaking).
-      params: unbatched :class:`StreetGraphParams` (may be traced; the
-        rewards fields are unused).
-      num_episodes, max_steps: static.
-      reinit_on_goal_move: bool (may be traced).
-      gamma, step_reward: floats (may be traced).
-
-    Returns:
-      ``(steps, success, v)``: int32 ``[num_episodes]`` streets taken per
-      episode, bool ``[num_episodes]`` goal reached, float32 ``[N]`` final V.
-    """
-    n, d = params.neighbours.shape
-    neighbours = jnp.asarray(params.neighbours, jnp.int32)
-    mask = jnp.asarray(params.mask, bool)
-
-    def episode_fn(carry, e):
-        v, prev_goal = carry
-        goal = goal_of_episode(params, e)
-        v = jnp.where(reinit_on_goal_move & (goal != prev_goal), jnp.zeros_like(v), v)
-        ep_key = jax.random.fold_in(key, e)
-
-        def cond(c):
-            node, t, _ = c
-            return (node != goal) & (t < max_steps)
-
-        def body(c):
-            node, t, v = c
-            nb = neighbours[node]
-            v_next = jnp.where(nb == goal, 0.0, v[nb])
-            values = jnp.where(mask[node], step_reward + gamma * v_next, -jnp.inf)
-            best = jnp.max(values)
-            ties = values == best
-            noise = jax.random.uniform(jax.random.fold_in(ep_key, t), (d,))
-            slot = jnp.argmax(jnp.where(ties, noise, -1.0))
-            v = v.at[node].set(best)
-            return nb[slot], t + 1, v
-
-        node, t, v = jax.lax.while_loop(cond, body, (jnp.asarray(params.start, jnp.int32), jnp.int32(0), v))
-        return (v, goal), (t, node == goal)
-
-    v0 = jnp.zeros((n,), jnp.float32)
-    (v, _), (steps, success) = jax.lax.scan(episode_fn, (v0, goal_of_episode(params, 0)),
-                                            jnp.arange(num_episodes, dtype=jnp.int32))
-    return steps, success, v

@@ -66,20 +66,31 @@ def greedy_action(word: jax.Array, q_values: jax.Array) -> jax.Array:
     return _kth_true(ties, rng.uniform_index(word, n_ties))
 
 
-def epsilon_greedy_action(words: jax.Array, q_values: jax.Array, epsilon: jax.Array) -> jax.Array:
+def epsilon_greedy_action(words: jax.Array, q_values: jax.Array, epsilon: jax.Array,
+                          allowed: jax.Array | None = None) -> jax.Array:
     """With probability ``epsilon`` a uniformly random action, else greedy.
 
     Args:
       words: uint32 ``[2]``: the exploration coin and the action choice.
       q_values: float ``[A]``.
       epsilon: float in [0, 1] (may be traced).
+      allowed: optional bool ``[A]`` with at least one True: both the random
+        and the greedy choice are made among these actions only (the track
+        memory's mask); None allows all.
     """
     q = _columns(q_values)
-    best = _max(q)
     explore = rng.uniform_unit(words[0]) < epsilon
-    ties = [v == best for v in q]
-    candidates = [explore | t for t in ties]
-    n = jnp.where(explore, len(q), sum(t.astype(jnp.int32) for t in ties))
+    if allowed is None:
+        best = _max(q)
+        ties = [v == best for v in q]
+        candidates = [explore | t for t in ties]
+        n = jnp.where(explore, len(q), sum(t.astype(jnp.int32) for t in ties))
+        return _kth_true(candidates, rng.uniform_index(words[1], n))
+    ok = _columns(allowed)
+    best = _max([jnp.where(o, v, -jnp.inf) for v, o in zip(q, ok)])
+    ties = [o & (v == best) for v, o in zip(q, ok)]
+    candidates = [jnp.where(explore, o, t) for o, t in zip(ok, ties)]
+    n = sum(c.astype(jnp.int32) for c in candidates)
     return _kth_true(candidates, rng.uniform_index(words[1], n))
 
 
@@ -92,14 +103,19 @@ def _boltzmann_weights(q_values: jax.Array, temperature: jax.Array):
     return [jnp.exp(jnp.where(v == best, 0.0, (v - best) / temperature)) for v in q]
 
 
-def boltzmann_action(word: jax.Array, q_values: jax.Array, temperature: jax.Array) -> jax.Array:
+def boltzmann_action(word: jax.Array, q_values: jax.Array, temperature: jax.Array,
+                     allowed: jax.Array | None = None) -> jax.Array:
     """Sample ``a`` with probability ``exp(Q(a)/tau) / sum_b exp(Q(b)/tau)`` (softmax).
 
     Args:
       word: uint32 scalar.
       q_values: float ``[A]``.
       temperature: float ``tau > 0`` (may be traced); tau -> 0 is greedy.
+      allowed: optional bool ``[A]`` with at least one True: the softmax over
+        these actions only (the others get weight 0); None allows all.
     """
+    if allowed is not None:
+        q_values = jnp.where(allowed, q_values, -jnp.inf)
     weights = _boltzmann_weights(q_values, temperature)
     total = weights[0]
     for w in weights[1:]:
