@@ -19,8 +19,9 @@ Settings, side by side (all: alpha 0.9, Q = 0, 100 episodes):
   random walk; Q-learning is off-policy, so the learned table's greedy path
   is what is measured);
 * each of the last two with the paper's "track path in memory to avoid small
-  loops" (``HParams(track_memory="avoid_revisits")``), and the variant
-  without corner cutting (``diagonal_rule="no_corner_cutting"``).
+  loops" (``HParams(track_memory="avoid_revisits")``), the variant without
+  corner cutting (``diagonal_rule="no_corner_cutting"``) and the variant with
+  no goal reward (Q = 0 then starts above Q*: optimistic).
 
 Rewards (chosen here; the paper gives only "the reward value of oblique
 motion [is] 1"): a move costs its length (-1 straight, -sqrt(2) diagonal), a
@@ -51,7 +52,7 @@ PAPER_B = 0.6
 
 
 def settings(variant_epsilon: float, variant_gamma: float) -> dict:
-    """name -> (HParams overrides, GridSpec diagonal rule, paper protocol?)."""
+    """name -> (HParams overrides (and ``reward_goal``), GridSpec diagonal rule, paper protocol?)."""
     off, memory = "off", "avoid_revisits"
     return {
         "paper: b = gamma": (dict(gamma=PAPER_B, epsilon=variant_epsilon, track_memory=off), "corner_cutting", True),
@@ -63,6 +64,8 @@ def settings(variant_epsilon: float, variant_gamma: float) -> dict:
                                   "corner_cutting", False),
         "variant, no corner cutting": (dict(gamma=variant_gamma, epsilon=variant_epsilon, track_memory=off),
                                        "no_corner_cutting", False),
+        "variant, goal reward 0": (dict(gamma=variant_gamma, epsilon=variant_epsilon, track_memory=off,
+                                        reward_goal=0.0), "corner_cutting", False),
     }
 
 
@@ -107,6 +110,8 @@ def main(argv=None) -> int:
     exact = {rule: planning.shortest_path(omap, (0, 1), (18, 19), 8, corner_cutting=rule == "corner_cutting")
              for rule in ("corner_cutting", "no_corner_cutting")}
     table = settings(args.epsilon, args.gamma)
+    if args.quick:  # the paper's two readings and the variant: one compiled program
+        table = {n: table[n] for n in ("paper: b = gamma", "paper: b = epsilon", "variant")}
     names = list(table)
     seeds, episodes = args.seeds, args.episodes
     keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(0), s))(jnp.arange(seeds))
@@ -116,8 +121,9 @@ def main(argv=None) -> int:
     final_q = {}
     timings = {}
     worlds = {}
-    for rule in exact:
-        env, params = jq.make("StaticGrid-20x20", diagonal_rule=rule, **rewards)
+    for rule, goal_reward in sorted({(table[n][1], table[n][0].get("reward_goal", args.reward_goal)) for n in names}
+                                    | {("corner_cutting", args.reward_goal)}):
+        env, params = jq.make("StaticGrid-20x20", diagonal_rule=rule, **{**rewards, "reward_goal": goal_reward})
         model = planning.cell_model(env, params)
         costs, lengths = planning.cost_to_goal(env, params), planning.move_lengths(env)
         start = int(params.start[0]) * env.spec.width + int(params.start[1])
@@ -125,10 +131,11 @@ def main(argv=None) -> int:
         def probe(q, model=model, costs=costs, lengths=lengths, start=start):
             return planning.greedy_path_check(model, q, start, costs, lengths, max_steps=400)
 
-        worlds[rule] = (env, params, model, probe)  # one probe object per world: one compile
+        worlds[rule, goal_reward] = (env, params, model, probe)  # one probe object per world: one compile
     for i, name in enumerate(names):
         overrides, rule, _ = table[name]
-        env, params, _, probe = worlds[rule]
+        overrides = dict(overrides)
+        env, params, _, probe = worlds[rule, overrides.pop("reward_goal", args.reward_goal)]
         hp = jq.HParams(alpha=args.alpha, max_steps=args.horizon, **overrides)
         t0 = time.perf_counter()
         out, check = train_with_probe(env, params, hp, keys, episodes, probe)
@@ -139,7 +146,7 @@ def main(argv=None) -> int:
 
     first = first_optimal(optimal)  # [setting, seed]
     # What "b = gamma" optimises: the exact return-maximising policy at gamma 0.6 (value iteration)
-    env, params, model, probe = worlds["corner_cutting"]
+    env, params, model, probe = worlds["corner_cutting", args.reward_goal]
     vi = planning.value_iteration(model, PAPER_B)
     vi_b = probe(vi.q)
     ds = xr.Dataset(
@@ -152,6 +159,7 @@ def main(argv=None) -> int:
                "shortest_path_corner_cutting": exact["corner_cutting"].length,
                "shortest_path_no_corner_cutting": exact["no_corner_cutting"].length,
                "settings": str({n: (table[n][0], table[n][1]) for n in names}),
+               "reward_goal": args.reward_goal,
                "rewards": f"step -1 (straight) / -sqrt(2) (diagonal), collision -1, goal +{args.reward_goal:g}",
                "first_optimal_episode": "1-based; 0 = never within the episodes"},
     )
@@ -208,20 +216,18 @@ def main(argv=None) -> int:
           f"diagonals cut a wall corner; the paper: 29.4 with sqrt(2) ~ 1.4); without corner cutting "
           f"{exact['no_corner_cutting'].length:.4f} (7 diagonal + 22 straight)")
     mid = min(57, episodes)
-    print(f"setting                              gamma  eps  memory  diagonals          median first-optimal "
-          f"episode   optimal after ep {mid} / ep {episodes}   median greedy path at ep {episodes}   training steps "
-          f"(mean per episode)")
+    print(f"{'setting':34s} gamma  eps  memory goal  diagonals        | median first-optimal episode | optimal after "
+          f"ep {mid} / ep {episodes} | median greedy path at ep {episodes} | moves per episode")
     for i, name in enumerate(names):
         overrides, rule, _ = table[name]
         never = int((first[i] == 0).sum())
         med = np.median(np.where(first[i] == 0, np.inf, first[i]))
         med_s = f"{med:g}" if np.isfinite(med) else f"> {episodes}"
-        at57 = optimal[i, :, mid - 1].mean()
-        fin = length[i, :, -1]
-        med_len = np.median(fin) if np.isfinite(np.median(fin)) else math.inf
-        print(f"{name:36s} {overrides['gamma']:5.2f} {overrides['epsilon']:4.2f}  {'on' if overrides['track_memory'] != 'off' else 'off':6s}"
-              f"  {rule:17s}  {med_s:>6s} (never: {never:3d})           {at57:5.1%} / {optimal[i, :, -1].mean():5.1%}"
-              f"              {med_len:7.2f}                  {steps[i].mean():9.1f}")
+        fin = np.median(length[i, :, -1])
+        print(f"{name:34s} {overrides['gamma']:5.2f} {overrides['epsilon']:4.2f}  "
+              f"{'on' if overrides['track_memory'] != 'off' else 'off':6s} {overrides.get('reward_goal', args.reward_goal):4g}"
+              f"  {rule:17s}| {med_s:>6s} (never: {never:3d} seeds)   | {optimal[i, :, mid - 1].mean():6.1%} / "
+              f"{optimal[i, :, -1].mean():6.1%}           | {fin:7.2f}                   | {steps[i].mean():8.1f}")
     print(f"the exact return-maximising policy at gamma {PAPER_B} (value iteration, these rewards): greedy path "
           f"{float(vi_b.length):.2f} long, {'a' if bool(vi_b.optimal) else 'not a'} shortest path")
     print("timings (s, measured under load): " + ", ".join(f"{n}: {t:.0f}" for n, t in timings.items()))
