@@ -26,8 +26,11 @@ iterations). Methods:
 * paper protocol: ``Q greedy zero``, ``Q greedy random`` (epsilon 0, Q = 0 or
   Q ~ U[0, 1], the paper's Table 2 range), ``VI learning end`` (Tests 1 and 4,
   and Test 6 with ``VI re-init``), ``VI no learning end`` (Test 5);
-* extras: ``Q eps0.1 zero`` / ``Q eps0.1 random`` (epsilon-greedy 0.1) and
-  ``Q node eps0.1`` (state = intersection, as value iteration's).
+* extras: ``Q eps0.1 zero`` / ``Q eps0.1 random`` (epsilon-greedy 0.1),
+  ``Q node eps0.1`` (state = intersection, as value iteration's) and
+  ``VI no learning end g1`` (gamma 1: with -1 per street this robot is
+  LRTA*, which reaches the goal in every iteration and converges to a
+  shortest path).
 
 Not in the paper, chosen here: alpha 0.5 and gamma 0.9 for Q-learning, gamma
 0.9 for value iteration too (equal terms; with gamma 1 seed 004's +-1 reward
@@ -61,6 +64,7 @@ METHODS = {
     "VI learning end": ("VI", dict(learning_end=True, reinit=False)),
     "VI no learning end": ("VI", dict(learning_end=False, reinit=False)),
     "VI re-init": ("VI", dict(learning_end=True, reinit=True)),
+    "VI no learning end g1": ("VI", dict(learning_end=False, reinit=False, gamma=1.0)),
     "Q eps0.1 zero": ("Q", dict(view="heading", epsilon=0.1, init=(0.0, 0.0))),
     "Q eps0.1 random": ("Q", dict(view="heading", epsilon=0.1, init=(0.0, 1.0))),
     "Q node eps0.1": ("Q", dict(view="node", epsilon=0.1, init=(0.0, 0.0))),
@@ -202,13 +206,14 @@ def main(argv=None) -> int:
     rows = [c for c in cells if METHODS[names[c[0]]][0] == "VI"]
     vi_params = jax.tree.map(jnp.asarray, task_params("pm1", 0, 0.0).replace(**batch_params(rows)))
     flags = np.array([[METHODS[names[c[0]]][1]["learning_end"], METHODS[names[c[0]]][1]["reinit"]] for c in rows])
+    vi_gamma = np.array([METHODS[names[c[0]]][1].get("gamma", args.gamma) for c in rows], np.float32)
     vi_keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(5), s))(jnp.asarray([c[4] for c in rows]))
     in_axes = jax.tree.map(lambda _: None, vi_params).replace(**{f: 0 for f in swept_fields})
-    vi_fn = jax.jit(jax.vmap(lambda k, p, le, ri: run_value_iteration_agent(
-        k, p, episodes, args.horizon, gamma=args.gamma, learning_end=le, reinit_on_goal_move=ri)[:2],
-        in_axes=(0, in_axes, 0, 0)))
+    vi_fn = jax.jit(jax.vmap(lambda k, p, le, ri, g: run_value_iteration_agent(
+        k, p, episodes, args.horizon, gamma=g, learning_end=le, reinit_on_goal_move=ri)[:2],
+        in_axes=(0, in_axes, 0, 0, 0)))
     vi_steps, vi_success = (np.asarray(a) for a in vi_fn(vi_keys, vi_params, jnp.asarray(flags[:, 0]),
-                                                         jnp.asarray(flags[:, 1])))
+                                                         jnp.asarray(flags[:, 1]), jnp.asarray(vi_gamma)))
     for i, (m, r, h, t, sd) in enumerate(rows):
         steps[m, r, h, t, sd], success[m, r, h, t, sd] = vi_steps[i], vi_success[i]
     elapsed = time.perf_counter() - t0
@@ -323,7 +328,8 @@ def main(argv=None) -> int:
                 extra = f"   per goal {goal_rows(m, r, h, n)}" if task == 1 else ""
                 print(f"    {name:20s} {row(m, r, h, task, n)}{extra}")
         print(f"  extras (fixed goal, {short} iterations; moving goal, {episodes}):")
-        for name in ("Q eps0.1 zero", "Q eps0.1 random", "Q node eps0.1", "VI no learning end", "VI re-init"):
+        for name in ("Q eps0.1 zero", "Q eps0.1 random", "Q node eps0.1", "VI no learning end", "VI re-init",
+                     "VI no learning end g1"):
             m = names.index(name)
             print(f"    {name:20s} fixed {row(m, r, h, 0, short)}")
             print(f"    {'':20s} moving {row(m, r, h, 1, episodes)}   per goal {goal_rows(m, r, h, episodes)}")
