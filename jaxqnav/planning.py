@@ -404,7 +404,16 @@ def greedy_path_check(model: CellModel, q: jax.Array, start, costs: jax.Array, l
 
     Returns:
       :class:`GreedyPathCheck`.
+
+    Raises:
+      ValueError: a concrete ``model`` whose moves fail with a probability
+        other than 0 or 1 (not a static map).
     """
+    if not isinstance(model.fail, jax.core.Tracer):
+        fail = np.asarray(model.fail)
+        if not np.isin(fail, (0.0, 1.0)).all():
+            raise ValueError("model: greedy_path_check needs a static map (moves that succeed or fail for "
+                             "certain); this model's moves fail with probabilities strictly between 0 and 1")
     q = jnp.asarray(q, jnp.float32)
     costs = jnp.asarray(costs, jnp.float32)
     lengths = jnp.asarray(lengths, jnp.float32)

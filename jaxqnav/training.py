@@ -595,7 +595,12 @@ def train_with_probe(env, params, hp: HParams, keys: jax.Array, num_episodes: in
     validate_run_args(env, num_episodes)
     validate_hparams(hp)
     check_track_memory(env, hp)
-    n_agents = int(np.shape(keys)[0])
+    n_agents = int(np.shape(keys)[0]) if np.ndim(keys) else 0
+    for f in hp.__dataclass_fields__:
+        shape = np.shape(getattr(hp, f))
+        if n_agents < 1 or shape not in ((), (n_agents,)):
+            raise ValueError(f"keys: expected one key per agent; got {np.shape(keys)} keys and HParams.{f} of "
+                             f"shape {shape}")
     stacked = HParams(**{f: np.broadcast_to(np.asarray(getattr(hp, f)), (n_agents,))
                          for f in hp.__dataclass_fields__})
     variant = variant_of(stacked)._replace(q_mean=True)

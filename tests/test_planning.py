@@ -338,3 +338,15 @@ def test_greedy_path_check_on_optimal_and_perturbed_tables():
     q[21, UP] = 100.0
     out = check(q)
     assert not bool(out.optimal) and float(out.length) == math.inf
+
+
+def test_bad_input_of_the_seed002_tools():
+    omap = parse_ascii_map(STATIC_20X20)
+    with pytest.raises(ValueError, match="connectivity: must be 4 or 8, got 6"):
+        planning.shortest_path(omap, (0, 1), (18, 19), 6)
+    env, params = jq.make("TeleportGrid-10x10")
+    with pytest.raises(ValueError, match="motion: cost_to_goal needs a static map, got 'teleport'"):
+        planning.cost_to_goal(env, params)
+    model = planning.cell_model(env, params)
+    with pytest.raises(ValueError, match="model: greedy_path_check needs a static map"):
+        planning.greedy_path_check(model, jnp.zeros((100, 4)), 0, np.zeros(100), np.ones(4), max_steps=10)

@@ -335,3 +335,16 @@ def test_train_with_probe_equals_train_after_every_episode():
             assert np.array_equal(np.asarray(out.metrics[k][i]), np.asarray(full.metrics[k])), k
         for e in range(1, 7):
             assert np.array_equal(np.asarray(tables[i, e - 1]), np.asarray(jq.train(env, params, hp, keys[i], e).q))
+
+
+def test_train_with_probe_bad_input():
+    from jaxqnav.training import train_with_probe
+
+    env, params = _static(["...", "..."], (0, 0), (1, 2))
+    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(0), s))(jnp.arange(3))
+    with pytest.raises(ValueError, match=r"keys: expected one key per agent; got \(3,\) keys and HParams.alpha"):
+        train_with_probe(env, params, jq.HParams(alpha=np.array([0.1, 0.2])), keys, 2, jnp.max)
+    with pytest.raises(ValueError, match="num_episodes: must be an integer >= 1"):
+        train_with_probe(env, params, jq.HParams(), keys, 0, jnp.max)
+    with pytest.raises(ValueError, match="alpha: 0.0 is outside"):
+        train_with_probe(env, params, jq.HParams(alpha=0.0), keys, 2, jnp.max)
