@@ -12,12 +12,14 @@ import numpy as np
 __all__ = ["STATIC_20X20", "parse_ascii_map", "reachable", "reachable_cells"]
 
 # Seed 002's 20 x 20 world. The paper shows its map only as a picture, so this
-# one is ours: walls that force detours between start (0, 1) and goal (18, 19)
+# one is ours (chosen here): walls that force detours between start (0, 1) and goal (18, 19)
 # (0-based (row, col); the paper's SP(1,2) and EP(19,20)). Its exact shortest
 # 8-connected path is 11 diagonal + 14 orthogonal moves = 11*sqrt(2) + 14 =
 # 29.56, which is the paper's 29.4 when sqrt(2) is rounded to 1.4. (29.4 itself
 # is not reachable: the 36 cells of row+column displacement force an even
-# number of orthogonal moves.)
+# number of orthogonal moves.) That path has diagonals that cut a wall's
+# corner; without corner cutting (GridSpec(diagonal_rule="no_corner_cutting"))
+# the shortest is 7 diagonal + 22 orthogonal = 31.90.
 STATIC_20X20 = """
 ....................
 ....................

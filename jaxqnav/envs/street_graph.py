@@ -651,6 +651,7 @@ def random_street_graph(seed, rows: int = 5, cols: int = 10, *, jitter: float = 
 
 
 # The registered map `StreetGraph-Irregular`: 50 intersections (seed 004's
-# Table 3 numbers its intersections 1..50) on a 5 x 10 perturbed lattice.
+# Table 3 numbers its intersections 1..50) on a 5 x 10 perturbed lattice (the
+# paper's map is shown only as a photograph: chosen here).
 IRREGULAR_MAP = {"seed": 4, "rows": 5, "cols": 10, "jitter": 0.2, "diagonal": 0.3, "removal": 0.25,
                  "max_degree": 8}
