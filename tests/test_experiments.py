@@ -28,10 +28,16 @@ def test_benchmark_sweep_scale_quick(capsys):
 
 
 def test_seed002_quick(tmp_path, capsys):
+    import xarray as xr
+
     assert _load("seed002_shortest_path").main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "exact shortest path: 29.5563" in out
-    assert (tmp_path / "seed002.nc").exists() and (tmp_path / "seed002_curves.png").exists()
+    assert "exact shortest path: 29.5563" in out and "without corner cutting 31.8995" in out
+    assert "paper: b = gamma" in out and "paper: b = epsilon" in out and "variant" in out
+    ds = xr.load_dataset(tmp_path / "seed002.nc")
+    assert ds["greedy_path_optimal"].dims == ("setting", "seed", "episode")
+    for name in ("curves", "path"):
+        assert (tmp_path / f"seed002_{name}.png").exists()
 
 
 def test_seed000_quick(tmp_path, capsys):
@@ -81,8 +87,11 @@ def test_seed004_quick(tmp_path, capsys):
     assert _load("seed004_street_graph").main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "fixed goal 49: shortest path 11 streets" in out and "VI re-init" in out
+    for test in ("Test 1", "Test 4", "Test 5", "Test 6"):
+        assert f"  {test} (" in out
+    assert "== paper reward +1/-1/0 ==" in out and "== -1 per street for both (variant) ==" in out
     ds = xr.load_dataset(tmp_path / "seed004.nc")
-    assert ds["steps"].dims == ("method", "task", "seed", "iteration")
+    assert ds["steps"].dims == ("method", "reward", "heading_error", "task", "seed", "iteration")
     assert (ds["steps"] >= ds["shortest_streets"]).all()
     for name in ("fixed", "moving", "map"):
         assert (tmp_path / f"seed004_{name}.png").exists()
