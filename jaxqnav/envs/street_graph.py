@@ -115,7 +115,7 @@ class StreetGraphParams:
         seed 004: 0 by default).
       heading_error: degrees in [0, 180): the robot turns to the commanded
         heading plus an error drawn uniformly in ``[-heading_error,
-        heading_error]`` at every move (seed 004's rotation sensor "could
+        heading_error)`` at every move (seed 004's rotation sensor "could
         obtain an error of +-10 degrees"; uniform: chosen here); 0, the
         default, is the paper's ideal simulated world.
     """
@@ -238,7 +238,7 @@ def closest_street(params: StreetGraphParams, node, heading) -> jax.Array:
 
 def heading_noise(key, heading_error) -> jax.Array:
     """float32 heading error in degrees, uniform in ``[-heading_error,
-    heading_error]``, from word 0 of ``key``'s ``hash32`` stream (0 when
+    heading_error)``, from word 0 of ``key``'s ``hash32`` stream (0 when
     ``heading_error`` is 0)."""
     (word,) = rng.stream_words(*rng.key_words(key), 1)
     return (heading_error * (2.0 * rng.uniform_unit(word) - 1.0)).astype(jnp.float32)
@@ -266,7 +266,7 @@ class StreetGraph:
 
     Dynamics of one step:
       The robot turns to the heading (plus a uniform error in
-      ``[-heading_error, heading_error]`` degrees, 0 by default) and takes
+      ``[-heading_error, heading_error)`` degrees, 0 by default) and takes
       the street whose direction is closest to it in angular distance (each
       intersection has >= 1 street, so every action moves the robot).
       Distances are compared after rounding to 1e-3 degrees and ties (e.g.
