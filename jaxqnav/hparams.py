@@ -21,12 +21,13 @@ from .learning.exploration import EXPLORATION_KINDS
 from .learning.schedules import SCHEDULE_KINDS
 
 __all__ = ["HParams", "Variant", "validate_hparams", "hparams_as_arrays", "variant_of", "CODE_FIELDS",
-           "TRACE_KINDS", "TRACE_CUTS", "TRACE_DECAYS", "TRACE_RESETS", "PRESETS"]
+           "TRACE_KINDS", "TRACE_CUTS", "TRACE_DECAYS", "TRACE_RESETS", "TRACK_MEMORY", "PRESETS"]
 
 TRACE_KINDS = {"replacing": 0, "accumulating": 1}
 TRACE_CUTS = {"watkins": 0, "none": 1}
 TRACE_DECAYS = {"gamma_lambda": 0, "lambda": 1}
 TRACE_RESETS = {"episode": 0, "never": 1}
+TRACK_MEMORY = {"off": 0, "avoid_revisits": 1}
 # Fields stored as int codes, with their name -> code tables.
 CODE_FIELDS = {
     "exploration": EXPLORATION_KINDS,
@@ -36,6 +37,7 @@ CODE_FIELDS = {
     "trace_cut": TRACE_CUTS,
     "trace_decay": TRACE_DECAYS,
     "trace_reset": TRACE_RESETS,
+    "track_memory": TRACK_MEMORY,
 }
 _INT_FIELDS = ("max_steps", "epsilon_decay_episodes", "temperature_decay_episodes")
 
@@ -88,6 +90,15 @@ class HParams:
       trace_reset: ``"episode"`` (traces start from zero at each episode) or
         ``"never"`` (only at the start of the run: seed 000 sets ``e = 0`` once,
         in Step 1, with ``Q = 0``).
+      track_memory: ``"off"`` or ``"avoid_revisits"``: the agent remembers
+        the cells of its current episode (those it stood on and those it
+        bumped into) and its behaviour policy (greedy and exploratory
+        choices alike) picks only among the moves whose target is not one of
+        them, or among all moves when every target is (seed 002's "keeping
+        the track path in memory to avoid small loops").
+        Only the behaviour changes: the update is still Q-learning's, so the
+        learned table's greedy policy is measured as before. Needs an env
+        with cells (``env.track_targets``: the grid worlds).
     """
 
     alpha: Any = 0.1
@@ -111,6 +122,7 @@ class HParams:
     trace_cut: Any = "watkins"
     trace_decay: Any = "gamma_lambda"
     trace_reset: Any = "episode"
+    track_memory: Any = "off"
 
     def __post_init__(self):
         # Names -> codes. Unflattening inside jit passes arrays/tracers, which
@@ -216,6 +228,7 @@ class Variant(NamedTuple):
     q_mean: bool = True
     traces: bool = True
     snapshots: tuple = ()
+    track_memory: bool = True
 
 
 def _codes_present(value, all_codes) -> tuple:
@@ -237,8 +250,9 @@ def variant_of(hp: HParams) -> Variant:
     tau = _codes_present(hp.temperature_schedule, SCHEDULE_KINDS.values())
     random_init = bool(np.any(np.asarray(hp.q_init_low) != np.asarray(hp.q_init_high)))
     traces = bool(np.any(np.asarray(hp.lam, dtype=np.float64) > 0))
+    memory = bool(np.any(np.asarray(hp.track_memory) == TRACK_MEMORY["avoid_revisits"]))
     return Variant(exploration=exploration, epsilon_schedule=eps, temperature_schedule=tau,
-                   random_q_init=random_init, traces=traces)
+                   random_q_init=random_init, traces=traces, track_memory=memory)
 
 
 # Named hyperparameter presets of the seed papers: ``HParams(**PRESETS[name])``

@@ -45,7 +45,7 @@ from . import rng
 from .envs.contract import params_fields, used_params
 from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams, variant_of
 from .runner import BatchPlan, bytes_per_agent, plan_batch, run_local
-from .training import DEFAULT_BLOCK_STEPS, validate_run_args
+from .training import DEFAULT_BLOCK_STEPS, check_track_memory, validate_run_args
 
 __all__ = ["sweep", "run_batch", "seed_key", "seed_words", "sweep_configs", "sweepable_params", "DEFAULT_TILE",
            "validate_per_seed_params", "sweep_manifest"]
@@ -332,6 +332,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     snapshots = validate_snapshots(snapshots, num_episodes)
     _check_layout(tile, block_steps)
     validate_hparams(hp)
+    check_track_memory(env, hp)
     stacked = {f: np.asarray(getattr(hp, f)) for f in HPARAM_FIELDS}
     n_agents = max(np.size(v) for v in stacked.values())
     stacked = {f: np.ascontiguousarray(np.broadcast_to(v, (n_agents,))) for f, v in stacked.items()}
@@ -559,6 +560,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         test_method = test_phase.greedy_success_method(
             env, params, {n: v for n, v in zip(names, values) if n not in HPARAM_FIELDS})
     need_q = bool(keep_q) or test_method is not None
+    for config_hp in hps:
+        check_track_memory(env, config_hp)
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
     n_agents = n_configs * num_seeds

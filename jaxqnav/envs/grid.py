@@ -35,6 +35,7 @@ __all__ = [
     "OBSERVATIONS",
     "OBSTACLE_SAMPLINGS",
     "WANDER_RULES",
+    "DIAGONAL_RULES",
     "GridSpec",
     "GridParams",
     "GridState",
@@ -56,6 +57,11 @@ OBSERVATIONS = ("cell", "cell+neighbours")
 OBSTACLE_SAMPLINGS = ("full", "marginal")
 WANDER_RULES = ("minigrid", "von_neumann")
 
+# What a diagonal move needs free: its target only ("corner_cutting", it may
+# slip between two obstacles that touch at a corner or graze a wall's corner),
+# or also both orthogonal cells it passes ("no_corner_cutting").
+DIAGONAL_RULES = ("corner_cutting", "no_corner_cutting")
+
 # Neighbour order of the "cell+neighbours" observation bits: up, down, left, right.
 _NEIGHBOURS = tuple(delta for _, delta in ACTIONS_4)
 # The cells of the 3x3 box around a cell, the cell itself excluded (MiniGrid's
@@ -63,20 +69,31 @@ _NEIGHBOURS = tuple(delta for _, delta in ACTIONS_4)
 _BOX_NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
 
 
-def blocked_probability(height: int, width: int, n_obstacles: int, overlap: bool = False) -> float:
-    """P(a given non-goal cell other than the robot's holds a teleport obstacle).
+def blocked_probability(height: int, width: int, n_obstacles: int, overlap: bool = False, cells: int = 1) -> float:
+    """P(at least one of ``cells`` given distinct non-goal cells other than the
+    robot's holds a teleport obstacle).
 
     A layout puts its K obstacles among the ``n = H*W - 2`` cells other than
     the robot's and the goal. ``overlap=False`` (``GridSpec.obstacle_overlap``,
-    the default): K distinct cells, a uniformly random subset, so a given
-    cell is blocked with probability ``K / n``. ``overlap=True``: each
-    obstacle drawn independently and uniformly (two may share a cell), so the
-    probability is ``1 - (1 - 1/n)**K``.
+    the default): K distinct cells, a uniformly random subset, so ``m``
+    given cells are all missed with probability ``C(n-m, K) / C(n, K)`` (for
+    ``m = 1``: blocked with probability ``K / n``). ``overlap=True``: each
+    obstacle drawn independently and uniformly (two may share a cell), so
+    they are all missed with probability ``(1 - m/n)**K``. ``m = cells`` is 1
+    for a move's target, up to 3 for a diagonal move under
+    ``diagonal_rule="no_corner_cutting"`` (its target and the two orthogonal
+    cells it passes).
     """
     n = height * width - 2
-    if not overlap:
-        return n_obstacles / n
-    return 1.0 - (1.0 - 1.0 / n) ** n_obstacles
+    m = int(cells)
+    if m <= 0:
+        return 0.0
+    if overlap:
+        return 1.0 - (1.0 - m / n) ** n_obstacles
+    missed = 1.0
+    for i in range(m):  # C(n-m, K) / C(n, K) = prod_i (n-K-i) / (n-i)
+        missed *= max(n - n_obstacles - i, 0) / (n - i)
+    return 1.0 - missed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +133,10 @@ class GridSpec:
         3x3 box around it, then the robot moves. ``"von_neumann"``: the robot
         moves first, then each obstacle steps to a free 4-neighbour. See
         ``GridWorld`` ("Dynamics") for both in full.
+      diagonal_rule: ``"corner_cutting"`` (a diagonal move needs only its
+        target free) or ``"no_corner_cutting"`` (also both orthogonal cells
+        it passes, e.g. up-right needs the cells up and right free); needs
+        ``connectivity=8`` and full obstacle sampling.
     """
 
     height: int = 10
@@ -128,6 +149,7 @@ class GridSpec:
     walls: bool = False
     obstacle_overlap: bool = False
     wander_rule: str = "minigrid"
+    diagonal_rule: str = "corner_cutting"
 
     def __post_init__(self):
         for name in ("height", "width"):
@@ -157,6 +179,14 @@ class GridSpec:
         if self.motion == "wander" and self.obstacle_overlap:
             raise ValueError("obstacle_overlap: wander obstacles never share a cell; must be False for "
                              "motion='wander'")
+        if self.diagonal_rule not in DIAGONAL_RULES:
+            raise ValueError(f"diagonal_rule: must be one of {DIAGONAL_RULES}, got {self.diagonal_rule!r}")
+        if self.diagonal_rule == "no_corner_cutting" and self.connectivity != 8:
+            raise ValueError(f"diagonal_rule: 'no_corner_cutting' needs connectivity=8 (there are no "
+                             f"diagonal moves), got connectivity={self.connectivity}")
+        if self.diagonal_rule == "no_corner_cutting" and self.obstacle_sampling == "marginal":
+            raise ValueError("diagonal_rule: 'no_corner_cutting' needs obstacle_sampling='full' (the "
+                             "marginal sampler draws the target cell only)")
         k = self.n_obstacles
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
             raise ValueError(f"n_obstacles: must be an integer >= 0, got {k!r}")
@@ -288,12 +318,15 @@ class GridWorld:
 
     Actions (``num_actions`` = connectivity): 0 up, 1 down, 2 left, 3 right,
       and with 8-connectivity 4 up-left, 5 up-right, 6 down-left, 7 down-right.
-      A diagonal move needs only its target cell free.
+      A diagonal move needs its target cell free, and with
+      ``diagonal_rule="no_corner_cutting"`` also the two orthogonal cells it
+      passes (up-right: the cells up and right).
 
     Dynamics of one step, in order (``static``, ``teleport``, and ``wander``
     with ``wander_rule="von_neumann"``):
       1. The target cell is the robot's cell moved by the action.
-      2. A target off the grid or holding an obstacle is a *collision*: the robot
+      2. A target off the grid or holding an obstacle (or, without corner
+         cutting, a diagonal past an obstacle) is a *collision*: the robot
          stays and gets ``reward_collision``. Obstacles never sit on the goal.
       3. Otherwise the robot moves and gets ``reward_step`` (orthogonal) or
          ``reward_diagonal_step`` (diagonal), plus ``reward_goal`` if it
@@ -397,6 +430,19 @@ class GridWorld:
         table = ACTIONS_8 if self.spec.connectivity == 8 else ACTIONS_4
         return np.array([delta for _, delta in table], dtype=np.int32)
 
+    @property
+    def track_cells(self) -> int:
+        """Number of cells a track memory covers (``HParams.track_memory``)."""
+        return self.spec.num_cells
+
+    def track_targets(self, state: GridState):
+        """``(cell, targets)``: the robot's cell and, int32 ``[num_actions]``, the
+        cell each move would reach (its own cell for a move off the grid), for
+        ``HParams.track_memory``. Obstacles are not consulted: the track memory
+        knows the geometry and remembers the moves that collided."""
+        targets, off_grid = self._targets(state.cell)
+        return state.cell, jnp.stack([jnp.where(off, state.cell, t) for t, off in zip(targets, off_grid)])
+
     # ---------------------------------------------------------------- params
     def default_params(self, **overrides) -> GridParams:
         """Parameters with the start at the top-left and the goal at the bottom-right."""
@@ -484,11 +530,14 @@ class GridWorld:
                                  f"{eligible} free cells other than the start and the goal")
         out["obstacle_start"] = self._obstacle_start(values.get("obstacle_start"), omap, out)
         if spec.motion == "static" or omap.any():
-            if not maps.reachable(omap, out["start"], out["goal"], spec.connectivity):
+            corner_cutting = spec.diagonal_rule == "corner_cutting"
+            if not maps.reachable(omap, out["start"], out["goal"], spec.connectivity,
+                                  corner_cutting=corner_cutting):
                 raise ValueError(
                     f"goal: row {int(out['goal'][0])}, col {int(out['goal'][1])} is unreachable from "
                     f"start row {int(out['start'][0])}, col {int(out['start'][1])} through the map's free "
                     f"cells with {spec.connectivity}-connectivity"
+                    + ("" if corner_cutting else " and no corner cutting")
                 )
         return GridParams(**{k: jnp.asarray(v) for k, v in out.items()})
 
@@ -666,6 +715,8 @@ class GridWorld:
         if motion != "static" and self.spec.walls:
             flat = params.obstacle_map.reshape(-1)
             occupied = tuple(occ | flat[t] for occ, t in zip(occupied, targets))
+        if self.spec.diagonal_rule == "no_corner_cutting":
+            occupied = _no_corner_cutting(occupied, self.action_deltas)
         mask = jnp.int32(0)
         for a, (off, occ) in enumerate(zip(off_grid, occupied)):
             mask = mask | ((off | occ).astype(jnp.int32) << a)
@@ -927,6 +978,18 @@ class GridWorld:
         grid = jnp.zeros((self.spec.num_cells,), bool).at[cells].set(True)
         grid = grid.reshape(self.spec.height, self.spec.width)
         return grid | params.obstacle_map if self.spec.walls else grid
+
+
+def _no_corner_cutting(occupied, deltas):
+    """Per-action occupancy with each diagonal also blocked by an obstacle on
+    either orthogonal cell it passes (the targets of its two orthogonal
+    components; on the grid whenever the diagonal's target is)."""
+    orthogonal = {delta: a for a, delta in enumerate(_NEIGHBOURS)}
+    out = list(occupied)
+    for a, (dr, dc) in enumerate(deltas.tolist()):
+        if dr and dc:
+            out[a] = occupied[a] | occupied[orthogonal[(dr, 0)]] | occupied[orthogonal[(0, dc)]]
+    return tuple(out)
 
 
 def _tree_select(pred, on_true, on_false):

@@ -31,12 +31,14 @@ __all__ = ["STATIC_20X20", "MAP_CHARACTERS", "TextMap", "from_text", "read_map",
 MAP_CHARACTERS = {"#": "wall", ".": "free", "S": "start", "G": "goal", "o": "moving obstacle (initial cell)"}
 
 # Seed 002's 20 x 20 world. The paper shows its map only as a picture, so this
-# one is ours: walls that force detours between start (0, 1) and goal (18, 19)
+# one is ours (chosen here): walls that force detours between start (0, 1) and goal (18, 19)
 # (0-based (row, col); the paper's SP(1,2) and EP(19,20)). Its exact shortest
 # 8-connected path is 11 diagonal + 14 orthogonal moves = 11*sqrt(2) + 14 =
 # 29.56, which is the paper's 29.4 when sqrt(2) is rounded to 1.4. (29.4 itself
 # is not reachable: the 36 cells of row+column displacement force an even
-# number of orthogonal moves.)
+# number of orthogonal moves.) That path has diagonals that cut a wall's
+# corner; without corner cutting (GridSpec(diagonal_rule="no_corner_cutting"))
+# the shortest is 7 diagonal + 22 orthogonal = 31.90.
 STATIC_20X20 = """
 ....................
 ....................
@@ -248,8 +250,13 @@ def _moves(connectivity: int):
     return moves
 
 
-def reachable_cells(obstacle_map: np.ndarray, start, connectivity: int) -> np.ndarray:
-    """bool ``[H, W]``: the free cells reachable from ``start`` (breadth-first search)."""
+def reachable_cells(obstacle_map: np.ndarray, start, connectivity: int, *,
+                    corner_cutting: bool = True) -> np.ndarray:
+    """bool ``[H, W]``: the free cells reachable from ``start`` (breadth-first search).
+
+    ``corner_cutting=False``: a diagonal move also needs both orthogonal cells
+    it passes free (``GridSpec.diagonal_rule="no_corner_cutting"``).
+    """
     obstacle_map = np.asarray(obstacle_map, dtype=bool)
     h, w = obstacle_map.shape
     seen = np.zeros_like(obstacle_map)
@@ -264,12 +271,14 @@ def reachable_cells(obstacle_map: np.ndarray, start, connectivity: int) -> np.nd
         for dr, dc in moves:
             rr, cc = r + dr, c + dc
             if 0 <= rr < h and 0 <= cc < w and not seen[rr, cc] and not obstacle_map[rr, cc]:
+                if dr and dc and not corner_cutting and (obstacle_map[r + dr, c] or obstacle_map[r, c + dc]):
+                    continue
                 seen[rr, cc] = True
                 queue.append((rr, cc))
     return seen
 
 
-def reachable(obstacle_map: np.ndarray, start, goal, connectivity: int) -> bool:
+def reachable(obstacle_map: np.ndarray, start, goal, connectivity: int, *, corner_cutting: bool = True) -> bool:
     """Whether ``goal`` can be reached from ``start`` through free cells."""
     r, c = (int(v) for v in goal)
-    return bool(reachable_cells(obstacle_map, start, connectivity)[r, c])
+    return bool(reachable_cells(obstacle_map, start, connectivity, corner_cutting=corner_cutting)[r, c])
