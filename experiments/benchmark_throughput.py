@@ -1,33 +1,47 @@
-"""Throughput of the jaxqnav trainer on TeleportGrid-10x10, beside compiled peers.
+"""Throughput of the jaxqnav trainer (``jq.sweep``) beside the fastest numba peer we could write.
 
-Workload (one agent-step = one environment step + one Q-learning update):
-TeleportGrid-10x10 (20 obstacles re-drawn uniformly after every step),
-epsilon-greedy 0.1 with random tie-breaking, alpha 0.1, gamma 0.95, horizon
-T = 100, zero-initialised Q, automatic reset, E episodes per agent. Two
-obstacle modes: ``full`` (every obstacle drawn) and ``marginal`` (only "is
-the target blocked", exact in distribution for this world).
+Work per agent-step (one environment step + one Q-learning update): ``TeleportGrid-HxW`` with K
+obstacles re-drawn uniformly after every step (``TeleportGrid-10x10``: H = W = 10, K = 20),
+epsilon-greedy 0.1 with uniform random tie-breaking, alpha 0.1, gamma 0.95, zero-initialised Q,
+horizon T, automatic reset, E episodes per agent. Obstacle modes: ``full`` (every obstacle drawn)
+and ``marginal`` (only "is the target blocked", exact in distribution for the cell observation).
 
-Peers: a numba loop (``prange`` over agents, each agent with its own
-counter-based generator: the ``bench`` extra), and a vectorised NumPy
-implementation. For each batch size B the script prints agent-steps/s of
-jaxqnav in this process (one XLA device per core) and on one pinned worker
-process per core, the compile time, the peak memory per agent, and the
-ratio of jaxqnav's best to numba's; then the cost of sweeping the horizon T
-in one batch against running each T alone.
+The peer is ``experiments/numba_peers.py`` (a ``prange`` loop over agents, a per-agent
+xoroshiro128+ generator, branch-free ties, a range test per obstacle word); its learning curves
+are compared with jaxqnav's first (part ``curves``): same work, other random numbers, so they
+must agree within sampling noise.
 
-Every jaxqnav measurement runs in a fresh subprocess, so its peak memory is
-its own: bytes/agent = (peak RSS - RSS after importing jaxqnav) / B, which
-includes the outputs (per-episode metrics) and, for small B, the fixed cost
-of compiling.
+Parts (``--parts``, all by default):
 
-Usage:
-  python experiments/benchmark_throughput.py [--batch 1,64,1024,8192,32768,1000000] [--quick]
+* ``curves``: success per episode (mean over B agents) of jaxqnav and the peer on
+  TeleportGrid-10x10, full and marginal; the largest |difference| / binomial standard error
+  over the episodes must stay below ``Z_CURVE`` (and the pooled difference below ``Z_POOLED``).
+  ``distinct`` obstacles are compared only if ``GridSpec`` has ``obstacle_overlap``.
+* ``batch``: TeleportGrid-10x10 at each ``--batch`` size, full and marginal: jq.sweep vs peer.
+* ``worlds``: TeleportGrid at each ``--sizes`` HxH with K = 0.2*H*W, full and marginal, at
+  ``--world-batch`` agents: agent-steps/s of both and jaxqnav's bytes per agent beside its
+  Q-table (peak RSS of a fresh process, and the planner's bound ``runner.bytes_per_agent``).
+* ``robots``: PointRobot-Goal-30 (preset seed000, T 300), Q-learning and Watkins Q(lambda)
+  lambda 0.7, at ``--robot-batch`` agents.
+
+Beside every jaxqnav rate: its share of a measured limit, the rate (agent-steps/s) at which JAX
+alone produces the step's random words with ``jaxqnav.rng.stream_words`` in a jitted loop
+(K + 3 words per agent-step in the full simulation: K layout words, the re-draw coin and the
+two policy words; 3 in marginal mode; 2 for the point robot, whose step draws nothing).
+
+Every jaxqnav rate is measured in a fresh subprocess (so its peak memory is its own), after a
+first call that compiles. Usage:
+
+  python experiments/benchmark_throughput.py [--quick] [--parts curves,batch,worlds,robots]
+      [--batch 1024,8192,131072,1000000] [--sizes 10,20,50,100] [--world-batch 2048]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import math
 import os
 import platform
 import resource
@@ -37,11 +51,19 @@ import time
 
 import numpy as np
 
-H = W = 10
-K = 20
-A = 4
-GOAL = H * W - 1
-N_FREE = H * W - 2
+ALPHA, GAMMA, EPSILON = 0.1, 0.95, 0.1
+Z_CURVE = 4.5  # per-episode |z| bound: P(|Z| > 4.5) = 7e-6 per episode under agreement
+Z_POOLED = 4.0  # pooled (all episodes) |z| bound
+PARTS = ("curves", "batch", "worlds", "robots", "horizon", "hlo")
+QUICK_B, QUICK_E = 128, 20  # one batch shape for every grid part of --quick: programs compile once
+
+
+def _peers():
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "numba_peers.py")
+    spec = importlib.util.spec_from_file_location("numba_peers", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def machine() -> str:
@@ -57,10 +79,17 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
 
 
-def episodes_for(batch: int, quick: bool) -> int:
-    """Episodes per agent so that a run is a few seconds (toy sizes if quick)."""
-    target = 2e6 if quick else 1e8
-    return int(max(5, min(2000, target / (batch * 60))))
+def horizon(size: int) -> int:
+    """T of an HxH world: 100 for 10x10, four shortest paths (4 * (2H - 2)) for larger ones."""
+    return max(100, 4 * (2 * size - 2))
+
+
+def n_obstacles(size: int) -> int:
+    return 20 if size == 10 else int(0.2 * size * size)
+
+
+def words_per_step(mode: str, k: int) -> int:
+    return {"full": k + 3, "marginal": 3, "robot": 2}[mode]
 
 
 # ----------------------------------------------------------------- jaxqnav
@@ -69,316 +98,403 @@ def _rss() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-ROBOT_HPARAMS = {"PointRobot-Lidar": ("seed001_softmax", {}),
-                 "PointRobot-Goal-30": ("seed000", {"max_steps": 300})}
-
-
-def run_one(batch: int, episodes: int, mode: str, workers: int, env_name: str = "TeleportGrid-10x10",
-            lam: float = 0.0) -> dict:
-    """One measurement (called in a fresh subprocess)."""
-    import jax
-
+def _grid_env(size: int, mode: str):
     import jaxqnav as jq
 
-    if env_name in ROBOT_HPARAMS:
-        env, params = jq.make(env_name)
-        preset, overrides = ROBOT_HPARAMS[env_name]
-        hp = jq.HParams.preset(preset, **overrides, lam=lam)
+    spec = dict(height=size, width=size, n_obstacles=n_obstacles(size))
+    if mode == "distinct":  # K distinct cells: GridSpec.obstacle_overlap=False where it exists (not yet run)
+        return jq.make("TeleportGrid-10x10", **spec, obstacle_sampling="full", obstacle_overlap=False)
+    return jq.make("TeleportGrid-10x10", **spec, obstacle_sampling=mode)
+
+
+def run_one(task: dict) -> dict:
+    """One jaxqnav measurement (called in a fresh subprocess): two jq.sweep calls, the second timed."""
+    import jaxqnav as jq
+    from jaxqnav.runner import bytes_per_agent
+
+    batch, episodes = task["batch"], task["episodes"]
+    if task["env"] == "PointRobot-Goal-30":
+        env, params = jq.make("PointRobot-Goal-30")
+        hp = jq.HParams.preset("seed000", max_steps=300, lam=task["lam"])
     else:
-        env, params = jq.make(env_name, obstacle_sampling=mode)
-        hp = jq.HParams(alpha=0.1, gamma=0.95, epsilon=0.1, max_steps=100)
+        env, params = _grid_env(task["size"], task["mode"])
+        hp = jq.HParams(alpha=ALPHA, gamma=GAMMA, epsilon=EPSILON, max_steps=horizon(task["size"]))
+    kwargs = dict(grid={"alpha": [hp.alpha]}, hp=hp, num_seeds=batch, num_episodes=episodes,
+                  workers=task["workers"], progress=False, memory_budget=512 * 2**20)
     rss_start = _rss()
-    stacked = jq.HParams(**{f: np.full(batch, getattr(hp, f)) for f in hp.__dataclass_fields__})
-    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(0), s))(np.arange(batch))
-    budget = 512 * 2**20  # chunks of at most 512 MiB of working memory
-    kwargs = dict(keep_q=False, memory_budget=budget, workers=workers)
     t0 = time.perf_counter()
-    jq.run_batch(env, params, stacked, keys, episodes, **kwargs)  # compile (and start the workers)
+    jq.sweep(env, params, **kwargs)  # compile (and start the workers)
     warmup = time.perf_counter() - t0
     t0 = time.perf_counter()
-    out = jq.run_batch(env, params, stacked, keys, episodes, **kwargs)
+    ds = jq.sweep(env, params, **kwargs)
     elapsed = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    steps = int(out["length"].sum(dtype=np.int64))
-    return dict(rate=steps / elapsed, steps=steps, seconds=elapsed, warmup=warmup,
-                bytes_per_agent=max(peak - rss_start, 0) / batch)
+    steps = int(ds["length"].values.sum(dtype=np.int64))
+    out = dict(rate=steps / elapsed, steps=steps, seconds=elapsed, warmup=warmup,
+               rss_per_agent=max(peak - rss_start, 0) / batch,
+               bound_per_agent=bytes_per_agent(env, episodes, False, params=params),
+               q_bytes=env.num_states * env.num_actions * 4)
+    if task.get("curves"):
+        out["success"] = ds["success"].values.reshape(batch, episodes).mean(axis=0).tolist()
+    return out
 
 
-def measure_subprocess(batch: int, episodes: int, mode: str, workers: int, env_name: str = "TeleportGrid-10x10",
-                       lam: float = 0.0) -> dict:
-    cmd = [sys.executable, __file__, "--one", str(batch), "--episodes", str(episodes), "--mode", mode,
-           "--workers", str(workers), "--env", env_name, "--lam", str(lam)]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+def measure(task: dict, in_process: bool = False, timeout: float | None = None) -> dict | None:
+    """``run_one(task)`` in a fresh subprocess (None when it runs past ``timeout`` seconds), or in
+    this process (``--quick``: programs compiled once are reused, peak memory is not measured)."""
+    if in_process:
+        out = run_one(task)
+        out["rss_per_agent"] = float("nan")
+        return out
+    cmd = [sys.executable, os.path.abspath(__file__), "--one", json.dumps(task)]
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+    if out.returncode != 0:
+        raise RuntimeError(f"measurement {task} failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def compile_seconds() -> float:
-    """Compile time of a sweep's program (first call minus second call)."""
+# --------------------------------------------------------------- the limit
+_LIMITS: dict = {}
+
+
+def word_limit(n_words: int, quick: bool) -> float:
+    """Agent-steps/s at which JAX alone produces ``n_words`` words per agent-step.
+
+    A jitted ``fori_loop`` over steps; each step draws ``rng.stream_words(k0 + step, k1, n)`` for
+    every agent (the trainer's word function) and XOR-folds them into a carried word, so nothing
+    is dead code. Agents are sharded over the XLA host devices, as the trainer's are.
+    """
+    if n_words in _LIMITS:
+        return _LIMITS[n_words]
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    from jaxqnav import rng
+
+    devices = jax.devices()
+    # enough agents per loop iteration that the loop's own overhead does not count
+    batch = 2048 * len(devices) if quick else 65536
+    steps = max(2, int((1e7 if quick else 1e9) / (batch * n_words)))
+    mesh = jax.sharding.Mesh(np.array(devices), ("agents",))
+    sharding = NamedSharding(mesh, PartitionSpec("agents"))
+
+    @jax.jit
+    def loop(k0, k1):
+        def body(t, acc):
+            words = rng.stream_words(k0 + t.astype(jnp.uint32), k1, n_words)
+            folded = words[0]
+            for w in words[1:]:
+                folded = folded ^ w
+            return acc ^ folded
+        return jax.lax.fori_loop(0, steps, body, jnp.zeros_like(k0))
+
+    k0 = jax.device_put(np.arange(batch, dtype=np.uint32) * np.uint32(2654435761), sharding)
+    k1 = jax.device_put(np.full(batch, 12345, np.uint32), sharding)
+    loop(k0, k1).block_until_ready()  # compile
+    t0 = time.perf_counter()
+    loop(k0 + np.uint32(1), k1).block_until_ready()
+    rate = batch * steps / (time.perf_counter() - t0)
+    _LIMITS[n_words] = rate
+    return rate
+
+
+# ------------------------------------------------------------------ the peer
+_PEERS: dict = {}
+
+
+def make_peer(peers, size: int, k: int, mode: str):
+    """The compiled peer of an HxH world with k obstacles (compiled once per process)."""
+    if (size, k, mode) not in _PEERS:
+        _PEERS[size, k, mode] = peers.make_peer(size, size, k, mode)
+    return _PEERS[size, k, mode]
+
+
+def peer_run(peers, size: int, mode: str, batch: int, episodes: int, seed: int = 1):
+    """(agent-steps/s, metrics) of the numba peer, compiled first."""
+    run = make_peer(peers, size, n_obstacles(size), mode)
+    if run is None:
+        return float("nan"), None
+    states = peers.seeds(batch, seed)
+    t0 = time.perf_counter()
+    out = run(states, episodes, ALPHA, GAMMA, EPSILON, horizon(size))
+    elapsed = time.perf_counter() - t0
+    return float(out["length"].sum(dtype=np.int64)) / elapsed, out
+
+
+def episodes_for(batch: int, mean_length: float, target_steps: float) -> int:
+    return int(max(2, min(2000, target_steps / (batch * mean_length))))
+
+
+# ------------------------------------------------------------------ parts
+def part_curves(peers, args) -> bool:
+    """Learning curves of jaxqnav and the peer on TeleportGrid-10x10 agree within sampling noise."""
+    batch, episodes = (QUICK_B, QUICK_E) if args.quick else (args.curve_batch, args.curve_episodes)
+    print(f"\n== same work: success per episode, mean over B = {batch:,} agents, {episodes} episodes, "
+          f"TeleportGrid-10x10 ==")
+    print(f"agreement: max over episodes of |p_jaxqnav - p_peer| / SE < {Z_CURVE} (SE = binomial standard "
+          f"error sqrt(p(1-p) * 2/B), p the pooled mean of the episode), and the mean over all episodes "
+          f"within {Z_POOLED} SE (SE from the per-agent means)")
+    ok = True
+    import jaxqnav as jq
+
+    for mode in ("full", "marginal", "distinct"):
+        if mode == "distinct":
+            spec_fields = jq.GridSpec.__dataclass_fields__ if hasattr(jq, "GridSpec") else {}
+            if "obstacle_overlap" not in spec_fields:
+                print("distinct: NOT COMPARED (jaxqnav has no obstacle_overlap option on this branch; "
+                      "the peer's distinct mode runs, unchecked)")
+                continue
+        k = 40 if args.broken_peer and mode == "full" else 20
+        run = make_peer(peers, 10, k, mode)
+        peer = run(peers.seeds(batch, 7), episodes, ALPHA, GAMMA, EPSILON, 100)
+        ours = measure(dict(env="TeleportGrid", size=10, mode=mode, batch=batch, episodes=episodes, workers=0,
+                            curves=True), in_process=args.quick)
+        p_j = np.asarray(ours["success"])
+        p_n = peer["success"].mean(axis=0)
+        pooled = (p_j + p_n) / 2
+        se = np.sqrt(np.maximum(pooled * (1 - pooled), 1.0 / batch) * 2 / batch)
+        z = np.abs(p_j - p_n) / se
+        agent_means = peer["success"].mean(axis=1)
+        se_all = math.sqrt(2 * agent_means.var(ddof=1) / batch)
+        z_all = abs(p_j.mean() - p_n.mean()) / max(se_all, 1e-12)
+        agree = bool(z.max() < Z_CURVE and z_all < Z_POOLED)
+        ok &= agree
+        marks = ", ".join(f"e{e}: {p_j[e]:.3f}/{p_n[e]:.3f}" for e in sorted({0, episodes // 4, episodes // 2,
+                                                                                 episodes - 1}))
+        print(f"{mode}: jaxqnav/peer {marks}; mean {p_j.mean():.4f}/{p_n.mean():.4f}; max |z| {z.max():.2f} "
+              f"(episode {int(z.argmax())}), pooled |z| {z_all:.2f}: {'agree' if agree else 'DISAGREE'}")
+    return ok
+
+
+def _share(rate: float, limit: float) -> str:
+    return f"{rate / limit:>7.1%}" if limit > 0 else "      -"
+
+
+def part_batch(peers, args):
+    batches = [QUICK_B] if args.quick else [int(b) for b in args.batch.split(",")]
+    print("\n== TeleportGrid-10x10 (K = 20, T 100): jq.sweep vs the numba peer ==")
+    print("limit: agent-steps/s at which JAX alone produces the step's words (K + 3 full, 3 marginal); "
+          "'share' = jaxqnav / limit")
+    header = (f"{'obstacles':>9} {'B':>9} {'E':>5} {'jaxqnav M/s':>11} {'share':>7} {'peer M/s':>9} "
+              f"{'ratio':>6} {'limit M/s':>9} {'compile+1st s':>13} {'RSS B/agent':>11}")
+    print(header)
+    rows = []
+    for mode in ("full", "marginal"):
+        limit = word_limit(words_per_step(mode, 20), args.quick)
+        for b in batches:
+            episodes = QUICK_E if args.quick else episodes_for(b, 60, args.steps)
+            workers = 0 if (args.quick or b < 8192) else "auto"
+            ours = measure(dict(env="TeleportGrid", size=10, mode=mode, batch=b, episodes=episodes,
+                                workers=workers), in_process=args.quick)
+            peer_rate, _ = peer_run(peers, 10, mode, b, episodes)
+            rows.append((mode, b, ours["rate"], peer_rate))
+            print(f"{mode:>9} {b:>9,} {episodes:>5} {ours['rate'] / 1e6:>11.2f} {_share(ours['rate'], limit)} "
+                  f"{peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} {limit / 1e6:>9.1f} "
+                  f"{ours['warmup']:>13.1f} {ours['rss_per_agent']:>11,.0f}", flush=True)
+    return rows
+
+
+def part_worlds(peers, args):
+    sizes = [10] if args.quick else [int(s) for s in args.sizes.split(",")]
+    batch = QUICK_B if args.quick else args.world_batch
+    print(f"\n== larger worlds: TeleportGrid HxH, K = 0.2*H*W (20 at 10x10), T = max(100, 4(2H-2)), "
+          f"B = {batch:,} ==")
+    print("bytes/agent: peak RSS of the measuring process minus RSS after import, over B (outputs "
+          "included), and runner.bytes_per_agent (the planner's bound); Q = the agent's Q-table")
+    print(f"{'H=W':>4} {'K':>5} {'obstacles':>9} {'E':>4} {'jaxqnav M/s':>11} {'share':>7} {'peer M/s':>9} "
+          f"{'ratio':>6} {'RSS B/agent':>11} {'bound B/agent':>13} {'Q bytes':>8} {'RSS/Q':>6} {'bound/Q':>7}")
+    rows = []
+    for size in sizes:
+        k = n_obstacles(size)
+        for mode in ("full", "marginal"):
+            limit = word_limit(words_per_step(mode, k), args.quick)
+            mean_length = min(horizon(size), 6.0 * size)
+            episodes = QUICK_E if args.quick else episodes_for(batch, mean_length, args.world_steps)
+            ours = measure(dict(env="TeleportGrid", size=size, mode=mode, batch=batch, episodes=episodes,
+                                workers=0), in_process=args.quick, timeout=args.time_limit)
+            peer_rate, _ = peer_run(peers, size, mode, batch, episodes)
+            rows.append((size, mode, ours, peer_rate))
+            if ours is None:
+                print(f"{size:>4} {k:>5} {mode:>9} {episodes:>4} {'-':>11} {'-':>7} {peer_rate / 1e6:>9.2f} "
+                      f"{'-':>6}  jaxqnav: compile + two calls did not finish in {args.time_limit:.0f} s",
+                      flush=True)
+                continue
+            print(f"{size:>4} {k:>5} {mode:>9} {episodes:>4} {ours['rate'] / 1e6:>11.2f} "
+                  f"{_share(ours['rate'], limit)} {peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} "
+                  f"{ours['rss_per_agent']:>11,.0f} {ours['bound_per_agent']:>13,} {ours['q_bytes']:>8,} "
+                  f"{ours['rss_per_agent'] / ours['q_bytes']:>6.2f} {ours['bound_per_agent'] / ours['q_bytes']:>7.2f}",
+                  flush=True)
+    return rows
+
+
+def part_robots(args):
+    batch = 64 if args.quick else args.robot_batch
+    print(f"\n== PointRobot-Goal-30 (preset seed000, T 300), B = {batch:,}; lambda 0 is Q-learning, 0.7 "
+          f"Watkins Q(lambda) with replacing traces; no peer ==")
+    print(f"{'lambda':>6} {'E':>3} {'jaxqnav M/s':>11} {'share':>7} {'limit M/s':>9} {'steps/episode':>13}")
+    limit = word_limit(words_per_step("robot", 0), args.quick)
+    for lam in ((0.7,) if args.quick else (0.0, 0.7)):  # --quick: one compile of the point robot
+        episodes = 1 if args.quick else args.robot_episodes
+        ours = measure(dict(env="PointRobot-Goal-30", batch=batch, episodes=episodes, lam=lam,
+                            workers=0 if args.quick else "auto"), in_process=args.quick)
+        print(f"{lam:>6.1f} {episodes:>3} {ours['rate'] / 1e6:>11.2f} {_share(ours['rate'], limit)} "
+              f"{limit / 1e6:>9.1f} {ours['steps'] / (batch * episodes):>13.1f}", flush=True)
+
+
+def part_horizon(args):
+    """Sweeping the horizon T in one batch against running each T alone (jq.sweep, in this process)."""
+    import jaxqnav as jq
+
+    seeds, episodes = (16, 10) if args.quick else (512, 300)
+    env, params = jq.make("TeleportGrid-10x10")
+    horizons = [100, 200, 500, 1000]
+    kwargs = dict(num_seeds=seeds, num_episodes=episodes, workers=0, progress=False)
+
+    def timed(values):
+        jq.sweep(env, params, grid={"max_steps": values}, **kwargs)  # compile
+        t0 = time.perf_counter()
+        jq.sweep(env, params, grid={"max_steps": values}, **kwargs)
+        return time.perf_counter() - t0
+
+    together = timed(horizons)
+    alone = sum(timed([t]) for t in horizons)
+    print(f"\n== horizon sweep T in (100, 200, 500, 1000), {seeds} seeds x {episodes} episodes each: one batch "
+          f"{together:.2f} s, each T alone {alone:.2f} s in all, ratio {together / alone:.2f} ==")
+
+
+def part_hlo(args):
+    """Static op counts of the optimised HLO of ``jq.train``'s program (one step per loop iteration).
+
+    Not a timing profile: it counts the u32 multiplies (three per ``stream_words`` word, two per
+    ``mix32``), xors, compares and all ops, to show how the program grows with K.
+    """
+    import collections
+    import re
+
     import jax
 
     import jaxqnav as jq
+    from jaxqnav import training
+    from jaxqnav.hparams import hparams_as_arrays, variant_of
 
-    env, params = jq.make("TeleportGrid-10x10")
-    kwargs = dict(grid={"alpha": [0.1, 0.5], "gamma": [0.9, 0.99]}, num_seeds=64, num_episodes=20, workers=0)
-    t0 = time.perf_counter()
-    jq.sweep(env, params, key=jax.random.key(1), **kwargs)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jq.sweep(env, params, key=jax.random.key(1), **kwargs)
-    return first - (time.perf_counter() - t0)
-
-
-# ------------------------------------------------------------- numba peer
-def numba_peer():
-    """The same work as a numba ``prange`` loop, or None without numba."""
-    try:
-        import numba as nb
-    except ImportError:
-        return None
-    u32 = np.uint32
-    p_block = 1.0 - (1.0 - 1.0 / N_FREE) ** K
-    block_threshold = u32(int(p_block * 2**32))
-
-    @nb.njit(inline="always")
-    def mix32(x):
-        x = u32(x)
-        x = x ^ (x >> u32(16))
-        x = u32(x * u32(0x21F0AAAD))
-        x = x ^ (x >> u32(15))
-        x = u32(x * u32(0x735A2D97))
-        x = x ^ (x >> u32(15))
-        return u32(x)
-
-    @nb.njit(inline="always")
-    def uindex(u, n):
-        return np.int64((np.uint64(u) * np.uint64(n)) >> np.uint64(32))
-
-    @nb.njit(parallel=True, fastmath=True, error_model="numpy")
-    def run(batch, episodes, alpha, gamma, eps, horizon, marginal):
-        steps = np.zeros(batch, np.int64)
-        for b in nb.prange(batch):
-            q = np.zeros((H * W, A), np.float32)
-            key = mix32(u32(u32(b) * u32(0x9E3779B9)) + u32(12345))
-            ctr = u32(0)
-            s = 0
-            t = 0
-            e = 0
-            n = 0
-            while e < episodes:
-                base = mix32(key ^ mix32(ctr))
-                ctr = u32(ctr + u32(1))
-                u0 = mix32(u32(base + u32(1)))
-                u1 = mix32(u32(base + u32(2)))
-                m = q[s, 0]
-                for j in range(1, A):
-                    if q[s, j] > m:
-                        m = q[s, j]
-                if (u0 >> u32(8)) * (1.0 / 16777216.0) < eps:
-                    a = uindex(u1, A)
-                else:
-                    cnt = 0
-                    for j in range(A):
-                        if q[s, j] == m:
-                            cnt += 1
-                    k = uindex(u1, cnt)
-                    a = 0
-                    for j in range(A):
-                        if q[s, j] == m:
-                            if k == 0:
-                                a = j
-                                break
-                            k -= 1
-                r = s // W
-                c = s % W
-                if a == 0:
-                    r -= 1
-                elif a == 1:
-                    r += 1
-                elif a == 2:
-                    c -= 1
-                else:
-                    c += 1
-                blocked = r < 0 or r >= H or c < 0 or c >= W
-                target = r * W + c
-                if not blocked and target != GOAL:
-                    if marginal:
-                        blocked = mix32(u32(base + u32(3))) < block_threshold
-                    else:
-                        lo = min(s, GOAL)
-                        hi = max(s, GOAL)
-                        jt = target - (target > lo) - (target > hi)
-                        hit = 0
-                        for i in range(K):
-                            u = mix32(u32(base + u32(u32(3 + i) * u32(0x9E3779B9))))
-                            hit |= uindex(u, N_FREE) == jt
-                        blocked = hit != 0
-                s2 = s if blocked else target
-                term = s2 == GOAL
-                reward = -0.1 if blocked else (-0.01 + (1.0 if term else 0.0))
-                mx = q[s2, 0]
-                for j in range(1, A):
-                    mx = max(mx, q[s2, j])
-                td = reward + (0.0 if term else gamma * mx) - q[s, a]
-                q[s, a] += np.float32(alpha * td)
-                t += 1
-                n += 1
-                s = s2
-                if term or t >= horizon:
-                    e += 1
-                    s = 0
-                    t = 0
-            steps[b] = n
-        return steps
-
-    run(64, 3, 0.1, 0.95, 0.1, 100, False)
-    run(64, 3, 0.1, 0.95, 0.1, 100, True)
-    return run
-
-
-def bench_numba(run, batch: int, episodes: int, mode: str) -> float:
-    t0 = time.perf_counter()
-    steps = run(batch, episodes, 0.1, 0.95, 0.1, 100, mode == "marginal")
-    return float(steps.sum()) / (time.perf_counter() - t0)
-
-
-# ----------------------------------------------------------- NumPy peer
-def bench_numpy(batch: int, seconds: float, seed: int = 0) -> float:
-    """The same work, vectorised over agents in NumPy (full simulation)."""
-    rng = np.random.default_rng(seed)
-    q = np.zeros((batch, H * W, A), np.float32)
-    agents = np.arange(batch)
-    moves = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]])
-    pos = np.zeros(batch, np.int64)
-    t = np.zeros(batch, np.int64)
-    t0 = time.perf_counter()
-    steps = 0
-    while time.perf_counter() - t0 < seconds:
-        steps += 1
-        qs = q[agents, pos]
-        ties = qs == qs.max(axis=1, keepdims=True)
-        greedy = np.argmax(np.where(ties, rng.random((batch, A), np.float32), -1.0), axis=1)
-        a = np.where(rng.random(batch) < 0.1, rng.integers(A, size=batch), greedy)
-        r = pos // W + moves[a, 0]
-        c = pos % W + moves[a, 1]
-        off = (r < 0) | (r >= H) | (c < 0) | (c >= W)
-        target = np.clip(r, 0, H - 1) * W + np.clip(c, 0, W - 1)
-        j = rng.integers(N_FREE, size=(batch, K))
-        lo = np.minimum(pos, GOAL)[:, None]
-        hi = np.maximum(pos, GOAL)[:, None]
-        cells = j + (j >= lo)
-        cells = cells + (cells >= hi)
-        collision = off | ((cells == target[:, None]).any(axis=1) & (target != GOAL))
-        new = np.where(collision, pos, target)
-        success = new == GOAL
-        reward = np.where(collision, -0.1, -0.01 + np.where(success, 1.0, 0.0))
-        boot = np.where(success, 0.0, 0.95 * q[agents, new].max(axis=1))
-        q[agents, pos, a] += 0.1 * (reward + boot - q[agents, pos, a])
-        t += 1
-        done = success | (t >= 100)
-        pos = np.where(done, 0, new)
-        t = np.where(done, 0, t)
-    return batch * steps / (time.perf_counter() - t0)
-
-
-# ------------------------------------------------------------- T sweep
-def bench_horizon_sweep(seeds: int, episodes: int):
-    import jaxqnav as jq
-
-    env, params = jq.make("TeleportGrid-10x10")
-    horizons = [100, 200, 500, 1000]
-    kwargs = dict(num_seeds=seeds, num_episodes=episodes, workers=0)
-    jq.sweep(env, params, grid={"max_steps": horizons}, **kwargs)  # compile
-    t0 = time.perf_counter()
-    jq.sweep(env, params, grid={"max_steps": horizons}, **kwargs)
-    together = time.perf_counter() - t0
-    alone = 0.0
-    for horizon in horizons:
-        jq.sweep(env, params, grid={"max_steps": [horizon]}, **kwargs)  # compile
+    worlds = [(10, "full"), (10, "marginal")] + ([] if args.quick else [(20, "full")])
+    print("\n== HLO op counts of jq.train's compiled program (block_steps 1: one step per loop iteration; "
+          "'step' = the while loop's body and what it calls, 'all' = the whole program) ==")
+    print(f"{'world':>20} {'step u32 mul':>12} {'step compare':>12} {'step ops':>8} {'all u32 mul':>11} "
+          f"{'all ops':>8} {'compile s':>9}")
+    pattern = re.compile(r"=\s*(\w+)\[[^\]]*\]\S*\s+([\w-]+)\(")
+    for size, mode in worlds:
+        env, params = _grid_env(size, mode)
+        hp = jq.HParams(alpha=ALPHA, gamma=GAMMA, epsilon=EPSILON, max_steps=100)
+        fn = training._compiled_train(env, 2, variant_of(hp), 1)
         t0 = time.perf_counter()
-        jq.sweep(env, params, grid={"max_steps": [horizon]}, **kwargs)
-        alone += time.perf_counter() - t0
-    return together, alone
+        text = fn.lower(params, hparams_as_arrays(hp), jax.random.key(0)).compile().as_text()
+        seconds = time.perf_counter() - t0
+        computations, current = {}, None
+        for line in text.splitlines():
+            head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{\s*$", line)
+            if head and not line.startswith(" "):
+                current = head.group(1)
+                computations[current] = []
+            elif current is not None:
+                computations[current].append(line)
+
+        def reachable(name, seen):
+            if name in seen or name not in computations:
+                return seen
+            seen.add(name)
+            for line in computations[name]:
+                for group in re.findall(r"(?:calls|body|condition|to_apply)=\{?([^,}\s]+(?:,\s*%[\w.\-]+)*)", line):
+                    for callee in group.split(","):
+                        reachable(callee.strip().lstrip("%"), seen)
+            return seen
+
+        def count(names):
+            counts = collections.Counter()
+            for name in names:
+                for line in computations[name]:
+                    m = pattern.search(line)
+                    if m:
+                        counts[m.group(1), m.group(2)] += 1
+            return counts
+
+        bodies = {b for lines in computations.values() for line in lines for b in re.findall(r"body=%?([\w.\-]+)", line)}
+        step = count(set().union(*(reachable(b, set()) for b in bodies)))
+        whole = count(computations)
+        print(f"{f'{size}x{size} K {n_obstacles(size)} {mode}':>20} {step['u32', 'multiply']:>12} "
+              f"{sum(v for (_, op), v in step.items() if op == 'compare'):>12} {sum(step.values()):>8} "
+              f"{whole['u32', 'multiply']:>11} {sum(whole.values()):>8} {seconds:>9.1f}", flush=True)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--batch", default="1,64,1024,8192,32768,131072,1000000",
-                        help="comma-separated batch sizes B")
-    parser.add_argument("--modes", default="full,marginal", help="obstacle modes to measure")
-    parser.add_argument("--quick", action="store_true", help="toy sizes (for the test suite)")
-    parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
-    parser.add_argument("--episodes", type=int, help=argparse.SUPPRESS)
-    parser.add_argument("--mode", default="full", help=argparse.SUPPRESS)
-    parser.add_argument("--workers", type=int, default=0, help=argparse.SUPPRESS)
-    parser.add_argument("--env", default="TeleportGrid-10x10", help=argparse.SUPPRESS)
-    parser.add_argument("--lam", type=float, default=0.0, help=argparse.SUPPRESS)
-    parser.add_argument("--robots", default="PointRobot-Lidar,PointRobot-Goal-30",
-                        help="point-robot envs to measure at B = 1,024 and 8,192 ('' for none)")
+    parser.add_argument("--quick", action="store_true", help="every part at toy sizes (the test suite)")
+    parser.add_argument("--parts", default=",".join(PARTS[:4]),
+                        help=f"comma-separated, of {PARTS} (the extras 'horizon' and 'hlo' run only when named)")
+    parser.add_argument("--batch", default="1024,8192,131072,1000000", help="B of part 'batch'")
+    parser.add_argument("--steps", type=float, default=3e7, help="agent-steps per measurement of 'batch'")
+    parser.add_argument("--sizes", default="10,20,50,100", help="H = W of part 'worlds'")
+    parser.add_argument("--world-batch", type=int, default=2048, help="B of part 'worlds'")
+    parser.add_argument("--world-steps", type=float, default=1e7, help="agent-steps per measurement of 'worlds'")
+    parser.add_argument("--time-limit", type=float, default=90.0,
+                        help="seconds a 'worlds' measurement of jaxqnav may take (compile included)")
+    parser.add_argument("--robot-batch", type=int, default=8192, help="B of part 'robots'")
+    parser.add_argument("--robot-episodes", type=int, default=3, help="E of part 'robots'")
+    parser.add_argument("--curve-batch", type=int, default=4096, help="B of part 'curves'")
+    parser.add_argument("--curve-episodes", type=int, default=200, help="E of part 'curves'")
+    parser.add_argument("--broken-peer", action="store_true",
+                        help="give the full-mode peer 40 obstacles instead of 20 in 'curves' (the check must fail)")
+    parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        print(f"--parts: unknown part {bad[0]!r}; valid: {', '.join(PARTS)}", file=sys.stderr)
+        return 2
     from jaxqnav import use_cpu_cores
 
     use_cpu_cores()  # one JAX CPU device per core, before any JAX work
     if args.one is not None:  # a subprocess measurement
-        print(json.dumps(run_one(args.one, args.episodes, args.mode, args.workers, args.env, args.lam)))
+        print(json.dumps(run_one(json.loads(args.one))))
         return 0
-    batches = [int(b) for b in args.batch.split(",")]
-    modes = args.modes.split(",")
-    if args.quick:
-        batches = [b for b in batches if b <= 1024][:2] or [64]
-        modes = modes[:1]
 
     import jax
 
     import jaxqnav as jq
-    from jaxqnav._devices import usable_cores
 
-    cores = usable_cores()
-    print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    peers = _peers()
+    print(f"command: {' '.join([os.path.basename(sys.executable)] + (sys.argv if argv is None else ['benchmark_throughput.py'] + list(argv)))}")
     print(f"machine: {machine()}")
-    print(f"jax {jax.__version__}, jaxqnav {jq.__version__}, {len(jax.devices())} {jax.default_backend()} "
-          f"device(s); TeleportGrid-10x10, K=20, eps 0.1, alpha 0.1, gamma 0.95, T 100; Q table 1600 bytes/agent")
-    peer = None if args.quick else numba_peer()
-    if peer is None and not args.quick:
-        print("numba not installed (pip install '.[bench]'): no numba column")
-    print(f"compile time of a sweep: {compile_seconds():.2f} s")
-    header = (f"{'mode':>8} {'B':>8} {'E':>5} {'in-process M/s':>15} {'workers M/s':>12} {'bytes/agent':>12} "
-              f"{'numba M/s':>10} {'numpy M/s':>10} {'jaxqnav/numba':>14}")
-    print(header)
-    for mode in modes:
-        for b in batches:
-            episodes = episodes_for(b, args.quick)
-            local = measure_subprocess(b, episodes, mode, 0)
-            pool = measure_subprocess(b, episodes, mode, cores) if (cores > 1 and not args.quick and b >= 1024) \
-                else None
-            nb_rate = bench_numba(peer, b, episodes, mode) if peer is not None else float("nan")
-            np_rate = bench_numpy(b, 0.3 if args.quick else 1.5) if (mode == "full" and b <= 131072) \
-                else float("nan")
-            best = max(local["rate"], pool["rate"] if pool else 0.0)
-            memory = min(local["bytes_per_agent"], pool["bytes_per_agent"] if pool else np.inf)
-            print(f"{mode:>8} {b:>8} {episodes:>5} {local['rate'] / 1e6:>15.2f} "
-                  f"{(pool['rate'] / 1e6 if pool else float('nan')):>12.2f} {memory:>12.0f} "
-                  f"{nb_rate / 1e6:>10.2f} {np_rate / 1e6:>10.2f} {best / nb_rate:>14.2f}", flush=True)
-    robots = [r for r in args.robots.split(",") if r][:1 if args.quick else None]
-    if robots:
-        print("point robots (presets seed001_softmax / seed000 with T 300; lambda 0 is Q-learning, "
-              "0.7 Watkins Q(lambda) with replacing traces):")
-        print(f"{'env':>20} {'lambda':>6} {'B':>6} {'E':>4} {'in-process M/s':>15} {'workers M/s':>12} "
-              f"{'mean steps/episode':>19}")
-        for name in robots:
-            for lam in ((0.0,) if args.quick else (0.0, 0.7)):
-                for b in ([64] if args.quick else [1024, 8192]):
-                    episodes = 2 if args.quick else max(2, int(3e7 / (b * 250)))
-                    local = measure_subprocess(b, episodes, "full", 0, name, lam)
-                    pool = measure_subprocess(b, episodes, "full", cores, name, lam) if (
-                        cores > 1 and not args.quick) else None
-                    print(f"{name:>20} {lam:>6.1f} {b:>6} {episodes:>4} {local['rate'] / 1e6:>15.2f} "
-                          f"{(pool['rate'] / 1e6 if pool else float('nan')):>12.2f} "
-                          f"{local['steps'] / (b * episodes):>19.1f}", flush=True)
-    seeds, episodes = (16, 20) if args.quick else (512, 300)
-    together, alone = bench_horizon_sweep(seeds, episodes)
-    print(f"horizon sweep T in (100, 200, 500, 1000), {seeds} seeds x {episodes} episodes each: "
-          f"one batch {together:.2f} s, each T alone {alone:.2f} s in all, ratio {together / alone:.2f}")
-    return 0
+    try:
+        import numba
+        nb_version = numba.__version__
+    except ImportError:
+        nb_version = None
+    print(f"jax {jax.__version__}, jaxqnav {jq.__version__}, numba {nb_version or 'not installed'}, "
+          f"{len(jax.devices())} {jax.default_backend()} device(s); epsilon {EPSILON}, alpha {ALPHA}, gamma {GAMMA}")
+    if nb_version is None:
+        print("numba not installed (pip install '.[bench]'): no peer, nothing compared")
+        parts = [p for p in parts if p == "robots"]
+    ok = True
+    if "curves" in parts:
+        ok = part_curves(peers, args)
+    if "batch" in parts:
+        part_batch(peers, args)
+    if "worlds" in parts:
+        part_worlds(peers, args)
+    if "robots" in parts:
+        part_robots(args)
+    if "horizon" in parts:
+        part_horizon(args)
+    if "hlo" in parts:
+        part_hlo(args)
+    if not ok:
+        print("the peer's learning curves DISAGREE with jaxqnav's: its rates are not of the same work")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

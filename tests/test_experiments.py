@@ -15,10 +15,21 @@ def _load(name):
 
 
 def test_benchmark_throughput_quick(capsys):
-    assert _load("benchmark_throughput").main(["--quick"]) == 0
+    bench = _load("benchmark_throughput")
+    assert bench.main(["--quick"]) == 0
     out = capsys.readouterr().out
-    assert "machine:" in out and "in-process M/s" in out and "horizon sweep" in out and "compile time" in out
-    assert "PointRobot-Lidar" in out
+    assert "command:" in out and "machine:" in out and "cores" in out
+    assert "full: jaxqnav/peer" in out and "marginal: jaxqnav/peer" in out
+    # distinct is compared once jaxqnav's Grid has obstacle_overlap, and said to be unchecked until then
+    assert out.count(": agree") == 3 or (out.count(": agree") == 2 and "distinct: NOT COMPARED" in out)
+    for part in ("jq.sweep vs the numba peer", "larger worlds", "PointRobot-Goal-30", "limit M/s", "bound/Q"):
+        assert part in out
+    # the same-work check can fail: a full-mode peer with 40 obstacles instead of 20 is caught
+    assert bench.main(["--quick", "--parts", "curves", "--broken-peer"]) == 1
+    out = capsys.readouterr().out
+    assert "DISAGREE" in out.split("full: jaxqnav/peer", 1)[1].splitlines()[0]
+    assert bench.main(["--parts", "curves,nope"]) == 2
+    assert "--parts: unknown part 'nope'" in capsys.readouterr().err
 
 
 def test_benchmark_sweep_scale_quick(capsys):
