@@ -438,12 +438,18 @@ def test_cell_model_and_value_iteration_without_corner_cutting():
                                _relaxation_distances(omap, (18, 19), False).ravel(), atol=1e-9)
 
 
-def test_cell_model_teleport_without_corner_cutting():
+@pytest.mark.parametrize("overlap", [False, True])
+def test_cell_model_teleport_without_corner_cutting(overlap):
+    """m needed cells (by hand): all missed by 20 distinct obstacle cells with
+    probability C(98-m, 20) / C(98, 20), by 20 independent draws (1 - m/98)^20."""
     env = GridWorld(GridSpec(height=10, width=10, n_obstacles=20, connectivity=8, motion="teleport",
-                             diagonal_rule="no_corner_cutting"))
+                             diagonal_rule="no_corner_cutting", obstacle_overlap=overlap))
     model = planning.cell_model(env, env.default_params())
     fail = np.asarray(model.fail)
-    p = [1 - (1 - m / 98) ** 20 for m in range(4)]
+    if overlap:
+        p = [1 - (1 - m / 98) ** 20 for m in range(4)]
+    else:
+        p = [1 - math.comb(98 - m, 20) / math.comb(98, 20) for m in range(4)]
     assert fail[44, 7] == pytest.approx(p[3]) and fail[44, 3] == pytest.approx(p[1])
     assert fail[88, 7] == pytest.approx(p[2])  # into the goal (9, 9): its two orthogonal cells only
     assert fail[89, 1] == 0.0 and fail[0, 4] == 1.0  # (8, 9) down into the goal; off the grid
