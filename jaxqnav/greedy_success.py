@@ -132,12 +132,15 @@ def _monte_carlo_fn(env, num_trials: int):
 
 
 def _groups(max_steps: np.ndarray, swept: Mapping[str, np.ndarray]):
-    """Agents with the same horizon and swept env values, as index arrays."""
-    columns = [np.asarray(max_steps).reshape(-1)] + [np.asarray(v).reshape(len(max_steps), -1)[:, 0]
-                                                      for v in swept.values()]
-    keys = np.stack([c.astype(np.float64) for c in columns], axis=1)
+    """Agents with the same horizon and the same swept env values (whole rows:
+    a per-agent map, start or goal schedule compares in full), as
+    ``(horizon, index array)`` pairs."""
+    n = len(np.asarray(max_steps).reshape(-1))
+    columns = [np.asarray(max_steps).reshape(n, 1).astype(np.float64)]
+    columns += [np.asarray(v).reshape(n, -1).astype(np.float64) for v in swept.values()]
+    keys = np.concatenate(columns, axis=1)
     unique, inverse = np.unique(keys, axis=0, return_inverse=True)
-    return [(unique[g], np.flatnonzero(inverse.reshape(-1) == g)) for g in range(len(unique))]
+    return [(int(unique[g][0]), np.flatnonzero(inverse.reshape(-1) == g)) for g in range(len(unique))]
 
 
 def greedy_success_of(results: Mapping[str, np.ndarray], env, params, *, max_steps: np.ndarray,
@@ -164,10 +167,10 @@ def greedy_success_of(results: Mapping[str, np.ndarray], env, params, *, max_ste
     tables = (np.asarray(results["q"]), np.asarray(results["q_mean"]))
     n = len(tables[0])
     out = (np.full(n, np.nan, np.float32), np.full(n, np.nan, np.float32))
-    for values, idx in _groups(max_steps, swept):
-        horizon = int(values[0])
-        p = params.replace(**{name: jnp.asarray(v, np.asarray(getattr(params, name)).dtype)
-                              for name, v in zip(swept, values[1:])})
+    for horizon, idx in _groups(max_steps, swept):
+        first = int(idx[0])  # every agent of the group has this agent's values
+        p = params.replace(**{name: jnp.asarray(np.asarray(v)[first], np.asarray(getattr(params, name)).dtype)
+                              for name, v in swept.items()})
         if method == "exact" and hasattr(env, "exact_model"):  # a tabular MDP: its start distribution
             model = planning.cell_model(env, p)
             fn = _exact_tabular_fn(horizon)

@@ -88,3 +88,33 @@ def test_tabular_mdp_test_phase_exact_agrees_with_monte_carlo():
     assert 0.5 < exact[0] < 0.95  # the optimal slippery policy reaches G often but not always
     for p, m in zip(exact, mc):
         assert abs(m - p) <= 4.5 * np.sqrt(max(p * (1 - p), 1e-4) / trials), (p, m)
+
+
+def test_groups_compare_whole_rows_of_array_params():
+    """Per-agent goals that share their first coordinate ((9, 9) and (9, 0)) and
+    per-agent maps that differ only past their first cell are different
+    groups: each agent is tested on its own params (by the planner)."""
+    env, params = jq.make("TeleportGrid-10x10")
+    goals = np.array([[9, 9], [9, 0], [9, 9], [9, 0]], np.int32)
+    # each agent's table: Q* of its own goal (success near 1 there, not at the other goal)
+    q = np.stack([np.asarray(planning.value_iteration(planning.cell_model(env, params.replace(
+        goal=jnp.asarray(g))), 0.95).q) for g in goals])
+    a, _ = greedy_success_of({"q": q, "q_mean": q}, env, params, max_steps=np.full(4, 60),
+                             swept={"goal": goals}, key_words=np.zeros((4, 2), np.uint32), method="exact")
+    for i in range(4):
+        model = planning.cell_model(env, params.replace(goal=jnp.asarray(goals[i])))
+        expected = planning.success_probability_policy(model, planning.greedy_policy_matrix(jnp.asarray(q[i])), 60)[0]
+        assert float(a[i]) == pytest.approx(float(expected), abs=1e-6) and float(a[i]) > 0.9, i
+    static, sparams = jq.make("StaticGrid-20x20")
+    maps = np.repeat(np.asarray(sparams.obstacle_map)[None], 2, axis=0)
+    maps[1, 0, 1:] = False  # the second map opens the top row
+    vi = [planning.value_iteration(planning.cell_model(static, sparams.replace(obstacle_map=jnp.asarray(m))), 0.95).q
+          for m in maps]
+    tables = np.stack([np.asarray(v) for v in vi])
+    a, _ = greedy_success_of({"q": tables, "q_mean": tables}, static, sparams, max_steps=np.full(2, 40),
+                             swept={"obstacle_map": maps}, key_words=np.zeros((2, 2), np.uint32), method="exact")
+    for i in range(2):
+        model = planning.cell_model(static, sparams.replace(obstacle_map=jnp.asarray(maps[i])))
+        expected = planning.success_probability_policy(model, planning.greedy_policy_matrix(jnp.asarray(tables[i])),
+                                                       40)[1]
+        assert float(a[i]) == pytest.approx(float(expected), abs=1e-6), i
