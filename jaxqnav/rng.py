@@ -49,6 +49,7 @@ __all__ = [
     "HASH32",
     "mix32",
     "keyed_mix32",
+    "stream_word",
     "hash32_key",
     "key_words",
     "words_key",
@@ -127,6 +128,12 @@ def stream_words(k0: jax.Array, k1: jax.Array, n: int, start: int = 0) -> tuple[
     across a batch of agents.
     """
     return tuple(keyed_mix32(k0 + _U32((_WEYL * i) & 0xFFFFFFFF), k1) for i in range(start, start + n))
+
+
+def stream_word(k0: jax.Array, k1: jax.Array, i) -> jax.Array:
+    """Word ``i`` of a key's stream for a traced index ``i`` (inside a loop):
+    equal to ``stream_words(k0, k1, n)[i]`` (uint32 arithmetic wraps alike)."""
+    return keyed_mix32(k0 + _U32(_WEYL) * jnp.asarray(i).astype(_U32), k1)
 
 
 def _fold_in(key: jax.Array, data) -> jax.Array:

@@ -17,6 +17,9 @@ def _load(name):
 
 
 def test_benchmark_throughput_quick(capsys):
+    import pytest
+
+    pytest.importorskip("numba", reason="the throughput benchmark's peer needs numba (pip install '.[bench]')")
     bench = _load("benchmark_throughput")
     assert bench.main(["--quick"]) == 0
     out = capsys.readouterr().out

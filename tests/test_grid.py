@@ -782,3 +782,43 @@ def test_track_targets():
     # from (0, 0): up, left and the three diagonals up/left are off the grid (the robot's own cell)
     assert int(cell) == 0 and np.asarray(targets).tolist() == [0, 4, 0, 1, 0, 0, 0, 5]
     assert env.track_cells == 12
+
+
+def test_many_wander_obstacles_loop_gives_the_unrolled_result(monkeypatch):
+    """Above WANDER_UNROLL_MAX obstacles the wander move runs as a loop over the
+    obstacles (compile time), drawing the same words: the states of a random
+    walk equal those of the unrolled program, for both wander rules."""
+    from jaxqnav.envs import grid as grid_module
+
+    for rule in ("minigrid", "von_neumann"):
+        env, params = jq.make("WanderGrid-10x10", n_obstacles=14, observation="cell", wander_rule=rule)
+        assert env.spec.n_obstacles > grid_module.WANDER_UNROLL_MAX
+        looped = _random_walk_states(env, params, steps=60, seed=3)
+        monkeypatch.setattr(grid_module, "WANDER_UNROLL_MAX", 100)
+        unrolled = _random_walk_states(env, params, steps=60, seed=3)
+        monkeypatch.setattr(grid_module, "WANDER_UNROLL_MAX", 12)
+        for a, b in zip(jax.tree.leaves(looped), jax.tree.leaves(unrolled)):
+            assert np.array_equal(np.asarray(a), np.asarray(b)), rule
+
+
+def test_many_distinct_obstacles_loop_gives_the_unrolled_layouts(monkeypatch):
+    """Above DISTINCT_UNROLL_MAX obstacles Floyd's draws run as a loop: the same
+    layouts (a wander reset's obstacles, teleport layouts and their collisions
+    along a walk) as the unrolled program."""
+    from jaxqnav.envs import grid as grid_module
+
+    wander, wparams = jq.make("WanderGrid-10x10", n_obstacles=26, observation="cell")
+    teleport, tparams = jq.make("TeleportGrid-10x10", n_obstacles=26)
+    assert teleport.spec.n_obstacles > grid_module.DISTINCT_UNROLL_MAX
+    keys = jax.random.split(jax.random.key(4), 16)
+
+    def layouts():
+        starts = jax.jit(jax.vmap(lambda k: wander.reset(k, wparams).state.obstacles))(keys)
+        return starts, _random_walk_states(teleport, tparams, steps=30, seed=5)
+
+    looped = layouts()
+    monkeypatch.setattr(grid_module, "DISTINCT_UNROLL_MAX", 100)
+    unrolled = layouts()
+    assert all(len(set(row)) == 26 for row in np.asarray(looped[0]).tolist())
+    for a, b in zip(jax.tree.leaves(looped), jax.tree.leaves(unrolled)):
+        assert np.array_equal(np.asarray(a), np.asarray(b))

@@ -190,3 +190,10 @@ def test_every_key_bit_changes_every_word():
         assert np.all(diff != 0), bit
         per_output_bit = np.unpackbits(diff.view(np.uint8).reshape(-1, 4), axis=1).mean(axis=0)  # 2048 draws
         assert np.all(np.abs(per_output_bit - 0.5) < 0.06), (bit, per_output_bit)
+
+
+def test_stream_word_with_a_traced_index_equals_stream_words():
+    k0, k1 = jnp.uint32(0xDEADBEEF), jnp.uint32(12345)
+    words = rng.stream_words(k0, k1, 40)
+    traced = jax.jit(jax.vmap(lambda i: rng.stream_word(k0, k1, i)))(jnp.arange(40))
+    assert np.array_equal(np.asarray(traced), np.asarray(jnp.stack(words)))

@@ -66,6 +66,11 @@ DIAGONAL_RULES = ("corner_cutting", "no_corner_cutting")
 _NEIGHBOURS = tuple(delta for _, delta in ACTIONS_4)
 # The cells of the 3x3 box around a cell, the cell itself excluded (MiniGrid's
 # obstacle move), row-major.
+# Wander moves of at most this many obstacles are unrolled in the program;
+# more run in a loop over the obstacles (same words, same result).
+WANDER_UNROLL_MAX = 12
+# Likewise for the K distinct cells of a layout (Floyd's algorithm).
+DISTINCT_UNROLL_MAX = 24
 _BOX_NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
 
 
@@ -703,13 +708,16 @@ class GridWorld:
             occupied = tuple(jnp.zeros((), bool) for _ in targets)  # drawn at the step
         elif not self.spec.obstacle_overlap:
             cells = self._distinct_cells(layout_key, anchor, goal_cell)
-            occupied = []
-            for t in targets:
-                hit = jnp.zeros((), bool)
-                for c in cells:
-                    hit = hit | (c == t)
-                occupied.append(hit)
-            occupied = tuple(occupied)
+            if not isinstance(cells, list):  # an int32 [..., K] array (many obstacles)
+                occupied = tuple(jnp.any(cells == t[..., None], axis=-1) for t in targets)
+            else:
+                occupied = []
+                for t in targets:
+                    hit = jnp.zeros((), bool)
+                    for c in cells:
+                        hit = hit | (c == t)
+                    occupied.append(hit)
+                occupied = tuple(occupied)
         else:
             occupied = self._layout_hits(layout_key, anchor, goal_cell, targets)
         if motion != "static" and self.spec.walls:
@@ -762,6 +770,8 @@ class GridWorld:
         The initial wander obstacles, and every distinct teleport layout
         (anchored at the robot)."""
         cells = self._distinct_cells(key, start_cell, goal_cell)
+        if not isinstance(cells, list):
+            return cells
         return jnp.stack(cells, axis=-1) if cells else jnp.zeros(jnp.shape(start_cell) + (0,), jnp.int32)
 
     def _distinct_cells(self, key, start_cell, goal_cell) -> list:
@@ -773,6 +783,22 @@ class GridWorld:
         elementwise expression over a batch of agents (no scatter)."""
         k = self.spec.n_obstacles
         n = self.spec.num_cells - 2
+        lo = jnp.minimum(start_cell, goal_cell)
+        hi = jnp.maximum(start_cell, goal_cell)
+        if k > DISTINCT_UNROLL_MAX:
+            # Many obstacles: the same draws in a loop (the unrolled program's
+            # compile time grows as K^2); an int32 [K] array, not a list.
+            batch = jnp.broadcast_shapes(jnp.shape(key[0]), jnp.shape(key[1]), jnp.shape(start_cell))
+
+            def body(i, chosen):
+                j = n - k + i
+                t = rng.uniform_index(rng.stream_word(*key, i), j + 1)
+                taken = jnp.any(chosen == t[..., None], axis=-1)
+                return chosen.at[..., i].set(jnp.where(taken, j, t))
+
+            chosen = jax.lax.fori_loop(0, k, body, jnp.full(batch + (k,), -1, jnp.int32))
+            cells = chosen + (chosen >= lo).astype(jnp.int32)
+            return cells + (cells >= hi).astype(jnp.int32)
         words = rng.stream_words(*key, k)
         chosen = []
         for i in range(k):
@@ -782,8 +808,6 @@ class GridWorld:
             for c in chosen:
                 taken = taken | (c == t)
             chosen.append(jnp.where(taken, j, t))
-        lo = jnp.minimum(start_cell, goal_cell)
-        hi = jnp.maximum(start_cell, goal_cell)
         cells = [c + (c >= lo).astype(jnp.int32) for c in chosen]
         return [c + (c >= hi).astype(jnp.int32) for c in cells]
 
@@ -795,11 +819,10 @@ class GridWorld:
         goal, a wall (``walls``: bool ``[C]``, or None) or another obstacle; it
         stays where none is free."""
         k = self.spec.n_obstacles
-        words = rng.stream_words(*key, 2 * k)
-        coins, choices = words[:k], words[k:]
         h, w = self.spec.height, self.spec.width
         neighbours = _BOX_NEIGHBOURS if self.spec.wander_rule == "minigrid" else _NEIGHBOURS
-        for i in range(k):
+
+        def move(i, obstacles, coin, choice):
             cell = obstacles[i]
             row, col = cell // w, cell % w
             cands, ok = [], []
@@ -815,12 +838,26 @@ class GridWorld:
                 ok.append(free)
             cands, ok = jnp.stack(cands), jnp.stack(ok)
             n_free = jnp.sum(ok.astype(jnp.int32))
-            pick = rng.uniform_index(choices[i], jnp.maximum(n_free, 1))
+            pick = rng.uniform_index(choice, jnp.maximum(n_free, 1))
             rank = jnp.cumsum(ok.astype(jnp.int32)) - 1
             new = jnp.sum(jnp.where(ok & (rank == pick), cands, 0))
-            moves = (n_free > 0) & (rng.uniform_unit(coins[i]) < move_probability)
-            obstacles = obstacles.at[i].set(jnp.where(moves, new, cell))
-        return obstacles
+            moves = (n_free > 0) & (rng.uniform_unit(coin) < move_probability)
+            return obstacles.at[i].set(jnp.where(moves, new, cell))
+
+        if k <= WANDER_UNROLL_MAX:
+            # Unrolled: every obstacle's test is its own elementwise expression.
+            words = rng.stream_words(*key, 2 * k)
+            for i in range(k):
+                obstacles = move(i, obstacles, words[i], words[k + i])
+            return obstacles
+
+        # Many obstacles: a loop over them (the unrolled program's compile time
+        # grows as K^2), drawing the same words (word i is the coin of
+        # obstacle i, word K + i its choice), so the result is identical.
+        def body(i, obstacles):
+            return move(i, obstacles, rng.stream_word(*key, i), rng.stream_word(*key, i + k))
+
+        return jax.lax.fori_loop(0, k, body, obstacles)
 
     def _initial_layout(self, key, params):
         """``(cell, layout_key, anchor, obstacles)`` at the start of an episode."""
