@@ -172,29 +172,29 @@ def greedy_success_of(results: Mapping[str, np.ndarray], env, params, *, max_ste
         p = params.replace(**{name: jnp.asarray(np.asarray(v)[first], np.asarray(getattr(params, name)).dtype)
                               for name, v in swept.items()})
         if method == "exact" and hasattr(env, "exact_model"):  # a tabular MDP: its start distribution
-            model = planning.cell_model(env, p)
-            fn = _exact_tabular_fn(horizon)
+            model, fn = planning.cell_model(env, p), _exact_tabular_fn(horizon)
             weights = planning.start_distribution(env, p)
-            for table, dest in zip(tables, out):
-                for lo in range(0, len(idx), _BLOCK):
-                    part = idx[lo:lo + _BLOCK]
-                    dest[part] = np.asarray(fn(model, jnp.asarray(table[part]), weights))
+
+            def score(table, part):
+                return fn(model, jnp.asarray(table[part]), weights)
         elif method == "exact":
             model = planning.cell_model(env, p)
             start = jnp.int32(int(p.start[0]) * env.spec.width + int(p.start[1]))
             tile = min(_TILE, len(idx))
             fn = _exact_fn(horizon, tile)
-            for table, dest in zip(tables, out):
-                for lo in range(0, len(idx), _BLOCK):
-                    part = idx[lo:lo + _BLOCK]
-                    padded = np.concatenate([part, np.full(-len(part) % tile, part[-1])])
-                    dest[part] = np.asarray(fn(model, jnp.asarray(table[padded]), start))[:len(part)]
+
+            def score(table, part):
+                padded = np.concatenate([part, np.full(-len(part) % tile, part[-1])])
+                return np.asarray(fn(model, jnp.asarray(table[padded]), start))[:len(part)]
         else:
             fn = _monte_carlo_fn(env, int(num_trials))
             words = np.asarray(key_words, np.uint32)
-            for table, dest in zip(tables, out):
-                for lo in range(0, len(idx), _BLOCK):
-                    part = idx[lo:lo + _BLOCK]
-                    dest[part] = np.asarray(fn(p, jnp.asarray(table[part]), jnp.asarray(words[part, 0]),
-                                               jnp.asarray(words[part, 1]), jnp.int32(horizon)))
+
+            def score(table, part):
+                return fn(p, jnp.asarray(table[part]), jnp.asarray(words[part, 0]), jnp.asarray(words[part, 1]),
+                          jnp.int32(horizon))
+        for table, dest in zip(tables, out):
+            for lo in range(0, len(idx), _BLOCK):
+                part = idx[lo:lo + _BLOCK]
+                dest[part] = np.asarray(score(table, part))
     return out

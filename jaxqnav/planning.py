@@ -157,20 +157,19 @@ def cell_model(env, params) -> CellModel:
         orthogonal = {tuple(d): a for a, d in enumerate(deltas.tolist()) if abs(d[0]) + abs(d[1]) == 1}
         needed = [[a] + ([orthogonal[(dr, 0)], orthogonal[(0, dc)]] if dr and dc else [])
                   for a, (dr, dc) in enumerate(deltas.tolist())]
+    # A move fails for sure when a fixed obstacle (a static map's, or the
+    # walls kept with moving obstacles; all False otherwise) is on a cell it needs.
+    wall = jnp.stack([jnp.any(jnp.stack([obstacle[target[:, b]] for b in cells]), axis=0) for cells in needed],
+                     axis=1)
     if spec.motion == "teleport":
         # m needed cells other than the goal (never occupied), all distinct
         # and other than the robot's: blocked_probability(..., cells=m).
         m = jnp.stack([sum((target[:, b] != goal).astype(jnp.int32) for b in cells) for cells in needed], axis=1)
         p_block = jnp.asarray([blocked_probability(h, w, spec.n_obstacles, spec.obstacle_overlap, k)
                                for k in range(4)], jnp.float32)
-        fail = p_block[m]
-        if getattr(spec, "walls", False):  # walls stay where they are
-            wall = jnp.stack([jnp.any(jnp.stack([obstacle[target[:, b]] for b in cells]), axis=0)
-                              for cells in needed], axis=1)
-            fail = jnp.where(wall, 1.0, fail)
+        fail = jnp.where(wall, 1.0, p_block[m])
     else:
-        fail = jnp.stack([jnp.any(jnp.stack([obstacle[target[:, b]] for b in cells]), axis=0)
-                          for cells in needed], axis=1).astype(jnp.float32)
+        fail = wall.astype(jnp.float32)
     fail = jnp.where(off_grid, 1.0, fail).astype(jnp.float32)
     diagonal = jnp.asarray(np.abs(deltas).sum(axis=1) == 2)
     step = jnp.where(diagonal[None, :], diagonal_step_reward(params), params.reward_step)

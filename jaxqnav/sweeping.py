@@ -553,12 +553,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     _check_layout(tile, block_steps)
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
     per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
-    if isinstance(greedy_trials, bool) or not isinstance(greedy_trials, (int, np.integer)) or greedy_trials < 1:
-        raise ValueError(f"greedy_trials: must be an integer >= 1, got {greedy_trials!r}")
-    test_method = None
-    if greedy_success:
-        test_method = test_phase.greedy_success_method(
-            env, params, {n: v for n, v in zip(names, values) if n not in HPARAM_FIELDS})
+    test_method = _test_method(env, params, names, values, greedy_success, greedy_trials)
     need_q = bool(keep_q) or test_method is not None
     for config_hp in hps:
         check_track_memory(env, config_hp)
@@ -659,6 +654,17 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     return store_lib.assemble_dataset(manifest, arrays)
 
 
+def _test_method(env, params, names, values, greedy_success: bool, greedy_trials) -> str | None:
+    """The test phase's method for the grid's env values (None: off), after
+    checking ``greedy_trials``."""
+    if isinstance(greedy_trials, bool) or not isinstance(greedy_trials, (int, np.integer)) or greedy_trials < 1:
+        raise ValueError(f"greedy_trials: must be an integer >= 1, got {greedy_trials!r}")
+    if not greedy_success:
+        return None
+    return test_phase.greedy_success_method(env, params, {n: v for n, v in zip(names, values)
+                                                         if n not in HPARAM_FIELDS})
+
+
 def _greedy_description(test_method, greedy_trials) -> str:
     """The manifest's ``greedy_success`` entry: how the test phase is computed."""
     return "off" if test_method is None else test_phase.method_description(test_method, int(greedy_trials))
@@ -710,10 +716,7 @@ def sweep_manifest(env, params, grid: Mapping[str, Sequence], num_seeds: int, nu
     per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
     key = jax.random.key(0) if key is None else key
     n_agents = len(hps) * num_seeds
-    test_method = None
-    if greedy_success:
-        test_method = test_phase.greedy_success_method(
-            env, params, {n: v for n, v in zip(names, values) if n not in HPARAM_FIELDS})
+    test_method = _test_method(env, params, names, values, greedy_success, greedy_trials)
     return _build_manifest(env, params, names, values, HParams() if hp is None else hp, key, num_seeds,
                            num_episodes, keep_q, n_agents, n_agents, per_seed, metadata,
                            _greedy_description(test_method, greedy_trials))

@@ -95,11 +95,13 @@ class RefGrid:
         if not self.blocked(target):  # forward: into the cell if it is free now
             self.robot = target
         success = self.robot == self.goal
-        if not_clear:
-            reward = self.r_col
-        else:
-            reward = (self.r_diag if action >= 4 else self.r_step) + (self.r_goal if success else 0.0)
-        return self.robot, reward, success or not_clear, not_clear, success
+        return self.robot, self._reward(action, not_clear, success), success or not_clear, not_clear, success
+
+    def _reward(self, action, collision, success):
+        """``r_col`` on a collision, else the move's step reward (plus ``r_goal``)."""
+        if collision:
+            return self.r_col
+        return (self.r_diag if action >= 4 else self.r_step) + (self.r_goal if success else 0.0)
 
     def reset(self):
         self.robot = self.start
@@ -133,10 +135,7 @@ class RefGrid:
         if not collision:
             self.robot = target
         success = self.robot == self.goal
-        if collision:
-            reward = self.r_col
-        else:
-            reward = (self.r_diag if action >= 4 else self.r_step) + (self.r_goal if success else 0.0)
+        reward = self._reward(action, collision, success)
         terminated = success or (collision and self.motion == "wander")
         if self.motion == "teleport" and self.rng.random() < self.p_move:
             self.obstacles = self._draw_teleport(self.robot)

@@ -33,10 +33,10 @@ def _scalar_float_fields(params, names):
 
 
 def _float_fields(params, names):
-    """The float fields among ``names``: the scalar ones first (a tabular MDP
-    has only arrays: its rewards)."""
+    """The scalar float fields among ``names``, or, where there are none (a
+    tabular MDP has only arrays), every float field."""
     floats = [n for n in names if np.issubdtype(np.asarray(getattr(params, n)).dtype, np.floating)]
-    return _scalar_float_fields(params, names) or sorted(n for n in floats if n == "rewards")
+    return _scalar_float_fields(params, names) or sorted(floats)
 
 
 def _keys(i):

@@ -428,13 +428,23 @@ def test_static_map_matches_reference_step_by_step(static20):
                   reward_goal=float(params.reward_goal), reward_collision=float(params.reward_collision),
                   reward_step=float(params.reward_step),
                   reward_diagonal_step=None)  # derived: sqrt(2) * reward_step
-    actions = np.random.default_rng(0).integers(0, 8, size=400)
+    _replay_against_reference(env, params, ref, np.random.default_rng(0).integers(0, 8, size=400))
+
+
+def _replay_against_reference(env, params, ref, actions, on_step=None):
+    """Step ``env`` (jitted) and the NumPy ``ref`` through the same actions on a
+    static 20-wide map: the same cell, reward, termination and collision at
+    every step (both reset when the episode ends); ``on_step(robot_before,
+    action, ref_collision)`` sees each step."""
     _, state = env.reset(_key(0), params)
     ref.reset()
     step = jax.jit(env.step)
     for t, a in enumerate(actions):
+        before = ref.robot
         obs, state, r, term, _, info = step(_key(t), state, int(a), params)
-        cell, rr, rterm, rcol, rsuc = ref.step(int(a))
+        cell, rr, rterm, rcol, _ = ref.step(int(a))
+        if on_step is not None:
+            on_step(before, int(a), rcol)
         assert int(obs) == cell[0] * 20 + cell[1]
         assert float(r) == pytest.approx(rr, abs=1e-6)
         assert (bool(term), bool(info.collision)) == (rterm, rcol)
@@ -698,25 +708,15 @@ def test_no_corner_cutting_matches_reference_step_by_step():
     ref = RefGrid(20, 20, 0, "static", connectivity=8, start=(0, 1), goal=(18, 19), obstacle_map=omap,
                   reward_goal=5.0, reward_collision=-1.0, reward_step=-1.0, reward_diagonal_step=-1.4,
                   diagonal_rule="no_corner_cutting")
-    actions = np.random.default_rng(1).integers(0, 8, size=1500)
-    _, state = env.reset(_key(0), params)
-    ref.reset()
-    step = jax.jit(env.step)
-    grazes = 0
-    for t, a in enumerate(actions):
-        r0, c0 = ref.robot
-        obs, state, r, term, _, info = step(_key(t), state, int(a), params)
-        cell, rr, rterm, rcol, _ = ref.step(int(a))
-        dr, dc = env.action_deltas[a]
-        if dr and dc and 0 <= r0 + dr < 20 and 0 <= c0 + dc < 20 and not omap[r0 + dr, c0 + dc] and rcol:
-            grazes += 1
-        assert int(obs) == cell[0] * 20 + cell[1]
-        assert float(r) == pytest.approx(rr, abs=1e-6)
-        assert (bool(term), bool(info.collision)) == (rterm, rcol)
-        if rterm:
-            _, state = env.reset(_key(t), params)
-            ref.reset()
-    assert grazes > 5  # the rule was exercised
+    grazes = []
+
+    def count_grazes(robot, a, collided):  # a diagonal into a free cell stopped by a corner
+        (r0, c0), (dr, dc) = robot, env.action_deltas[a]
+        if dr and dc and 0 <= r0 + dr < 20 and 0 <= c0 + dc < 20 and not omap[r0 + dr, c0 + dc] and collided:
+            grazes.append(a)
+
+    _replay_against_reference(env, params, ref, np.random.default_rng(1).integers(0, 8, size=1500), count_grazes)
+    assert len(grazes) > 5  # the rule was exercised
 
 
 @pytest.mark.parametrize("overlap", [False, True])
