@@ -650,7 +650,7 @@ def _check_epsilon(epsilon) -> None:
     values = np.asarray(epsilon, dtype=np.float64)
     if not np.all(np.isfinite(values) & (values >= 0.0) & (values <= 1.0)):
         bad = values.ravel()[np.flatnonzero(~(np.isfinite(values) & (values >= 0) & (values <= 1)).ravel())[0]]
-        raise ValueError(f"epsilon: {bad!r} is outside the allowed range [0, 1]")
+        raise ValueError(f"epsilon: {float(bad)} is outside the allowed range [0, 1]")
 
 
 def success_probability_best_epsilon(model: CellModel, epsilon, max_steps) -> jax.Array:
