@@ -667,15 +667,22 @@ def _compiled_probe(env, num_episodes, variant, probe, block_steps):
 def _probe_impl(env, params, hp, key, *, num_episodes, variant, probe, block_steps):
     state = init_agent(env, params, hp, key, num_episodes, variant)
 
+    limit = state.limit
+
     def guarded_step(e, s, _):
         # Steps past the end of episode e leave the whole state as it is, so
-        # that episode e + 1 starts exactly where train's does.
-        return _tree_where(s.episode <= e, _agent_step(env, params, hp, num_episodes, variant, s), s), None
+        # that episode e + 1 starts exactly where train's does. The tables
+        # and metrics, the large part of the state, are frozen by the step
+        # itself (the limit is e + 1 during episode e), so only the small
+        # rest is selected here.
+        new = _agent_step(env, params, hp, num_episodes, variant, s)
+        kept = _tree_where(s.episode <= e, new.replace(tables=s.tables, metrics=s.metrics), s)
+        return kept.replace(tables=new.tables, metrics=new.metrics), None
 
     def episode(state, e):
         block = lambda s: jax.lax.scan(functools.partial(guarded_step, e), s, None, length=block_steps)[0]
-        state = jax.lax.while_loop(lambda s: s.episode <= e, block, state)
+        state = jax.lax.while_loop(lambda s: s.episode <= e, block, state.replace(limit=jnp.minimum(limit, e + 1)))
         return state, probe(state.tables[..., 0])
 
     state, probes = jax.lax.scan(episode, state, jnp.arange(num_episodes, dtype=jnp.int32))
-    return finish(state, num_episodes), probes
+    return finish(state.replace(limit=limit), num_episodes), probes

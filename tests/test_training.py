@@ -416,13 +416,15 @@ def test_track_memory_needs_cells():
 
 
 # ------------------------------------------------------------------ train_with_probe
-def test_train_with_probe_equals_train_after_every_episode():
+@pytest.mark.parametrize("extra", [{}, {"lam": 0.7}, {"track_memory": "avoid_revisits"}],
+                         ids=["q_learning", "q_lambda", "track_memory"])
+def test_train_with_probe_equals_train_after_every_episode(extra):
     """The probe after episode e sees the table of train(..., num_episodes=e),
     re-run from scratch for every e (independent of the probe loop)."""
     from jaxqnav.training import train_with_probe
 
     env, params = _static(["......", ".####.", "......"], (0, 0), (2, 5), connectivity=8)
-    hp = jq.HParams(alpha=0.5, gamma=0.95, epsilon=0.3, max_steps=40)
+    hp = jq.HParams(alpha=0.5, gamma=0.95, epsilon=0.3, max_steps=40, **extra)
     keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(2), s))(jnp.arange(3))
     out, probes = train_with_probe(env, params, hp, keys, 6, lambda q: (q, jnp.max(q)))
     tables, maxima = probes
@@ -430,6 +432,7 @@ def test_train_with_probe_equals_train_after_every_episode():
     for i in range(3):
         full = jq.train(env, params, hp, keys[i], 6)
         assert np.array_equal(np.asarray(out.q[i]), np.asarray(full.q))
+        assert np.array_equal(np.asarray(out.q_mean[i]), np.asarray(full.q_mean))
         for k in out.metrics:
             assert np.array_equal(np.asarray(out.metrics[k][i]), np.asarray(full.metrics[k])), k
         for e in range(1, 7):
