@@ -54,7 +54,7 @@ import numpy as np
 ALPHA, GAMMA, EPSILON = 0.1, 0.95, 0.1
 Z_CURVE = 4.5  # per-episode |z| bound: P(|Z| > 4.5) = 7e-6 per episode under agreement
 Z_POOLED = 4.0  # pooled (all episodes) |z| bound
-PARTS = ("curves", "batch", "worlds", "robots", "horizon", "hlo")
+PARTS = ("curves", "batch", "worlds", "robots", "profile", "horizon", "hlo")
 QUICK_B, QUICK_E = 128, 20  # one batch shape for every grid part of --quick: programs compile once
 
 
@@ -127,8 +127,15 @@ def run_one(task: dict) -> dict:
     t0 = time.perf_counter()
     jq.sweep(env, params, **kwargs)  # compile (and start the workers)
     warmup = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ds = jq.sweep(env, params, **kwargs)
+    if task.get("trace_dir"):  # part 'profile': the timed call under JAX's profiler
+        import jax
+
+        t0 = time.perf_counter()
+        with jax.profiler.trace(task["trace_dir"], create_perfetto_trace=True):
+            ds = jq.sweep(env, params, **kwargs)
+    else:
+        t0 = time.perf_counter()
+        ds = jq.sweep(env, params, **kwargs)
     elapsed = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     steps = int(ds["length"].values.sum(dtype=np.int64))
@@ -141,7 +148,8 @@ def run_one(task: dict) -> dict:
     return out
 
 
-def measure(task: dict, in_process: bool = False, timeout: float | None = None) -> dict | None:
+def measure(task: dict, in_process: bool = False, timeout: float | None = None,
+            env: dict | None = None) -> dict | None:
     """``run_one(task)`` in a fresh subprocess (None when it runs past ``timeout`` seconds), or in
     this process (``--quick``: programs compiled once are reused, peak memory is not measured)."""
     if in_process:
@@ -150,7 +158,8 @@ def measure(task: dict, in_process: bool = False, timeout: float | None = None) 
         return out
     cmd = [sys.executable, os.path.abspath(__file__), "--one", json.dumps(task)]
     try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                             env=None if env is None else {**os.environ, **env})
     except subprocess.TimeoutExpired:
         return None
     if out.returncode != 0:
@@ -368,6 +377,164 @@ def part_horizon(args):
           f"{together:.2f} s, each T alone {alone:.2f} s in all, ratio {together / alone:.2f} ==")
 
 
+# ------------------------------------------------------------------ profile
+def _hlo_tables(path: str):
+    """From an optimised HLO text dump: instruction -> (opcode, fused computation, stack frame, shape),
+    fused computation -> [(opcode, stack frame)], and stack frame -> (file, function, line)."""
+    import re
+
+    files, funcs, locs, frames = {}, {}, {}, {}
+    instr, comps, current, section = {}, {}, None, None
+    table = {"FileNames": files, "FunctionNames": funcs, "FileLocations": locs, "StackFrames": frames}
+    line_re = re.compile(r"^\s+(?:ROOT )?%([\w.\-]+) = (\S+?)(?:\{[\d,]*\})? .*?([\w-]+)\(")
+    with open(path) as f:
+        for line in f:
+            stripped = line.rstrip("\n")
+            if stripped in table:
+                section = stripped
+                continue
+            if section and re.match(r"^\d+ ", stripped):
+                key, value = stripped.split(" ", 1)
+                table[section][int(key)] = value
+                continue
+            section = None
+            head = re.match(r"^(?:ENTRY )?%([\w.\-]+) .*\{\s*$", stripped)
+            if head:
+                current = head.group(1)
+                comps[current] = []
+                continue
+            m = line_re.match(stripped)
+            if m and current is not None:
+                frame = re.search(r"stack_frame_id=(\d+)", stripped)
+                called = re.search(r"calls=%([\w.\-]+)", stripped)
+                frame = int(frame.group(1)) if frame else 0
+                instr[m.group(1)] = (m.group(3), called.group(1) if called else None, frame, m.group(2))
+                comps[current].append((m.group(3), frame))
+
+    def where(frame_id: int):
+        if frame_id not in frames:
+            return ("?", "?", 0)
+        loc = int(re.search(r"file_location_id=(\d+)", frames[frame_id]).group(1))
+        fields = dict(re.findall(r"(\w+)=(\d+)", locs[loc]))
+        file = os.path.basename(files[int(fields["file_name_id"])].strip('"'))
+        return (file, funcs[int(fields["function_name_id"])].strip('"'), int(fields["line"]))
+
+    return instr, comps, where
+
+
+def profile_kernels(trace_dir: str, dump_dir: str, module: str = "jit_per_device"):
+    """Where the trainer's time goes: JAX's profiler trace (one event per executed XLA thunk,
+    i.e. per fused kernel) summed per kernel, with each kernel's ops and source lines read from
+    the optimised HLO that XLA dumped for the same program.
+
+    Returns ``(kernels, functions, totals)``: per kernel (name, calls, microseconds, opcode
+    counts, source functions), per source function (microseconds; a kernel's time is split
+    over its ops equally), and totals: ``busy`` (the program's outermost thunks, per device
+    thread, summed), ``kernels`` (leaf thunks) and their difference ``between`` (loop control and
+    the gaps between kernels).
+    """
+    import collections
+    import glob
+    import gzip
+
+    traces = sorted(glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True))
+    with gzip.open(traces[-1]) as f:
+        data = json.load(f)
+    events = [e for e in (data["traceEvents"] if isinstance(data, dict) else data)
+              if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == module]
+    dumps = [p for p in glob.glob(os.path.join(dump_dir, f"*.{module}.cpu_after_optimizations.txt"))]
+    names = {e["name"] for e in events}
+    # the dumped module that holds every traced thunk (a program may be dumped more than once)
+    path = max(dumps, key=lambda p: sum(f"%{n} " in open(p).read() for n in names))
+    instr, comps, where = _hlo_tables(path)
+    containers = ("while", "conditional", "call")
+
+    def is_leaf(name):
+        return instr.get(name, (name,))[0] not in containers and not name.startswith(containers)
+
+    busy = 0.0
+    by_thread = collections.defaultdict(list)
+    for e in events:
+        by_thread[e["tid"]].append(e)
+    for evs in by_thread.values():
+        evs.sort(key=lambda e: (e["ts"], -e["dur"]))
+        end = -1.0
+        for e in evs:  # outermost events: not inside the previous outermost one
+            if e["ts"] >= end:
+                busy += e["dur"]
+                end = e["ts"] + e["dur"]
+    calls, micros = collections.Counter(), collections.Counter()
+    for e in events:
+        if is_leaf(e["name"]):
+            calls[e["name"]] += 1
+            micros[e["name"]] += e["dur"]
+    kernels, functions = [], collections.Counter()
+    for name, us in micros.most_common():
+        opcode, called, frame, shape = instr.get(name, ("?", None, 0, "?"))
+        ops = [(op, fr) for op, fr in comps.get(called, [])
+               if op not in ("parameter", "bitcast", "constant", "get-tuple-element", "tuple")] if called else []
+        ops = ops or [(opcode, frame)]
+        sources = collections.Counter()
+        for _, fr in ops:
+            file, func, _ = where(fr)
+            sources[f"{file.removesuffix('.py')}.{func}"] += 1
+        for src, n in sources.items():
+            functions[src] += us * n / len(ops)
+        kernels.append(dict(name=name, calls=calls[name], us=us, shape=shape,
+                            ops=collections.Counter(op for op, _ in ops), sources=sources))
+    total = sum(micros.values())
+    return kernels, functions, dict(busy=busy, kernels=total, between=busy - total)
+
+
+def part_profile(args):
+    """A timed profile of jq.sweep's program: JAX's profiler, per XLA kernel and per source function."""
+    import shutil
+    import tempfile
+
+    batch = QUICK_B if args.quick else args.profile_batch
+    worlds = {"full": ("TeleportGrid", 10, "full"), "marginal": ("TeleportGrid", 10, "marginal"),
+              "robot": ("PointRobot-Goal-30", None, 0.7)}
+    names = [w for w in args.profile_worlds.split(",") if w]
+    if [w for w in names if w not in worlds]:
+        raise SystemExit(f"--profile-worlds: expected names of {tuple(worlds)}; got {args.profile_worlds!r}")
+    worlds = [worlds[w] for w in names if not (args.quick and w == "robot")]
+    print(f"\n== profile: where jq.sweep's time goes (JAX profiler trace of the timed call, B = {batch:,}, "
+          f"one process, 2 XLA devices; the trace's own overhead is in the elapsed time, not in the shares) ==")
+    print("kernel: one XLA thunk (a fused loop over the agents); share = its time / all kernels' time; "
+          "'between' = time inside the program outside every kernel (loop control, dispatch)")
+    for env_name, size, mode in worlds:
+        work = tempfile.mkdtemp(prefix="jaxqnav_profile_")
+        trace_dir, dump_dir = os.path.join(work, "trace"), os.path.join(work, "dump")
+        if env_name == "PointRobot-Goal-30":
+            task = dict(env=env_name, batch=batch, episodes=1, lam=mode, workers=0)
+            label = f"PointRobot-Goal-30, Q(lambda {mode})"
+        else:
+            task = dict(env=env_name, size=size, mode=mode, batch=batch,
+                        episodes=QUICK_E if args.quick else episodes_for(batch, 60, args.profile_steps), workers=0)
+            label = f"TeleportGrid-{size}x{size} {mode}"
+        flags = (f"{os.environ.get('XLA_FLAGS', '')} --xla_dump_to={dump_dir} --xla_dump_hlo_as_text "
+                 f"--xla_dump_hlo_module_re=jit_per_device").strip()
+        try:
+            ours = measure({**task, "trace_dir": trace_dir}, env={"XLA_FLAGS": flags})
+            kernels, functions, totals = profile_kernels(trace_dir, dump_dir)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        busy = totals["busy"]
+        print(f"\n-- {label}: {ours['steps']:,} agent-steps in {ours['seconds']:.2f} s under the profiler; "
+              f"program busy {busy / 1e3:.0f} ms of device-thread time: kernels {totals['kernels'] / busy:.1%}, "
+              f"between kernels {totals['between'] / busy:.1%}; {len(kernels)} kernels, "
+              f"{sum(k['calls'] for k in kernels) / max(ours['steps'] / batch, 1):.0f} kernel calls per step")
+        print(f"{'share':>6} {'calls':>7} {'us/call':>8}  kernel: ops (source functions)")
+        for k in kernels[:args.profile_top]:
+            ops = ", ".join(f"{op} {n}" for op, n in k["ops"].most_common(4))
+            src = ", ".join(s for s, _ in k["sources"].most_common(3))
+            print(f"{k['us'] / totals['kernels']:>6.1%} {k['calls']:>7} {k['us'] / k['calls']:>8.1f}  "
+                  f"{k['name']} -> {k['shape']}: {ops} ({src})")
+        print("by source function (a kernel's time split over its ops):")
+        for src, us in functions.most_common(args.profile_top):
+            print(f"{us / totals['kernels']:>6.1%}  {src}")
+
+
 def part_hlo(args):
     """Static op counts of the optimised HLO of ``jq.train``'s program (one step per loop iteration).
 
@@ -435,7 +602,7 @@ def part_hlo(args):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="every part at toy sizes (the test suite)")
-    parser.add_argument("--parts", default=",".join(PARTS[:4]),
+    parser.add_argument("--parts", default=",".join(PARTS[:5]),
                         help=f"comma-separated, of {PARTS} (the extras 'horizon' and 'hlo' run only when named)")
     parser.add_argument("--batch", default="1024,8192,131072,1000000", help="B of part 'batch'")
     parser.add_argument("--steps", type=float, default=3e7, help="agent-steps per measurement of 'batch'")
@@ -450,6 +617,11 @@ def main(argv=None) -> int:
     parser.add_argument("--curve-episodes", type=int, default=200, help="E of part 'curves'")
     parser.add_argument("--broken-peer", action="store_true",
                         help="give the full-mode peer 40 obstacles instead of 20 in 'curves' (the check must fail)")
+    parser.add_argument("--profile-batch", type=int, default=8192, help="B of part 'profile'")
+    parser.add_argument("--profile-steps", type=float, default=1e7, help="agent-steps per grid profile")
+    parser.add_argument("--profile-worlds", default="full,marginal,robot",
+                        help="worlds of part 'profile': TeleportGrid-10x10 full, marginal, PointRobot-Goal-30 Q(lambda)")
+    parser.add_argument("--profile-top", type=int, default=12, help="rows per table of part 'profile'")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
@@ -480,7 +652,7 @@ def main(argv=None) -> int:
           f"{len(jax.devices())} {jax.default_backend()} device(s); epsilon {EPSILON}, alpha {ALPHA}, gamma {GAMMA}")
     if nb_version is None:
         print("numba not installed (pip install '.[bench]'): no peer, nothing compared")
-        parts = [p for p in parts if p == "robots"]
+        parts = [p for p in parts if p in ("robots", "profile")]
     ok = True
     if "curves" in parts:
         ok = part_curves(peers, args)
@@ -490,6 +662,8 @@ def main(argv=None) -> int:
         part_worlds(peers, args)
     if "robots" in parts:
         part_robots(args)
+    if "profile" in parts:
+        part_profile(args)
     if "horizon" in parts:
         part_horizon(args)
     if "hlo" in parts:

@@ -53,8 +53,10 @@ def mark_trace(e: jax.Array, s_t, a_t, keep, decay, replacing) -> jax.Array:
       float32 ``[S, A]`` traces for this step's update.
     """
     e = jnp.where(keep, e * decay, 0.0)
-    e_sa = e[s_t, a_t]
-    return e.at[s_t, a_t].set(jnp.where(replacing, 1.0, e_sa + 1.0))
+    # the mark as an elementwise select, not a scatter: one pass over the table,
+    # which XLA fuses with the decay and with the update that reads it
+    here = (jnp.arange(e.shape[0])[:, None] == s_t) & (jnp.arange(e.shape[1])[None, :] == a_t)
+    return jnp.where(here, jnp.where(replacing, 1.0, e + 1.0), e)
 
 
 def trace_update(q: jax.Array, e: jax.Array, td, alpha, apply=True) -> jax.Array:
