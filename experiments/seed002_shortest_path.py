@@ -230,7 +230,7 @@ def main(argv=None) -> int:
               f"{optimal[i, :, -1].mean():6.1%}           | {fin:7.2f}                   | {steps[i].mean():8.1f}")
     print(f"the exact return-maximising policy at gamma {PAPER_B} (value iteration, these rewards): greedy path "
           f"{float(vi_b.length):.2f} long, {'a' if bool(vi_b.optimal) else 'not a'} shortest path")
-    print("timings (s, measured under load): " + ", ".join(f"{n}: {t:.0f}" for n, t in timings.items()))
+    print("timings (s; compare them only on an otherwise idle machine): " + ", ".join(f"{n}: {t:.0f}" for n, t in timings.items()))
     return 0
 
 
