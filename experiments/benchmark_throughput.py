@@ -55,6 +55,8 @@ ALPHA, GAMMA, EPSILON = 0.1, 0.95, 0.1
 Z_CURVE = 4.5  # per-episode |z| bound: P(|Z| > 4.5) = 7e-6 per episode under agreement
 Z_POOLED = 4.0  # pooled (all episodes) |z| bound
 PARTS = ("curves", "batch", "worlds", "robots", "profile", "horizon", "hlo")
+PROFILE_WORLDS = {"full": ("TeleportGrid", 10, "full"), "marginal": ("TeleportGrid", 10, "marginal"),
+                  "robot": ("PointRobot-Goal-30", None, 0.7)}  # name -> (env, H = W, obstacles or lambda)
 QUICK_B, QUICK_E = 128, 20  # one batch shape for every grid part of --quick: programs compile once
 
 
@@ -492,12 +494,8 @@ def part_profile(args):
     import tempfile
 
     batch = QUICK_B if args.quick else args.profile_batch
-    worlds = {"full": ("TeleportGrid", 10, "full"), "marginal": ("TeleportGrid", 10, "marginal"),
-              "robot": ("PointRobot-Goal-30", None, 0.7)}
     names = [w for w in args.profile_worlds.split(",") if w]
-    if [w for w in names if w not in worlds]:
-        raise SystemExit(f"--profile-worlds: expected names of {tuple(worlds)}; got {args.profile_worlds!r}")
-    worlds = [worlds[w] for w in names if not (args.quick and w == "robot")]
+    worlds = [PROFILE_WORLDS[w] for w in names if not (args.quick and w == "robot")]
     print(f"\n== profile: where jq.sweep's time goes (JAX profiler trace of the timed call, B = {batch:,}, "
           f"one process, 2 XLA devices; the trace's own overhead is in the elapsed time, not in the shares) ==")
     print("kernel: one XLA thunk (a fused loop over the agents); share = its time / all kernels' time; "
@@ -523,7 +521,8 @@ def part_profile(args):
         print(f"\n-- {label}: {ours['steps']:,} agent-steps in {ours['seconds']:.2f} s under the profiler; "
               f"program busy {busy / 1e3:.0f} ms of device-thread time: kernels {totals['kernels'] / busy:.1%}, "
               f"between kernels {totals['between'] / busy:.1%}; {len(kernels)} kernels, "
-              f"{sum(k['calls'] for k in kernels) / max(ours['steps'] / batch, 1):.0f} kernel calls per step")
+              f"{sum(k['calls'] == kernels[0]['calls'] for k in kernels)} of them called as often as the "
+              f"first ({kernels[0]['calls']:,} calls: once per step of each tile)")
         print(f"{'share':>6} {'calls':>7} {'us/call':>8}  kernel: ops (source functions)")
         for k in kernels[:args.profile_top]:
             ops = ", ".join(f"{op} {n}" for op, n in k["ops"].most_common(4))
@@ -628,6 +627,10 @@ def main(argv=None) -> int:
     bad = [p for p in parts if p not in PARTS]
     if bad:
         print(f"--parts: unknown part {bad[0]!r}; valid: {', '.join(PARTS)}", file=sys.stderr)
+        return 2
+    bad = [w for w in args.profile_worlds.split(",") if w and w not in PROFILE_WORLDS]
+    if bad:
+        print(f"--profile-worlds: unknown world {bad[0]!r}; valid: {', '.join(PROFILE_WORLDS)}", file=sys.stderr)
         return 2
     from jaxqnav import use_cpu_cores
 

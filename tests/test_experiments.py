@@ -37,6 +37,92 @@ def test_benchmark_throughput_quick(capsys):
     assert "--parts: unknown part 'nope'" in capsys.readouterr().err
 
 
+_PROFILE_HLO = """HloModule jit_per_device, is_scheduled=true
+
+FileNames
+1 "/x/jaxqnav/rng.py"
+2 "/x/jaxqnav/envs/grid.py"
+
+FunctionNames
+1 "mix32"
+2 "GridWorld._targets"
+
+FileLocations
+1 {file_name_id=1 function_name_id=1 line=10 end_line=10 column=0 end_column=0}
+2 {file_name_id=2 function_name_id=2 line=20 end_line=20 column=0 end_column=0}
+
+StackFrames
+1 {file_location_id=1 parent_frame_id=1}
+2 {file_location_id=2 parent_frame_id=1}
+
+%fused_computation (param_0: u32[4]) -> u32[4] {
+  %param_0 = u32[4]{0} parameter(0)
+  %multiply.1 = u32[4]{0} multiply(%param_0, %param_0), metadata={op_name="a" stack_frame_id=1}
+  %xor.1 = u32[4]{0} xor(%multiply.1, %param_0), metadata={op_name="a" stack_frame_id=1}
+  ROOT %add.1 = u32[4]{0} add(%xor.1, %param_0), metadata={op_name="a" stack_frame_id=2}
+}
+
+%body (p: (u32[4])) -> (u32[4]) {
+  %p = (u32[4]{0}) parameter(0)
+  %gte = u32[4]{0} get-tuple-element(%p), index=0
+  %mix_fusion = u32[4]{0} fusion(%gte), kind=kLoop, calls=%fused_computation, metadata={op_name="a" stack_frame_id=1}
+  %copy.1 = u32[4]{0} copy(%mix_fusion), metadata={op_name="b" stack_frame_id=2}
+  ROOT %tuple = (u32[4]{0}) tuple(%copy.1)
+}
+
+ENTRY %main (x: u32[4]) -> u32[4] {
+  %x = u32[4]{0} parameter(0)
+  %t = (u32[4]{0}) tuple(%x)
+  %while.1 = (u32[4]{0}) while(%t), condition=%cond, body=%body
+  ROOT %r = u32[4]{0} get-tuple-element(%while.1), index=0
+}
+"""
+
+
+def test_benchmark_profile_sums_a_hand_made_trace(tmp_path):
+    """The profile's arithmetic on a hand-written trace and HLO dump: kernel times summed per
+    kernel, nested thunks counted once in the busy time, a fusion's time split over its ops'
+    source functions (expected values by hand)."""
+    import gzip
+    import json
+
+    bench = _load("benchmark_throughput")
+    (tmp_path / "dump").mkdir()
+    (tmp_path / "dump" / "module_0001.jit_per_device.cpu_after_optimizations.txt").write_text(_PROFILE_HLO)
+    run = tmp_path / "trace" / "plugins" / "profile" / "run"
+    run.mkdir(parents=True)
+
+    def event(tid, name, ts, dur, module="jit_per_device"):
+        return {"ph": "X", "tid": tid, "ts": ts, "dur": dur, "name": name, "args": {"hlo_module": module}}
+
+    events = [event(1, "while.1", 0, 100), event(1, "mix_fusion", 10, 30), event(1, "copy.1", 50, 20),
+              event(1, "mix_fusion", 75, 10), event(2, "while.1", 0, 50), event(2, "mix_fusion", 5, 40),
+              event(2, "mix_fusion", 60, 1000, module="jit_other"), {"ph": "M", "name": "thread_name"}]
+    with gzip.open(run / "perfetto_trace.json.gz", "wt") as f:
+        json.dump({"traceEvents": events}, f)
+    kernels, functions, totals = bench.profile_kernels(str(tmp_path / "trace"), str(tmp_path / "dump"))
+    assert totals == {"busy": 150, "kernels": 100, "between": 50}
+    assert [(k["name"], k["calls"], k["us"], k["shape"]) for k in kernels] == [("mix_fusion", 3, 80, "u32[4]"),
+                                                                                ("copy.1", 1, 20, "u32[4]")]
+    assert dict(kernels[0]["ops"]) == {"multiply": 1, "xor": 1, "add": 1}
+    assert dict(kernels[0]["sources"]) == {"rng.mix32": 2, "grid.GridWorld._targets": 1}
+    assert functions["rng.mix32"] == 80 * 2 / 3
+    assert abs(functions["grid.GridWorld._targets"] - (80 / 3 + 20)) < 1e-9
+
+
+def test_benchmark_profile_quick(capsys):
+    """Part 'profile' end to end (no numba needed): JAX's real trace and XLA's real dump parse."""
+    bench = _load("benchmark_throughput")
+    assert bench.main(["--quick", "--parts", "profile", "--profile-worlds", "marginal", "--profile-top", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "-- TeleportGrid-10x10 marginal:" in out and "by source function" in out
+    rows = out.split("kernel: ops (source functions)", 1)[1].split("by source function", 1)[0].strip().splitlines()
+    shares = [float(row.split("%")[0]) for row in rows]
+    assert len(shares) == 4 and shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 100.0
+    assert bench.main(["--parts", "profile", "--profile-worlds", "full,nope"]) == 2
+    assert "--profile-worlds: unknown world 'nope'" in capsys.readouterr().err
+
+
 def test_benchmark_sweep_scale_quick(capsys):
     assert _load("benchmark_sweep_scale").main(["--quick"]) == 0
     out = capsys.readouterr().out

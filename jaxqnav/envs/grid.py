@@ -71,6 +71,10 @@ _NEIGHBOURS = tuple(delta for _, delta in ACTIONS_4)
 WANDER_UNROLL_MAX = 12
 # Likewise for the K distinct cells of a layout (Floyd's algorithm).
 DISTINCT_UNROLL_MAX = 24
+# Above this many independently drawn obstacles the layout test runs over the
+# K words as an array axis instead of K unrolled expressions (same words, same
+# result: the unrolled program's compile time grows with K).
+LAYOUT_UNROLL_MAX = 64
 _BOX_NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
 
 
@@ -651,9 +655,10 @@ class GridWorld:
         other than ``anchor`` and ``goal_cell`` (in increasing order). Instead of
         decoding every obstacle, each queried cell's own index ``j`` is turned
         into the range of words that map to it, so an obstacle costs one hash
-        and one range test per queried cell. The K-loop is unrolled so that the
-        test is one elementwise expression over a batch (vectorised across
-        agents).
+        and one range test per queried cell. Up to ``LAYOUT_UNROLL_MAX``
+        obstacles the K-loop is unrolled so that the test is one elementwise
+        expression over a batch (vectorised across agents); above it the K
+        words are an array axis and each cell's test one reduction over it.
 
         Args:
           layout_key: the layout's key; anchor, goal_cell: int32 (distinct).
@@ -670,11 +675,17 @@ class GridWorld:
             j = cell - (cell > lo).astype(jnp.int32) - (cell > hi).astype(jnp.int32)
             lower = rng.index_thresholds(j, n)
             ranges.append((lower, rng.index_thresholds(j + 1, n) - lower))
-        words = self._layout_words(layout_key)
-        hits = [jnp.zeros((), bool) for _ in cells]
-        for k in range(self.spec.n_obstacles):
-            for i, (lower, width) in enumerate(ranges):
-                hits[i] = hits[i] | ((words[k] - lower) < width)
+        k = self.spec.n_obstacles
+        if k > LAYOUT_UNROLL_MAX:
+            # Many obstacles: the K words as a trailing axis, one reduction per cell.
+            words = rng.stream_word(layout_key[0][..., None], layout_key[1][..., None], jnp.arange(k))
+            hits = [jnp.any((words - lower[..., None]) < width[..., None], axis=-1) for lower, width in ranges]
+        else:
+            words = self._layout_words(layout_key)
+            hits = [jnp.zeros((), bool) for _ in cells]
+            for i in range(k):
+                for c, (lower, width) in enumerate(ranges):
+                    hits[c] = hits[c] | ((words[i] - lower) < width)
         return tuple(hit & (cell != anchor) & (cell != goal_cell) for hit, cell in zip(hits, cells))
 
     def _decode_layout(self, layout_key, anchor, goal_cell):
