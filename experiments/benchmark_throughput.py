@@ -521,8 +521,8 @@ def part_profile(args):
         print(f"\n-- {label}: {ours['steps']:,} agent-steps in {ours['seconds']:.2f} s under the profiler; "
               f"program busy {busy / 1e3:.0f} ms of device-thread time: kernels {totals['kernels'] / busy:.1%}, "
               f"between kernels {totals['between'] / busy:.1%}; {len(kernels)} kernels, "
-              f"{sum(k['calls'] == kernels[0]['calls'] for k in kernels)} of them called as often as the "
-              f"first ({kernels[0]['calls']:,} calls: once per step of each tile)")
+              f"{sum(k['calls'] == kernels[0]['calls'] for k in kernels)} of them called {kernels[0]['calls']:,} "
+              f"times each, as often as the costliest")
         print(f"{'share':>6} {'calls':>7} {'us/call':>8}  kernel: ops (source functions)")
         for k in kernels[:args.profile_top]:
             ops = ", ".join(f"{op} {n}" for op, n in k["ops"].most_common(4))
