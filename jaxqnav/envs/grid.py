@@ -894,7 +894,10 @@ class GridWorld:
         key = rng.key_words(key)
         goal_cell = self._cell_index(params.goal)
         targets, off_grid = self._targets(state.cell)
-        target = _pick(targets, action)
+        # stored once (a fusion barrier): otherwise XLA recomputes every action's
+        # target inside each kernel that reads the move (marginal mode: 13 % of
+        # the step's ops in the optimised HLO)
+        target = materialize(_pick(targets, action))
         collision = ((state.blocked >> action) & 1).astype(bool)
         if spec.motion == "teleport" and spec.obstacle_sampling == "marginal":
             p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
