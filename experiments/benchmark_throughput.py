@@ -178,7 +178,10 @@ def word_limit(n_words: int, quick: bool) -> float:
 
     A jitted ``fori_loop`` over steps; each step draws ``rng.stream_words(k0 + step, k1, n)`` for
     every agent (the trainer's word function) and XOR-folds them into a carried word, so nothing
-    is dead code. Agents are sharded over the XLA host devices, as the trainer's are.
+    is dead code. Agents are sharded over the XLA host devices, as the trainer's are. For many
+    words (n > 24) the same words are also drawn as one array axis (``rng.stream_word`` over
+    ``arange(n)``, as the trainer's layout test does above ``LAYOUT_UNROLL_MAX`` obstacles), and
+    the faster of the two forms is the limit (only the array form above 128 words).
     """
     if n_words in _LIMITS:
         return _LIMITS[n_words]
@@ -195,22 +198,31 @@ def word_limit(n_words: int, quick: bool) -> float:
     mesh = jax.sharding.Mesh(np.array(devices), ("agents",))
     sharding = NamedSharding(mesh, PartitionSpec("agents"))
 
-    @jax.jit
-    def loop(k0, k1):
-        def body(t, acc):
-            words = rng.stream_words(k0 + t.astype(jnp.uint32), k1, n_words)
-            folded = words[0]
-            for w in words[1:]:
-                folded = folded ^ w
-            return acc ^ folded
-        return jax.lax.fori_loop(0, steps, body, jnp.zeros_like(k0))
+    def unrolled(k0, k1):
+        words = rng.stream_words(k0, k1, n_words)
+        folded = words[0]
+        for w in words[1:]:
+            folded = folded ^ w
+        return folded
+
+    def array_axis(k0, k1):
+        words = rng.stream_word(k0[:, None], k1[:, None], jnp.arange(n_words))
+        return jax.lax.reduce(words, np.uint32(0), jax.lax.bitwise_xor, (1,))
 
     k0 = jax.device_put(np.arange(batch, dtype=np.uint32) * np.uint32(2654435761), sharding)
     k1 = jax.device_put(np.full(batch, 12345, np.uint32), sharding)
-    loop(k0, k1).block_until_ready()  # compile
-    t0 = time.perf_counter()
-    loop(k0 + np.uint32(1), k1).block_until_ready()
-    rate = batch * steps / (time.perf_counter() - t0)
+    forms = ([unrolled] if n_words <= 128 else []) + ([array_axis] if n_words > 24 else [])
+    rate = 0.0
+    for draw in forms:
+        @jax.jit
+        def loop(k0, k1, draw=draw):
+            body = lambda t, acc: acc ^ draw(k0 + t.astype(jnp.uint32), k1)
+            return jax.lax.fori_loop(0, steps, body, jnp.zeros_like(k0))
+
+        loop(k0, k1).block_until_ready()  # compile
+        t0 = time.perf_counter()
+        loop(k0 + np.uint32(1), k1).block_until_ready()
+        rate = max(rate, batch * steps / (time.perf_counter() - t0))
     _LIMITS[n_words] = rate
     return rate
 
