@@ -827,11 +827,12 @@ def test_many_distinct_obstacles_loop_gives_the_unrolled_layouts(monkeypatch):
 def test_many_independent_obstacles_array_test_gives_the_unrolled_result(monkeypatch):
     """Above LAYOUT_UNROLL_MAX independently drawn obstacles the layout test runs
     over the K words as an array axis: the same collisions and observations
-    along a walk as the unrolled program (K = 70 of 98 cells, full sampling)."""
+    along a walk as the unrolled program (K = 70 of 98 cells, full sampling;
+    the threshold lowered to 64 so that the test compiles fast)."""
     from jaxqnav.envs import grid as grid_module
 
     env, params = jq.make("TeleportGrid-10x10", n_obstacles=70, obstacle_overlap=True, obstacle_sampling="full")
-    assert env.spec.n_obstacles > grid_module.LAYOUT_UNROLL_MAX
+    monkeypatch.setattr(grid_module, "LAYOUT_UNROLL_MAX", 64)
     array_axis = _random_walk_states(env, params, steps=40, seed=6)
     monkeypatch.setattr(grid_module, "LAYOUT_UNROLL_MAX", 100)
     unrolled = _random_walk_states(env, params, steps=40, seed=6)

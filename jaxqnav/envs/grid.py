@@ -73,8 +73,10 @@ WANDER_UNROLL_MAX = 12
 DISTINCT_UNROLL_MAX = 24
 # Above this many independently drawn obstacles the layout test runs over the
 # K words as an array axis instead of K unrolled expressions (same words, same
-# result: the unrolled program's compile time grows with K).
-LAYOUT_UNROLL_MAX = 64
+# result). Measured (B = 2,048, 2 cores): the unrolled test is faster up to a
+# few hundred obstacles (K = 80: 15.3 vs 9.5 M agent-steps/s; K = 200: 7.4 vs
+# 5.3) and far slower at K = 500 (0.5 vs 2.1 M/s, and 65 s to compile instead of 8).
+LAYOUT_UNROLL_MAX = 256
 _BOX_NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
 
 
