@@ -533,8 +533,8 @@ def part_profile(args):
         print(f"\n-- {label}: {ours['steps']:,} agent-steps in {ours['seconds']:.2f} s under the profiler; "
               f"program busy {busy / 1e3:.0f} ms of device-thread time: kernels {totals['kernels'] / busy:.1%}, "
               f"between kernels {totals['between'] / busy:.1%}; {len(kernels)} kernels, "
-              f"{sum(k['calls'] == kernels[0]['calls'] for k in kernels)} of them called {kernels[0]['calls']:,} "
-              f"times each, as often as the costliest")
+              f"{sum(k['calls'] >= 0.99 * kernels[0]['calls'] for k in kernels)} of them called about as often as "
+              f"the costliest ({kernels[0]['calls']:,} calls: every step of every tile)")
         print(f"{'share':>6} {'calls':>7} {'us/call':>8}  kernel: ops (source functions)")
         for k in kernels[:args.profile_top]:
             ops = ", ".join(f"{op} {n}" for op, n in k["ops"].most_common(4))
