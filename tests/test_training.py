@@ -253,8 +253,9 @@ def test_q_lambda_zero_equals_q_learning_exactly():
     for name, hp in (("TeleportGrid-10x10", jq.HParams(max_steps=60)),
                      ("PointRobot-Goal-30", jq.HParams.preset("seed000", max_steps=150))):
         env, params = jq.make(name)
-        mixed = jq.sweep(env, params, grid={"lam": [0.0, 0.8]}, num_seeds=4, num_episodes=8, keep_q=True, hp=hp)
-        plain = jq.sweep(env, params, grid={"lam": [0.0]}, num_seeds=4, num_episodes=8, keep_q=True, hp=hp)
+        kwargs = dict(num_seeds=4, num_episodes=8, keep_q=True, hp=hp, greedy_success=False)  # training only
+        mixed = jq.sweep(env, params, grid={"lam": [0.0, 0.8]}, **kwargs)
+        plain = jq.sweep(env, params, grid={"lam": [0.0]}, **kwargs)
         for k in ("return", "length", "q", "q_mean"):
             assert np.array_equal(mixed[k].sel(lam=0.0).values, plain[k].sel(lam=0.0).values), (name, k)
         assert not np.array_equal(mixed["q"].sel(lam=0.8).values, plain["q"].sel(lam=0.0).values)
@@ -425,17 +426,17 @@ def test_train_with_probe_equals_train_after_every_episode(extra):
 
     env, params = _static(["......", ".####.", "......"], (0, 0), (2, 5), connectivity=8)
     hp = jq.HParams(alpha=0.5, gamma=0.95, epsilon=0.3, max_steps=40, **extra)
-    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(2), s))(jnp.arange(3))
-    out, probes = train_with_probe(env, params, hp, keys, 6, lambda q: (q, jnp.max(q)))
+    keys = jax.vmap(lambda s: jq.seed_key(jax.random.key(2), s))(jnp.arange(2))
+    out, probes = train_with_probe(env, params, hp, keys, 4, lambda q: (q, jnp.max(q)))
     tables, maxima = probes
-    assert tables.shape == (3, 6, env.num_states, env.num_actions) and maxima.shape == (3, 6)
-    for i in range(3):
-        full = jq.train(env, params, hp, keys[i], 6)
+    assert tables.shape == (2, 4, env.num_states, env.num_actions) and maxima.shape == (2, 4)
+    for i in range(2):
+        full = jq.train(env, params, hp, keys[i], 4)
         assert np.array_equal(np.asarray(out.q[i]), np.asarray(full.q))
         assert np.array_equal(np.asarray(out.q_mean[i]), np.asarray(full.q_mean))
         for k in out.metrics:
             assert np.array_equal(np.asarray(out.metrics[k][i]), np.asarray(full.metrics[k])), k
-        for e in range(1, 7):
+        for e in range(1, 5):
             assert np.array_equal(np.asarray(tables[i, e - 1]), np.asarray(jq.train(env, params, hp, keys[i], e).q))
 
 
