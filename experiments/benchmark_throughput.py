@@ -23,6 +23,10 @@ Parts (``--parts``, all by default):
   Q-table (peak RSS of a fresh process, and the planner's bound ``runner.bytes_per_agent``).
 * ``robots``: PointRobot-Goal-30 (preset seed000, T 300), Q-learning and Watkins Q(lambda)
   lambda 0.7, at ``--robot-batch`` agents.
+* ``profile``: where the time goes: the timed ``jq.sweep`` call of TeleportGrid-10x10 (full,
+  marginal) and PointRobot-Goal-30 Q(lambda) at ``--profile-batch`` agents under JAX's profiler,
+  time per XLA kernel with the kernel's ops and source functions read from XLA's optimised-HLO
+  dump of the same program (``profile_kernels``), and per source function. Needs no numba.
 
 Beside every jaxqnav rate: its share of a measured limit, the rate (agent-steps/s) at which JAX
 alone produces the step's random words with ``jaxqnav.rng.stream_words`` in a jitted loop
@@ -32,7 +36,7 @@ two policy words; 3 in marginal mode; 2 for the point robot, whose step draws no
 Every jaxqnav rate is measured in a fresh subprocess (so its peak memory is its own), after a
 first call that compiles. Usage:
 
-  python experiments/benchmark_throughput.py [--quick] [--parts curves,batch,worlds,robots]
+  python experiments/benchmark_throughput.py [--quick] [--parts curves,batch,worlds,robots,profile]
       [--batch 1024,8192,131072,1000000] [--sizes 10,20,50,100] [--world-batch 2048]
 """
 
