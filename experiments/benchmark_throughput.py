@@ -43,6 +43,7 @@ first call that compiles. Usage:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import math
@@ -116,6 +117,8 @@ def _grid_env(size: int, mode: str):
 
 def run_one(task: dict) -> dict:
     """One jaxqnav measurement (called in a fresh subprocess): two jq.sweep calls, the second timed."""
+    import jax
+
     import jaxqnav as jq
     from jaxqnav.runner import bytes_per_agent
 
@@ -133,14 +136,11 @@ def run_one(task: dict) -> dict:
     t0 = time.perf_counter()
     jq.sweep(env, params, **kwargs)  # compile (and start the workers)
     warmup = time.perf_counter() - t0
-    if task.get("trace_dir"):  # part 'profile': the timed call under JAX's profiler
-        import jax
-
-        t0 = time.perf_counter()
-        with jax.profiler.trace(task["trace_dir"], create_perfetto_trace=True):
-            ds = jq.sweep(env, params, **kwargs)
-    else:
-        t0 = time.perf_counter()
+    # part 'profile': the timed call under JAX's profiler
+    traced = (jax.profiler.trace(task["trace_dir"], create_perfetto_trace=True) if task.get("trace_dir")
+              else contextlib.nullcontext())
+    t0 = time.perf_counter()
+    with traced:
         ds = jq.sweep(env, params, **kwargs)
     elapsed = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -460,10 +460,13 @@ def profile_kernels(trace_dir: str, dump_dir: str, module: str = "jit_per_device
         data = json.load(f)
     events = [e for e in (data["traceEvents"] if isinstance(data, dict) else data)
               if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == module]
-    dumps = [p for p in glob.glob(os.path.join(dump_dir, f"*.{module}.cpu_after_optimizations.txt"))]
     names = {e["name"] for e in events}
+    texts = {}
+    for p in glob.glob(os.path.join(dump_dir, f"*.{module}.cpu_after_optimizations.txt")):
+        with open(p) as f:
+            texts[p] = f.read()
     # the dumped module that holds every traced thunk (a program may be dumped more than once)
-    path = max(dumps, key=lambda p: sum(f"%{n} " in open(p).read() for n in names))
+    path = max(texts, key=lambda p: sum(f"%{n} " in texts[p] for n in names))
     instr, comps, where = _hlo_tables(path)
     containers = ("while", "conditional", "call")
 
