@@ -18,18 +18,17 @@ import jax.numpy as jnp
 
 from ._pytree import pytree_dataclass
 from .learning.exploration import EXPLORATION_KINDS
+from .learning.q_lambda import TRACE_CUTS, TRACE_DECAYS, TRACE_KINDS, TRACE_RESETS
+from .learning.rules import RULE_KINDS, RULES
 from .learning.schedules import SCHEDULE_KINDS
 
 __all__ = ["HParams", "Variant", "validate_hparams", "hparams_as_arrays", "variant_of", "CODE_FIELDS",
-           "TRACE_KINDS", "TRACE_CUTS", "TRACE_DECAYS", "TRACE_RESETS", "TRACK_MEMORY", "PRESETS"]
+           "RULE_KINDS", "TRACE_KINDS", "TRACE_CUTS", "TRACE_DECAYS", "TRACE_RESETS", "TRACK_MEMORY", "PRESETS"]
 
-TRACE_KINDS = {"replacing": 0, "accumulating": 1}
-TRACE_CUTS = {"watkins": 0, "none": 1}
-TRACE_DECAYS = {"gamma_lambda": 0, "lambda": 1}
-TRACE_RESETS = {"episode": 0, "never": 1}
 TRACK_MEMORY = {"off": 0, "avoid_revisits": 1}
 # Fields stored as int codes, with their name -> code tables.
 CODE_FIELDS = {
+    "rule": RULE_KINDS,
     "exploration": EXPLORATION_KINDS,
     "epsilon_schedule": SCHEDULE_KINDS,
     "temperature_schedule": SCHEDULE_KINDS,
@@ -53,7 +52,7 @@ def _to_code(field: str, value):
 
 @pytree_dataclass
 class HParams:
-    """Hyperparameters of tabular Q-learning (all traced, all sweepable).
+    """Hyperparameters of the tabular learners (all traced, all sweepable).
 
     Attributes:
       alpha: step size, in (0, 1].
@@ -99,6 +98,10 @@ class HParams:
         Only the behaviour changes: the update is still Q-learning's, so the
         learned table's greedy policy is measured as before. Needs an env
         with cells (``env.track_targets``: the grid worlds).
+      rule: the update rule, a name of :data:`jaxqnav.learning.rules.RULES`:
+        ``"q_learning"`` (the default; Watkins' Q(lambda) when ``lam > 0``),
+        ``"sarsa"`` or ``"expected_sarsa"`` (one-step only: ``lam`` must be 0,
+        and no ``track_memory``).
     """
 
     alpha: Any = 0.1
@@ -123,6 +126,7 @@ class HParams:
     trace_decay: Any = "gamma_lambda"
     trace_reset: Any = "episode"
     track_memory: Any = "off"
+    rule: Any = "q_learning"
 
     def __post_init__(self):
         # Names -> codes. Unflattening inside jit passes arrays/tracers, which
@@ -197,12 +201,27 @@ def validate_hparams(hp: HParams) -> None:
     _check("lam", hp.lam, lambda x: finite(x) & (x >= 0) & (x <= 1),
            "[0, 1] (the traces decay by gamma * lam or by lam per step; above 1 they would grow "
            "geometrically and the update diverge)")
+    _check_rule_options(hp)
     low, high = np.broadcast_arrays(_values("q_init_low", hp.q_init_low), _values("q_init_high", hp.q_init_high))
     if np.any(low > high):
         raise ValueError(
             f"q_init_high: must be >= q_init_low, got low={low[low > high].ravel()[0]}, "
             f"high={high[low > high].ravel()[0]}"
         )
+
+
+def _check_rule_options(hp: HParams) -> None:
+    """Refuse eligibility traces and track memory with a rule that has neither."""
+    rule, lam, memory = np.broadcast_arrays(np.asarray(hp.rule), _values("lam", hp.lam), np.asarray(hp.track_memory))
+    for code, r in enumerate(RULES):
+        mine = rule == code
+        if not r.traces and np.any(mine & (lam > 0)):
+            raise ValueError(f"lam: {float(lam[mine & (lam > 0)].ravel()[0])} needs eligibility traces, which rule "
+                             f"{r.name!r} does not use (Watkins' Q(lambda) is rule 'q_learning' with lam > 0); "
+                             f"use lam=0 with {r.name!r}")
+        if code != RULE_KINDS["q_learning"] and np.any(mine & (memory == TRACK_MEMORY["avoid_revisits"])):
+            raise ValueError(f"track_memory: 'avoid_revisits' is implemented for rule 'q_learning' only, "
+                             f"not {r.name!r}")
 
 
 def hparams_as_arrays(hp: HParams) -> HParams:
@@ -221,6 +240,7 @@ class Variant(NamedTuple):
     final and the average table are also recorded (``snapshots``, increasing;
     needs ``q_mean``)."""
 
+    rules: tuple = tuple(sorted(RULE_KINDS.values()))
     exploration: tuple = tuple(sorted(EXPLORATION_KINDS.values()))
     epsilon_schedule: tuple = tuple(sorted(SCHEDULE_KINDS.values()))
     temperature_schedule: tuple = tuple(sorted(SCHEDULE_KINDS.values()))
@@ -245,13 +265,14 @@ def variant_of(hp: HParams) -> Variant:
     """The :class:`Variant` of concrete ``hp`` (every path when values are traced)."""
     if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(hp)):
         return Variant()
+    rules = _codes_present(hp.rule, RULE_KINDS.values())
     exploration = _codes_present(hp.exploration, EXPLORATION_KINDS.values())
     eps = _codes_present(hp.epsilon_schedule, SCHEDULE_KINDS.values())
     tau = _codes_present(hp.temperature_schedule, SCHEDULE_KINDS.values())
     random_init = bool(np.any(np.asarray(hp.q_init_low) != np.asarray(hp.q_init_high)))
     traces = bool(np.any(np.asarray(hp.lam, dtype=np.float64) > 0))
     memory = bool(np.any(np.asarray(hp.track_memory) == TRACK_MEMORY["avoid_revisits"]))
-    return Variant(exploration=exploration, epsilon_schedule=eps, temperature_schedule=tau,
+    return Variant(rules=rules, exploration=exploration, epsilon_schedule=eps, temperature_schedule=tau,
                    random_q_init=random_init, traces=traces, track_memory=memory)
 
 

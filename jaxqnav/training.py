@@ -55,11 +55,11 @@ from ._fusion import materialize
 from ._pytree import pytree_dataclass
 from . import rng
 from .envs.contract import AutoResetOutput, check_environment
-from .hparams import (TRACE_CUTS, TRACE_DECAYS, TRACE_KINDS, TRACE_RESETS, TRACK_MEMORY, HParams, Variant, hparams_as_arrays,
-                      validate_hparams, variant_of)
+from .hparams import TRACK_MEMORY, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
 from .learning import exploration as explore
-from .learning.q_lambda import mark_trace, trace_update
-from .learning.q_learning import q_learning_td_error
+from .learning import rules
+from .learning.contract import NEXT_ACTION, POLICY_PROBABILITIES, Transition, pick
+from .learning.q_lambda import trace_update, watkins_traces
 from .learning.schedules import schedule_value
 
 __all__ = ["TrainOutput", "AgentState", "train", "train_with_probe", "record_episode", "init_agent", "run_block",
@@ -120,6 +120,9 @@ class AgentState:
         every lambda is 0: ``Variant.traces`` False).
       visited: bool ``[env.track_cells]``, the cells of the current episode
         (``HParams.track_memory``; ``[0]`` when no agent uses it).
+      next_action: int32, the action an on-policy rule (SARSA) bootstrapped
+        from at the previous step, which this step takes (read only when
+        ``time > 0``; unused by the other rules).
     """
 
     tables: Any
@@ -136,6 +139,7 @@ class AgentState:
     limit: Any
     traces: Any
     visited: Any
+    next_action: Any
 
 
 def validate_run_args(env, num_episodes) -> None:
@@ -205,6 +209,26 @@ def _action_from_words(words, q_values, hp: HParams, episode, variant: Variant, 
     return action
 
 
+def _policy_probabilities(q_values, hp: HParams, episode, variant: Variant):
+    """float32 ``[A]``: the distribution :func:`_action_from_words` draws from
+    (no track memory: the rules that read it refuse it)."""
+    probs = {}
+    if explore.EPSILON_GREEDY in variant.exploration:
+        epsilon = schedule_value(hp.epsilon_schedule, hp.epsilon, hp.epsilon_end, hp.epsilon_decay,
+                                 hp.epsilon_decay_episodes, episode, variant.epsilon_schedule)
+        probs[explore.EPSILON_GREEDY] = explore.epsilon_greedy_probabilities(q_values, epsilon)
+    if explore.BOLTZMANN in variant.exploration:
+        tau = schedule_value(hp.temperature_schedule, hp.temperature, hp.temperature_end,
+                             hp.temperature_decay, hp.temperature_decay_episodes, episode,
+                             variant.temperature_schedule)
+        probs[explore.BOLTZMANN] = explore.boltzmann_probabilities(q_values, tau)
+    codes = sorted(probs)
+    out = probs[codes[-1]]
+    for code in codes[:-1]:
+        out = jnp.where(hp.exploration == code, probs[code], out)
+    return out
+
+
 def select_action(key, q_values, hp: HParams, episode, variant: Variant = Variant()):
     """The exploration policy of ``hp`` at episode ``episode`` (schedules applied).
 
@@ -249,15 +273,6 @@ def step_autoreset(env, key, reset_key, env_state, action, params, truncate):
     done = terminated | truncate
     next_obs, next_state = _tree_where(done, (reset_obs, reset_state), (obs, stepped))
     return AutoResetOutput(obs, next_obs, next_state, reward, terminated, info)
-
-
-def _pick(values, index):
-    """``values[index]`` over the leading axis as a chain of selects (elementwise
-    over a batch, where a gather would be a scalar loop)."""
-    out = values[0]
-    for i in range(1, values.shape[0]):
-        out = jnp.where(index == i, values[i], out)
-    return out
 
 
 def init_agent(env, params, hp: HParams, key: jax.Array, num_episodes: int,
@@ -310,14 +325,29 @@ def init_agent(env, params, hp: HParams, key: jax.Array, num_episodes: int,
         limit=jnp.asarray(num_episodes if limit is None else limit, jnp.int32),
         traces=jnp.zeros((s, a) if variant.traces else (0, 0), jnp.float32),
         visited=visited,
+        next_action=jnp.int32(0),
     )
 
 
+def _policy_words(state: AgentState, time):
+    return rng.stream_words(*rng.fold_words(*state.episode_key, 2 * time + 1), 2)
+
+
 def _decide(env, state: AgentState, hp: HParams, variant: Variant):
-    """The action of this step and the environment's keys (module docstring)."""
-    policy_words = rng.stream_words(*rng.fold_words(*state.episode_key, 2 * state.time + 1), 2)
+    """The action of this step and the environment's keys (module docstring).
+
+    The action is drawn from the current table, except under an on-policy
+    rule (SARSA) after an episode's first step: it then takes the action its
+    previous update bootstrapped from (drawn with these same words, before
+    that update).
+    """
     allowed = _track_allowed(env, state.env_state, state.visited, hp) if _uses_track(env, variant) else None
-    action = materialize(_action_from_words(policy_words, state.row[:, 0], hp, state.episode, variant, allowed))
+    action = _action_from_words(_policy_words(state, state.time), state.row[:, 0], hp, state.episode, variant,
+                                allowed)
+    if NEXT_ACTION in rules.reads_of(variant.rules):
+        carried = _carries_action(hp, variant) & (state.time > 0)
+        action = jnp.where(carried, state.next_action, action)
+    action = materialize(action)
     env_key = rng.words_key(*rng.fold_words(*state.episode_key, 2 * state.time))
     next_episode_key = rng.fold_words(*state.agent_key, state.episode + 1)
     return action, env_key, next_episode_key
@@ -331,26 +361,20 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
     obs, next_obs, env_state, reward, terminated, info = step_autoreset(
         env, env_key, rng.words_key(*next_episode_key), state.env_state, action, params, truncated)
 
-    # Q-learning (eq. (2) of seed 000), and the average table's correction.
-    discount = hp.gamma * (1.0 - terminated.astype(jnp.float32))
-    q_sa = _pick(state.row[:, 0], action)
-    td = q_learning_td_error(q_sa, reward, discount, state.tables[obs, :, 0])
+    # The rule's TD error for this transition (jaxqnav.learning.contract),
+    # then its change: one entry, or the whole table along the traces.
+    q_t = state.tables[obs, :, 0]
+    transition = _transition(state, action, reward, terminated, q_t, hp, variant)
+    td = rules.td_error(hp.rule, transition, variant.rules)
     traces = state.traces
     if variant.traces:
-        tables, traces = _trace_update(state, action, td, hp, active, variant)
+        traces = watkins_traces(state.traces, state.obs, action, state.row[:, 0], state.time == 0, hp)
+        new_q = trace_update(state.tables[..., 0], traces, td, hp.alpha)
+        tables = _record_change(state.tables, new_q, state, active, variant)
     else:
-        new_q = jnp.where(active, q_sa + hp.alpha * td, q_sa)
-        if variant.q_mean:
-            lag_sa = _pick(state.row[:, 1], action)
-            new_lag = jnp.where(active, lag_sa - (new_q - q_sa) * state.episode.astype(jnp.float32), lag_sa)
-            values = [new_q, new_lag]
-            for i, budget in enumerate(variant.snapshots):
-                live = state.episode < budget
-                values += [jnp.where(live, new_q, _pick(state.row[:, 2 + 2 * i], action)),
-                           jnp.where(live, new_lag, _pick(state.row[:, 3 + 2 * i], action))]
-            tables = state.tables.at[state.obs, action].set(jnp.stack(values))
-        else:
-            tables = state.tables.at[state.obs, action, 0].set(new_q)
+        old = jnp.stack([pick(state.row[:, c], action) for c in range(state.row.shape[1])])
+        new_q = transition.q_tm1_a + hp.alpha * td
+        tables = state.tables.at[state.obs, action].set(_record_change(old, new_q, state, active, variant))
 
     episode_return = state.episode_return + reward
     episode_collisions = state.episode_collisions + info.collision.astype(jnp.int32)
@@ -368,6 +392,7 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
     time, episode_return, episode_collisions, episode_key = _tree_where(done, restarted, stepped)
     episode = state.episode + done.astype(jnp.int32)
     obs = materialize(next_obs)
+    next_action = state.next_action if transition.a_t is None else transition.a_t
     visited = state.visited
     if _uses_track(env, variant):
         tried = env.track_targets(state.env_state)[1][action]
@@ -387,43 +412,66 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
         limit=state.limit,
         traces=traces,
         visited=visited,
+        next_action=next_action,
     )
 
 
-def _trace_update(state: AgentState, action, td, hp: HParams, active, variant: Variant):
-    """Watkins' Q(lambda) (Sutton & Barto 7.6; seed 000's e(s, a), Steps 5-6).
+def _carries_action(hp: HParams, variant: Variant):
+    """bool: the agent's rule takes the next action it bootstrapped from (SARSA)."""
+    carried = jnp.bool_(False)
+    for code in variant.rules:
+        if NEXT_ACTION in rules.rule_of_code(code).reads:
+            carried = carried | (hp.rule == code)
+    return carried
 
-    The traces of the previous step decay by ``gamma * lambda`` (or by
-    ``lambda`` alone: ``trace_decay="lambda"``) now that the action taken
-    after it is known, or are cut to zero when that action was exploratory
-    (``trace_cut="watkins"``; ``"none"`` never cuts, as seed 000 writes it)
-    and at the start of an episode (unless ``trace_reset="never"``: seed
-    000's e = 0 once, in Step 1). Then ``e(s, a)`` is set to 1
-    (replacing traces) or incremented (accumulating), and every entry moves
-    by ``alpha * td * e``. With ``lambda = 0`` every trace but ``e(s, a) = 1`` is
-    zero, so this is plain Q-learning, value for value (tested).
+
+def _transition(state: AgentState, action, reward, terminated, q_t, hp: HParams, variant: Variant) -> Transition:
+    """The :class:`~jaxqnav.learning.contract.Transition` of this step, with the
+    optional fields only a rule present in the batch reads."""
+    reads = rules.reads_of(variant.rules)
+    next_action = probs = None
+    if NEXT_ACTION in reads:
+        # the next step's action, drawn with its words from Q(s_t, .) before
+        # the update (an episode's last step draws it with the words of a step
+        # that never runs: truncation bootstraps from it, termination does not)
+        next_action = _action_from_words(_policy_words(state, state.time + 1), q_t, hp, state.episode, variant)
+    if POLICY_PROBABILITIES in reads:
+        probs = _policy_probabilities(q_t, hp, state.episode, variant)
+    return Transition(
+        q_tm1_a=pick(state.row[:, 0], action),
+        r_t=reward,
+        discount_t=hp.gamma * (1.0 - terminated.astype(jnp.float32)),
+        q_t=q_t,
+        a_t=next_action,
+        probs_t=probs,
+    )
+
+
+def _record_change(old, new_q, state: AgentState, active, variant: Variant):
+    """The table channels after a rule changed Q: the one place where the
+    change's bookkeeping is done, for every rule.
+
+    ``old`` holds the channels ``[..., C]`` of the entries the rule changed
+    (``[C]`` for one entry, ``[S, A, C]`` for the whole table) and ``new_q``
+    their new Q values ``[...]``. A finished agent keeps its values bit for
+    bit; the average table's correction accumulates ``-k * (new - old)``
+    (``k`` the 0-based episode, module docstring); each snapshot follows
+    the change until its episode count is reached.
 
     Returns:
-      ``(tables, traces)``.
+      the new channels, shaped like ``old``.
     """
-    q_row = state.row[:, 0]
-    greedy = _pick(q_row, action) == jnp.max(q_row)
-    in_episode = (state.time > 0) | (hp.trace_reset == TRACE_RESETS["never"])
-    keep = in_episode & (greedy | (hp.trace_cut == TRACE_CUTS["none"]))
-    decay = jnp.where(hp.trace_decay == TRACE_DECAYS["lambda"], hp.lam, hp.gamma * hp.lam)
-    e = mark_trace(state.traces, state.obs, action, keep, decay, hp.traces == TRACE_KINDS["replacing"])
-    q = state.tables[..., 0]
-    new_q = trace_update(q, e, td, hp.alpha, active)
+    q = old[..., 0]
+    new_q = jnp.where(active, new_q, q)
     channels = [new_q]
     if variant.q_mean:
-        lag = state.tables[..., 1]
+        lag = old[..., 1]
         new_lag = jnp.where(active, lag - (new_q - q) * state.episode.astype(jnp.float32), lag)
         channels.append(new_lag)
         for i, budget in enumerate(variant.snapshots):
             live = state.episode < budget
-            channels += [jnp.where(live, new_q, state.tables[..., 2 + 2 * i]),
-                         jnp.where(live, new_lag, state.tables[..., 3 + 2 * i])]
-    return jnp.stack(channels, axis=-1), e
+            channels += [jnp.where(live, new_q, old[..., 2 + 2 * i]), jnp.where(live, new_lag, old[..., 3 + 2 * i])]
+    return jnp.stack(channels, axis=-1)
 
 
 def run_block(env, params, hp: HParams, num_episodes: int, variant: Variant, block_steps: int,

@@ -253,7 +253,7 @@ def np_schedule(kind, init, end, decay, decay_episodes, count) -> float:
 # --------------------------------------------------------- Watkins' Q(lambda)
 def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam, max_steps, exploration,
                      epsilon=0.1, temperature=1.0, schedule=("constant", None, None, None), traces="replacing",
-                     cut=True, choose_before_update=False):
+                     cut=True, choose_before_update=False, decay="gamma_lambda", reset="episode", q_init=0.0):
     """Sutton & Barto (1998), Figure 7.14, "Tabular version of Watkins's Q(lambda)", written out::
 
         Initialize Q(s, a) = 0 and e(s, a) = 0 for all s, a
@@ -273,7 +273,13 @@ def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam
             until s is terminal (or the horizon: max_steps steps)
 
     ``lam = 0`` is one-step Q-learning. Options: ``traces`` replacing or
-    accumulating; ``cut=False`` never cuts (seed 000's form);
+    accumulating; ``cut=False`` never cuts (seed 000's form); ``decay``
+    ``"lambda"`` multiplies the traces by lambda alone (seed 000's e <- 1 at
+    lambda 1); ``reset="never"`` sets e = 0 once, before the first episode
+    (seed 000's Step 1), instead of at every episode (the traces carried
+    into an episode then decay, or are cut, at its first step, as after any
+    step); ``q_init`` the
+    initial value of every entry;
     ``choose_before_update``: True chooses ``a'`` from Q before this step's
     update, as the box is printed; False chooses it after the update, as
     one-step Q-learning's box (Figure 6.12) chooses every action, and as
@@ -290,10 +296,12 @@ def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam
       ``(q, lengths, returns)``: float32 ``[S, A]``, episode lengths and returns.
     """
     n_states, n_actions = env.h * env.w, len(env.moves)
-    q = np.zeros((n_states, n_actions), np.float32)
+    q = np.full((n_states, n_actions), np.float32(q_init), np.float32)
     f32 = np.float32
+    trace_decay = f32(lam) if decay == "lambda" else f32(gamma * lam)
     kind, end, decay, decay_episodes = schedule
     lengths, returns = [], []
+    trace = np.zeros_like(q)
 
     def choose(s, row, e, t):
         words = np_words(*np_fold(*episode_key, 2 * t + 1), 2)
@@ -305,10 +313,16 @@ def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam
 
     for e in range(num_episodes):
         episode_key = np_fold(*key_words, e)
-        trace = np.zeros_like(q)
+        if reset == "episode":
+            trace = np.zeros_like(q)
         cell = env.reset()
         s = cell[0] * env.w + cell[1]
         a = choose(s, q[s], e, 0)
+        if reset == "never" and e > 0:
+            # the traces carried over decay (or are cut) at the new episode's
+            # first step, now that the action taken after them is known
+            greedy = q[s, a] == q[s].max()
+            trace = trace * trace_decay if (greedy or not cut) else np.zeros_like(trace)
         t, ret = 0, f32(0.0)
         while True:
             cell, r, terminated, _, _ = env.step(a)
@@ -327,7 +341,7 @@ def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam
             if not choose_before_update:
                 a2 = choose(s2, q[s2], e, t)
                 greedy = q[s2, a2] == q[s2].max()
-            trace = trace * f32(gamma * lam) if (greedy or not cut) else np.zeros_like(trace)
+            trace = trace * trace_decay if (greedy or not cut) else np.zeros_like(trace)
             s, a = s2, a2
         lengths.append(t)
         returns.append(float(ret))
@@ -407,3 +421,142 @@ def ref_train_batch(num_agents, height, width, n_obstacles, num_episodes, alpha,
         if motion == "teleport":
             obstacles = draw(pos)
     return out
+
+
+# ------------------------------------------------- tabular MDPs and one-step rules
+class RefTabular:
+    """A finite MDP given by its arrays, stepped in NumPy with jaxqnav's
+    random words (so a reference learner can be compared step for step):
+    episode ``e`` (the ``e``-th reset) draws its first state with word 0 of
+    ``E = fold(agent, e)``, step ``t`` draws ``s'`` with word 0 of
+    ``fold(E, 2t)``, both by inverse CDF on ``unit(word) * total``.
+
+    The interface is :class:`RefGrid`'s (``reset() -> cell``, ``step(a) ->
+    (cell, r, terminated, truncated, info)``, ``h``, ``w``, ``moves``), with a
+    state ``s`` as the cell ``(0, s)``, so :func:`watkins_q_lambda` runs on it.
+    """
+
+    def __init__(self, transitions, rewards, start, terminal, key_words, goal=None):
+        self.p = np.asarray(transitions, np.float32)
+        self.r = np.asarray(rewards, np.float32)
+        self.start = np.asarray(start, np.float32)
+        self.terminal = np.asarray(terminal, bool)
+        self.goal = self.terminal if goal is None else np.asarray(goal, bool)
+        self.h, self.w = 1, self.p.shape[0]
+        self.moves = list(range(self.p.shape[1]))
+        self.key_words = key_words
+        self.episode = -1
+
+    @staticmethod
+    def _sample(word, probabilities):
+        cdf = np.cumsum(probabilities, dtype=np.float32)
+        u = np.float32(np_unit(word) * cdf[-1])
+        return int(np.flatnonzero(cdf > u)[0])
+
+    def reset(self):
+        self.episode += 1
+        self.episode_key = np_fold(*self.key_words, self.episode)
+        self.t = 0
+        self.s = self._sample(np_words(*self.episode_key, 1)[0], self.start)
+        return (0, self.s)
+
+    def step(self, a):
+        word = np_words(*np_fold(*self.episode_key, 2 * self.t), 1)[0]
+        s2 = self._sample(word, self.p[self.s, a])
+        r = self.r[self.s, a, s2]
+        self.s, self.t = s2, self.t + 1
+        return (0, s2), float(r), bool(self.terminal[s2]), False, {"success": bool(self.goal[s2])}
+
+
+def np_policy_probabilities(q_values, exploration, epsilon, temperature):
+    """The behaviour policy's probabilities: epsilon / A + (1 - epsilon) on the
+    greedy actions shared equally; or the softmax at ``temperature`` (the best
+    action's weight exactly 1)."""
+    q = np.asarray(q_values, np.float32)
+    if exploration == "epsilon_greedy":
+        ties = (q == q.max()).astype(np.float32)
+        return (np.float32(epsilon) / np.float32(len(q)) + (np.float32(1.0) - np.float32(epsilon)) * ties / ties.sum()
+                ).astype(np.float32)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        weights = np.where(q == q.max(), np.float32(1.0), np.exp((q - q.max()) / np.float32(temperature)))
+    weights = weights.astype(np.float32)
+    return (weights / weights.sum()).astype(np.float32)
+
+
+def one_step_td(env, key_words, num_episodes, *, rule, alpha, gamma, max_steps, exploration="epsilon_greedy",
+                epsilon=0.1, temperature=1.0, schedule=("constant", None, None, None), q_init=0.0):
+    """One-step Q-learning, SARSA or expected SARSA, as Sutton & Barto (2018)
+    print them (sections 6.4-6.6), written out::
+
+        Initialize Q(s, a) = q_init for all s, a
+        Loop for each episode:
+            Initialize S; choose A from S using the policy derived from Q
+            Loop for each step of the episode:
+                Take action A, observe R, S'
+                q_learning:      target = R + gamma max_a Q(S', a)
+                sarsa:           choose A' from S' (policy from Q); target = R + gamma Q(S', A')
+                expected_sarsa:  target = R + gamma sum_a pi(a | S') Q(S', a)
+                (target = R when S' is terminal)
+                Q(S, A) <- Q(S, A) + alpha [target - Q(S, A)]
+                S <- S'; A <- A' (sarsa) or choose A from S' (the others)
+            until S is terminal or max_steps steps were taken
+
+    A time-limit cut still bootstraps (the episode ends, the state is not
+    terminal). Randomness is jaxqnav's key layout, with the NumPy hash32
+    above: the action at step ``t`` of episode ``e`` from words 0-1 of
+    ``fold(fold(agent, e), 2t + 1)`` (SARSA's ``A'`` after the last step
+    of an episode is drawn with the words of step ``t + 1``, never taken).
+
+    Returns:
+      ``(q, lengths, returns, successes)``.
+    """
+    n_states, n_actions = env.h * env.w, len(env.moves)
+    q = np.full((n_states, n_actions), np.float32(q_init), np.float32)
+    f32 = np.float32
+    kind, end, decay, decay_episodes = schedule
+    lengths, returns, successes = [], [], []
+
+    def params_of(e):
+        if exploration == "epsilon_greedy":
+            return np_schedule(kind, epsilon, end, decay, decay_episodes, e), temperature
+        return epsilon, np_schedule(kind, temperature, end, decay, decay_episodes, e)
+
+    def choose(row, e, t):
+        words = np_words(*np_fold(*episode_key, 2 * t + 1), 2)
+        eps, tau = params_of(e)
+        if exploration == "epsilon_greedy":
+            return np_epsilon_greedy(words, row, f32(eps))
+        return np_boltzmann(words[1], row, f32(tau))[0]
+
+    for e in range(num_episodes):
+        episode_key = np_fold(*key_words, e)
+        cell = env.reset()
+        s = cell[0] * env.w + cell[1]
+        a = choose(q[s], e, 0)
+        t, ret = 0, f32(0.0)
+        while True:
+            cell, r, terminated, _, info = env.step(a)
+            s2 = cell[0] * env.w + cell[1]
+            t += 1
+            ret = f32(ret + f32(r))
+            if rule == "q_learning":
+                boot = q[s2].max()
+            elif rule == "sarsa":
+                a2 = choose(q[s2].copy(), e, t)
+                boot = q[s2, a2]
+            elif rule == "expected_sarsa":
+                eps, tau = params_of(e)
+                boot = np.sum(np_policy_probabilities(q[s2], exploration, eps, tau) * q[s2], dtype=np.float32)
+            else:
+                raise ValueError(rule)
+            target = f32(f32(r) + (f32(0.0) if terminated else f32(gamma) * f32(boot)))
+            q[s, a] = f32(q[s, a] + f32(alpha) * f32(target - q[s, a]))
+            if terminated or t >= max_steps:
+                break
+            if rule != "sarsa":
+                a2 = choose(q[s2], e, t)
+            s, a = s2, a2
+        lengths.append(t)
+        returns.append(float(ret))
+        successes.append(bool(info.get("success", False)) if isinstance(info, dict) else False)
+    return q, np.array(lengths), np.array(returns, np.float32), np.array(successes)

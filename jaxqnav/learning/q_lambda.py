@@ -35,7 +35,16 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["mark_trace", "trace_update"]
+from .contract import pick
+
+__all__ = ["mark_trace", "trace_update", "watkins_traces", "TRACE_KINDS", "TRACE_CUTS", "TRACE_DECAYS",
+           "TRACE_RESETS"]
+
+# The trace options, stored as int codes in HParams (sweepable).
+TRACE_KINDS = {"replacing": 0, "accumulating": 1}
+TRACE_CUTS = {"watkins": 0, "none": 1}
+TRACE_DECAYS = {"gamma_lambda": 0, "lambda": 1}
+TRACE_RESETS = {"episode": 0, "never": 1}
 
 
 def mark_trace(e: jax.Array, s_t, a_t, keep, decay, replacing) -> jax.Array:
@@ -69,3 +78,32 @@ def trace_update(q: jax.Array, e: jax.Array, td, alpha, apply=True) -> jax.Array
       apply: bool (may be traced); False returns ``q`` bit for bit.
     """
     return jnp.where(apply, q + alpha * (td * e), q)
+
+
+def watkins_traces(e: jax.Array, s_tm1, a_tm1, q_tm1: jax.Array, first_step, hp) -> jax.Array:
+    """The traces for this step's update: the carried state of the trace rule.
+
+    The previous step's traces decay by ``gamma * lam`` (``hp.trace_decay ==
+    "gamma_lambda"``) or by ``lam`` (``"lambda"``) now that the action taken
+    after them is known; they are cut to zero instead when that action was
+    exploratory (not greedy for ``Q(s_tm1, .)``; ``hp.trace_cut == "watkins"``)
+    and at the first step of an episode (unless ``hp.trace_reset ==
+    "never"``). Then ``e(s_tm1, a_tm1)`` is set to 1 (replacing) or
+    incremented (accumulating); see :func:`mark_trace`.
+
+    Args:
+      e: float32 ``[S, A]`` traces after the previous step.
+      s_tm1, a_tm1: int32 scalars, the state and the action taken now.
+      q_tm1: float32 ``[A]``, ``Q(s_tm1, .)`` before the update (greedy test).
+      first_step: bool scalar, the step is the first of its episode.
+      hp: :class:`~jaxqnav.hparams.HParams` of scalars (``gamma``, ``lam``,
+        ``traces``, ``trace_cut``, ``trace_decay``, ``trace_reset``).
+
+    Returns:
+      float32 ``[S, A]`` traces; the update is then :func:`trace_update`.
+    """
+    greedy = pick(q_tm1, a_tm1) == jnp.max(q_tm1)
+    in_episode = ~first_step | (hp.trace_reset == TRACE_RESETS["never"])
+    keep = in_episode & (greedy | (hp.trace_cut == TRACE_CUTS["none"]))
+    decay = jnp.where(hp.trace_decay == TRACE_DECAYS["lambda"], hp.lam, hp.gamma * hp.lam)
+    return mark_trace(e, s_tm1, a_tm1, keep, decay, hp.traces == TRACE_KINDS["replacing"])

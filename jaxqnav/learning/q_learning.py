@@ -13,7 +13,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["q_learning_td_error", "q_learning_update"]
+from .contract import Transition
+
+__all__ = ["QLearning", "q_learning_td_error", "q_learning_update"]
 
 
 def q_learning_td_error(q_tm1_a: jax.Array, r_t: jax.Array, discount_t: jax.Array, q_t: jax.Array) -> jax.Array:
@@ -52,3 +54,21 @@ def q_learning_update(q, s_tm1, a_tm1, r_t, discount_t, s_t, alpha, apply=True):
     new = q_sa + alpha * td
     new = jnp.where(apply, new, q_sa)
     return q.at[s_tm1, a_tm1].set(new), new - q_sa
+
+
+class QLearning:
+    """Watkins' one-step Q-learning as an :class:`~jaxqnav.learning.contract.UpdateRule`.
+
+    Off-policy: the target bootstraps from the greedy value ``max_a Q(s_t, a)``
+    whatever the behaviour policy does next. With ``HParams.lam > 0`` its TD
+    error moves along Watkins' eligibility traces (Q(lambda),
+    :mod:`jaxqnav.learning.q_lambda`).
+    """
+
+    name = "q_learning"
+    reads = frozenset()
+    traces = True
+    citation = "Watkins (1989); Sutton & Barto (2018) eq. (6.8); eq. (2) of seed 000"
+
+    def td_error(self, t: Transition) -> jax.Array:
+        return q_learning_td_error(t.q_tm1_a, t.r_t, t.discount_t, t.q_t)
