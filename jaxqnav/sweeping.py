@@ -119,7 +119,7 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
       params: the env's params (names the sweepable env fields; without it
         only ``SWEEPABLE_PARAMS``).
       env: when given with ``params``, a swept env field the env never reads
-        (``env.used_params()``) is refused, and every swept env value is
+        (:func:`jaxqnav.envs.contract.used_params`) is refused, and every swept env value is
         checked by ``env.validate_params`` (one field at a time) before
         anything runs.
 

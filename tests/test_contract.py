@@ -149,3 +149,40 @@ def test_what_is_not_an_environment_is_refused_by_name():
         jq.train(params, params, jq.HParams(), jax.random.key(0), 2)
     with pytest.raises(TypeError, match="env: expected an environment"):
         jq.evaluate("TeleportGrid-10x10", params, jnp.zeros((100, 4)), jax.random.key(0), 2, 5)
+
+
+_GRID_ALWAYS = {"start", "goal", "reward_goal", "reward_collision", "reward_step"}
+
+
+@pytest.mark.parametrize("spec, expected", [
+    # a static map reads its walls; 4-connected, so no diagonal reward
+    (dict(motion="static", n_obstacles=0), _GRID_ALWAYS | {"obstacle_map"}),
+    (dict(motion="static", n_obstacles=0, connectivity=8), _GRID_ALWAYS | {"obstacle_map", "reward_diagonal_step"}),
+    # full teleport sampling moves a layout with move_probability; no walls unless asked
+    (dict(motion="teleport", n_obstacles=3), _GRID_ALWAYS | {"move_probability"}),
+    (dict(motion="teleport", n_obstacles=3, walls=True), _GRID_ALWAYS | {"move_probability", "obstacle_map"}),
+    # marginal sampling requires move_probability 1 and never reads it
+    (dict(motion="teleport", n_obstacles=3, obstacle_sampling="marginal"), _GRID_ALWAYS),
+    # wandering obstacles start on obstacle_start and move with move_probability
+    (dict(motion="wander", n_obstacles=2), _GRID_ALWAYS | {"obstacle_start", "move_probability"}),
+])
+def test_used_params_of_grid_specs_by_hand(spec, expected):
+    env = jq.GridWorld(jq.GridSpec(height=4, width=5, **spec))
+    assert used_params(env, env.default_params()) == expected
+
+
+def test_used_params_of_the_street_graph_and_a_tabular_mdp():
+    env, params = jq.make("StreetGraph-Irregular")
+    reads = used_params(env, params)
+    # without a goal schedule the period is never read; with one it is
+    assert "goal_period" not in reads and {"goal", "start", "xy", "next_goals"} <= reads
+    moving = params.replace(next_goals=jnp.array([9, 25], jnp.int32), goal_period=jnp.int32(10))
+    assert {"goal_period", "next_goals"} <= used_params(env, moving)
+    env, params = _made("tabular_mdp:FrozenLake-4x4")
+    assert used_params(env, params) == set(params_fields(params))
+
+
+def test_a_sweep_over_a_field_the_street_graph_never_reads_is_refused():
+    env, params = jq.make("StreetGraph-Irregular")
+    with pytest.raises(ValueError, match="never reads 'goal_period'"):
+        jq.sweep(env, params, grid={"goal_period": [0, 5]}, num_seeds=1, num_episodes=2)

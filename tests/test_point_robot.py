@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import jaxqnav as jq
 from jaxqnav.envs import PointRobot, PointRobotParams, PointRobotSpec, random_layout
+from jaxqnav.envs.contract import used_params
 from jaxqnav.envs.point_robot import layout_is_feasible, ray_distances
 
 DEG = math.pi / 180
@@ -323,43 +324,32 @@ def test_goal_rewards_of_a_time_cost_and_of_rotating_in_place():
     assert float(r) == pytest.approx(-0.35, abs=1e-6)
 
 
-def _used_inputs(fn, params):
-    """Which leaves of ``params`` the jaxpr of ``fn(params)`` needs for its
-    outputs: a backward pass over the equations, counting every input of an
-    equation whose output is needed (conservative inside nested jaxprs)."""
-    leaves, treedef = jax.tree.flatten(params)
-    closed = jax.make_jaxpr(lambda *xs: fn(jax.tree.unflatten(treedef, xs)))(*leaves)
-    jaxpr = closed.jaxpr
-    needed = {v for v in jaxpr.outvars if isinstance(v, jax.extend.core.Var)}
-    for eqn in reversed(jaxpr.eqns):
-        if any(v in needed for v in eqn.outvars):
-            needed |= {v for v in eqn.invars if isinstance(v, jax.extend.core.Var)}
-    names = [f.name for f in dataclasses.fields(params)]
-    return {name for name, var in zip(names, jaxpr.invars) if var in needed}
+# The params each spec reads, by hand from the env's docstring and code:
+# always the arena, obstacles, sensing and collision; the sectors need the
+# target, the LIDAR its range; rotate5 moves by step_length and two turns,
+# vw3 by velocities over dt; the goal task adds its reward terms (and
+# reward_rotate under rotate5), the avoid task the LIDAR reward weights.
+_ALWAYS = {"arena", "start", "start_heading", "centers", "radii", "sensor_range", "collision_distance",
+           "reward_collision", "d_safe", "d_min"}
+_GOAL = {"target", "target_radius", "r_distance", "r_angle", "r0", "reward_step", "reward_goal"}
+_AVOID = {"lidar_range", "lidar_collision", "lidar_collision_edge_weight", "r2_edge_weight", "r2_sign"}
 
 
-@pytest.mark.parametrize("spec", [
-    PointRobotSpec(n_obstacles=2, discretiser="sectors", actions="rotate5", task="goal", n_rays=5),
-    PointRobotSpec(n_obstacles=2, discretiser="lidar", actions="vw3", task="avoid", n_rays=5),
-    PointRobotSpec(n_obstacles=2, discretiser="lidar", actions="rotate5", task="goal", n_rays=5),
-    PointRobotSpec(n_obstacles=2, discretiser="sectors", actions="vw3", task="avoid", n_rays=5),
+@pytest.mark.parametrize("spec, expected", [
+    (PointRobotSpec(n_obstacles=2, discretiser="sectors", actions="rotate5", task="goal", n_rays=5),
+     _ALWAYS | {"target"} | {"step_length", "turn_large", "turn_small"} | _GOAL | {"reward_rotate"}),
+    (PointRobotSpec(n_obstacles=2, discretiser="lidar", actions="vw3", task="avoid", n_rays=5),
+     _ALWAYS | {"lidar_range"} | {"v_forward", "v_turn", "omega", "dt"} | _AVOID),
+    (PointRobotSpec(n_obstacles=2, discretiser="lidar", actions="rotate5", task="goal", n_rays=5),
+     _ALWAYS | {"lidar_range"} | {"step_length", "turn_large", "turn_small"} | _GOAL | {"reward_rotate"}),
+    (PointRobotSpec(n_obstacles=2, discretiser="sectors", actions="vw3", task="avoid", n_rays=5),
+     _ALWAYS | {"target"} | {"v_forward", "v_turn", "omega", "dt"} | _AVOID),
 ])
-def test_used_params_are_exactly_the_fields_reset_and_step_read(spec):
+def test_used_params_are_exactly_the_fields_reset_and_step_read(spec, expected):
     env = PointRobot(spec)
     params = env.make_params(arena=(20.0, 20.0), start=(5.0, 5.0), target=(15.0, 15.0),
                              centers=[[10.0, 10.0], [3.0, 15.0]], radii=[1.0, 1.5])
-
-    def run(p):
-        obs, state = env.reset(jax.random.key(0), p)
-        outs = [obs, state]
-        for action in range(env.num_actions):
-            outs.append(env.step(jax.random.key(0), state, jnp.int32(action), p))
-        return outs
-
-    assert _used_inputs(run, params) == set(env.used_params())
-    for name in registered_names():
-        env, _ = jq.make(name)
-        assert env.used_params() <= {f.name for f in dataclasses.fields(PointRobotParams)}
+    assert used_params(env, params) == expected
 
 
 def registered_names():

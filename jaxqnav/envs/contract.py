@@ -24,10 +24,12 @@ Optional members, used when present:
 * ``step_autoreset(key, reset_key, state, action, params, truncate) ->
   AutoResetOutput`` (a fused step-then-reset; otherwise the trainer calls
   ``step`` and ``reset`` and selects);
-* ``used_params() -> frozenset[str]``: the params fields ``reset``/``step``
-  read for this spec. A sweep over a field the env accepts but never reads
-  is refused (it would repeat one run under several labels); an env without
-  the method is taken to read every field.
+
+Which params fields a world reads is derived, not declared:
+:func:`used_params` traces ``reset``, ``step`` and ``step_autoreset`` with
+the params as inputs and keeps the fields their outputs depend on. A sweep
+over a field the env accepts but never reads for its spec is refused (it
+would repeat one run under several labels).
 
 Static settings (``spec``) and the env object are hashable (frozen
 dataclasses): they are compile-time constants and cache keys.
@@ -36,9 +38,11 @@ dataclasses): they are compile-time constants and cache keys.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import jax
+import jax.numpy as jnp
 
 __all__ = ["Environment", "ResetOutput", "StepOutput", "AutoResetOutput", "StepInfo", "params_fields",
            "used_params", "check_environment"]
@@ -144,8 +148,47 @@ def params_fields(params) -> tuple[str, ...]:
 
 
 def used_params(env, params) -> frozenset[str]:
-    """The params fields ``env`` reads: ``env.used_params()`` when it has the
-    method, else every field of ``params``."""
-    if hasattr(env, "used_params"):
-        return frozenset(env.used_params())
-    return frozenset(params_fields(params))
+    """The params fields ``env`` reads for its spec, derived from its code.
+
+    ``reset``, ``step`` (with a traced action, so every action's code is
+    live) and, when the env has it, ``step_autoreset`` are traced with every
+    params leaf as an input; a field is read when an output depends on one
+    of its leaves (a backward pass over the traced equations, counting every
+    input of an equation whose output is needed, so a field used anywhere
+    inside a loop or a branch counts). Fields the env's Python code skips
+    for its spec (``reward_diagonal_step`` on a 4-connected grid, a street
+    graph's ``goal_period`` without ``next_goals``) and fields that are None
+    are not read.
+
+    Args:
+      env: an :class:`Environment`.
+      params: its params (concrete; their shapes and dtypes matter, not their
+        values).
+
+    Returns:
+      frozenset of field names.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
+    names = tuple(str(path[0].name) if hasattr(path[0], "name") else str(path[0]) for path, _ in leaves)
+    avals = tuple(jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x)) for _, x in leaves)
+    return _traced_reads(env, treedef, names, avals)
+
+
+@functools.lru_cache(maxsize=256)
+def _traced_reads(env, treedef, names, avals) -> frozenset[str]:
+    def run(action, truncate, *xs):
+        p = jax.tree.unflatten(treedef, xs)
+        key = jax.random.key(0)
+        obs, state = env.reset(key, p)
+        outs = [obs, state, env.step(key, state, action, p)]
+        if hasattr(env, "step_autoreset"):
+            outs.append(env.step_autoreset(key, key, state, action, p, truncate))
+        return outs
+
+    jaxpr = jax.make_jaxpr(run)(jnp.int32(0), jnp.bool_(False), *avals).jaxpr
+    var = jax.extend.core.Var
+    needed = {v for v in jaxpr.outvars if isinstance(v, var)}
+    for eqn in reversed(jaxpr.eqns):
+        if any(v in needed for v in eqn.outvars):
+            needed |= {v for v in eqn.invars if isinstance(v, var)}
+    return frozenset(name for name, v in zip(names, jaxpr.invars[2:]) if v in needed)

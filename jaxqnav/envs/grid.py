@@ -597,24 +597,6 @@ class GridWorld:
             return  # a batch of params: checked where it was built
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
 
-    def used_params(self) -> frozenset[str]:
-        """The :class:`GridParams` fields ``reset``/``step`` read for this spec:
-        ``obstacle_map`` only for ``static`` maps and moving obstacles with
-        ``walls``, ``obstacle_start`` only for ``wander``,
-        ``reward_diagonal_step`` only with 8-connectivity, ``move_probability``
-        only for ``wander`` and full ``teleport`` sampling (``marginal``
-        requires it to be 1 and never reads it)."""
-        used = {"start", "goal", "reward_goal", "reward_collision", "reward_step"}
-        if self.spec.motion == "static" or self.spec.walls:
-            used.add("obstacle_map")
-        if self.spec.motion == "wander":
-            used.add("obstacle_start")
-        if self.spec.connectivity == 8:
-            used.add("reward_diagonal_step")
-        if self.spec.motion == "wander" or self._has_layout:
-            used.add("move_probability")
-        return frozenset(used)
-
     # --------------------------------------------------------------- helpers
     def _cell_index(self, rc: jax.Array) -> jax.Array:
         return (rc[..., 0] * self.spec.width + rc[..., 1]).astype(jnp.int32)

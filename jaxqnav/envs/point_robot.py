@@ -90,8 +90,8 @@ Params and constants: every value above that is a field of
 :class:`PointRobotParams` is traced (sweepable); the sector edges (30
 degrees), the LIDAR segment edges (25, 50 degrees: the paper's thirds of
 75), the ray fans and the paper's reward magnitudes of seed 001 (0.2, 0.8)
-are constants of this module. :meth:`PointRobot.used_params` lists the
-params a spec reads. The environment has no time limit; the horizon belongs
+are constants of this module. :func:`jaxqnav.envs.contract.used_params` derives
+the params a spec reads. The environment has no time limit; the horizon belongs
 to the trainer.
 """
 
@@ -390,28 +390,6 @@ class PointRobot:
         x1, x2 = divmod(x12, 3)
         x3, x4 = divmod(x34, 4)
         return {"x1": x1, "x2": x2, "x3": x3, "x4": x4}
-
-    def used_params(self) -> frozenset[str]:
-        """The :class:`PointRobotParams` fields that ``reset`` and ``step`` read
-        for this spec (a sweep over any other field would change nothing)."""
-        spec = self.spec
-        used = {"arena", "start", "start_heading", "centers", "radii", "sensor_range", "collision_distance",
-                "reward_collision", "d_safe", "d_min"}
-        if spec.discretiser == "sectors":
-            used |= {"target"}
-        else:
-            used |= {"lidar_range"}
-        if spec.actions == "rotate5":
-            used |= {"step_length", "turn_large", "turn_small"}
-        else:
-            used |= {"v_forward", "v_turn", "omega", "dt"}
-        if spec.task == "goal":
-            used |= {"target", "target_radius", "r_distance", "r_angle", "r0", "reward_step", "reward_goal"}
-            if spec.actions == "rotate5":
-                used |= {"reward_rotate"}
-        else:
-            used |= {"lidar_range", "lidar_collision", "lidar_collision_edge_weight", "r2_edge_weight", "r2_sign"}
-        return frozenset(used)
 
     # ---------------------------------------------------------------- params
     def make_params(self, **values) -> PointRobotParams:

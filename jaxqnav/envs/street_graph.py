@@ -379,12 +379,6 @@ class StreetGraph:
             return
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
 
-    def used_params(self) -> frozenset[str]:
-        """The params fields ``reset``/``step`` read: all of them, for both
-        views (the goal schedule ``next_goals``/``goal_period`` drives the goal
-        of every episode; the rewards every move)."""
-        return frozenset(f.name for f in dataclasses.fields(StreetGraphParams))
-
     # ------------------------------------------------------------- dynamics
     def choose_street(self, params: StreetGraphParams, node, action, heading_offset=0.0) -> jax.Array:
         """int32 neighbour slot the robot takes from ``node`` with heading ``action``

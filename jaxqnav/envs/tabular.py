@@ -215,11 +215,6 @@ class TabularMDP:
                             valid_move=jnp.ones(p.shape[:-1], bool))
 
     # ------------------------------------------------------------------- API
-    def used_params(self) -> frozenset[str]:
-        """Every field: reset reads ``start``, step ``transitions``, ``rewards``,
-        ``terminal`` and ``goal``."""
-        return frozenset(f.name for f in dataclasses.fields(TabularParams))
-
     def reset(self, key: jax.Array, params: TabularParams) -> ResetOutput:
         """``ResetOutput(obs, state)`` with ``s_0 ~ params.start`` (one word of ``key``)."""
         (word,) = rng.stream_words(*rng.key_words(key), 1)
