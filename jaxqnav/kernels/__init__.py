@@ -1,0 +1,311 @@
+"""Native CPU kernels called from JAX through XLA's FFI (first slice of issue 25).
+
+:func:`run_agents_native` runs a batch of tabular Q-learning agents on a grid world with the
+C++ kernel ``grid_qlearning.cc`` and returns what :func:`jaxqnav.training.run_agents` returns
+for the same inputs, bit for bit (``tests/test_kernels.py``), for the configuration it
+supports (:func:`unsupported` names the first field that is not):
+
+* ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles) or ``"teleport"``
+  (``TeleportGrid-10x10``: the layout re-drawn with probability ``move_probability`` after
+  every step), ``connectivity=4``, ``observation="cell"``, ``obstacle_sampling="full"``,
+  ``walls=False``, distinct (``obstacle_overlap=False``, at most 256 obstacles) or
+  independent (``True``) obstacles;
+* epsilon-greedy with a constant epsilon and jaxqnav's random tie-breaking, a constant Q
+  init (``q_init_low == q_init_high``), ``lam = 0``, ``track_memory="off"``;
+* the averaged table (``q_mean``), the packed episode metrics, auto-reset, truncation at
+  ``max_steps`` and per-agent episode limits (no snapshots).
+
+The shared library is built on first use with the system ``g++`` into a per-user cache folder
+(``$JAXQNAV_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/jaxqnav/kernels``, else
+``~/.cache/jaxqnav/kernels``) named by a hash of the sources, the flags, the compiler's version
+and the FFI headers' folder; :func:`available` says whether that worked and, if not, why.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from .. import rng
+
+__all__ = ["available", "run_agents_native", "unsupported", "library_path", "native_isa", "ISAS",
+           "TARGET_NAME", "CXXFLAGS"]
+
+TARGET_NAME = "jaxqnav_grid_qlearning"
+_SOURCES = ("grid_qlearning.cc", "grid_qlearning_lanes.inc")
+CXXFLAGS = ("-O3", "-std=c++17", "-fPIC", "-shared", "-ffp-contract=off", "-pthread", "-Wno-psabi")
+ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
+_MOTIONS = {"static": 0, "teleport": 1}
+# XLA:CPU's fused multiply-adds in the JAX step (bit 1: TD target, 2: Q update, 4: the
+# average's correction; see grid_qlearning.cc). Found by comparing with the JAX path: all
+# three are contracted (any other choice differs in the last bits within a few episodes).
+_FMA = 7
+
+_lock = threading.Lock()
+_state: dict = {}
+
+
+def _cache_dir() -> Path:
+    if os.environ.get("JAXQNAV_KERNEL_CACHE"):
+        return Path(os.environ["JAXQNAV_KERNEL_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "jaxqnav" / "kernels"
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CXX") or shutil.which("g++")
+
+
+def _build() -> Path:
+    """Compile the library (once per source hash) and return its path; raises RuntimeError."""
+    cxx = _compiler()
+    if cxx is None:
+        raise RuntimeError("no C++ compiler (g++ not on PATH and $CXX unset)")
+    include = jax.ffi.include_dir()
+    here = Path(__file__).parent
+    try:
+        version = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError) as e:
+        raise RuntimeError(f"C++ compiler {cxx!r} does not run: {e}") from None
+    digest = hashlib.sha256()
+    for name in _SOURCES:
+        digest.update((here / name).read_bytes())
+    digest.update("\0".join((cxx, version, include) + CXXFLAGS).encode())
+    out_dir = _cache_dir()
+    target = out_dir / f"grid_qlearning-{digest.hexdigest()[:16]}.so"
+    if target.exists():
+        return target
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+    os.close(fd)
+    cmd = [cxx, *CXXFLAGS, f"-I{include}", str(here / _SOURCES[0]), "-o", tmp]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    except (OSError, subprocess.SubprocessError) as e:
+        os.unlink(tmp)
+        raise RuntimeError(f"building the kernel failed: {e}") from None
+    if done.returncode != 0:
+        os.unlink(tmp)
+        raise RuntimeError(f"building the kernel failed ({' '.join(cmd)}):\n{done.stderr[-2000:]}")
+    os.replace(tmp, target)  # atomic: concurrent builders agree
+    return target
+
+
+def _load():
+    with _lock:
+        if "ok" in _state:
+            return _state
+        try:
+            path = _build()
+            lib = ctypes.CDLL(str(path))
+            jax.ffi.register_ffi_target(TARGET_NAME, jax.ffi.pycapsule(lib.JaxqnavGridQLearning), platform="cpu")
+            lib.jaxqnav_grid_qlearning_isa.restype = ctypes.c_int
+            _state.update(ok=True, reason="", lib=lib, path=path)
+        except Exception as e:  # noqa: BLE001 - any failure means "not available", with its reason
+            _state.update(ok=False, reason=f"{type(e).__name__}: {e}", lib=None, path=None)
+        return _state
+
+
+def available() -> tuple[bool, str]:
+    """``(True, "")`` when the kernel is built and registered, else ``(False, reason)``."""
+    st = _load()
+    return st["ok"], st["reason"]
+
+
+def library_path() -> Path | None:
+    """The loaded shared library (None when unavailable)."""
+    return _load()["path"]
+
+
+def native_isa() -> str | None:
+    """The instruction set ``isa="auto"`` uses on this CPU (None when unavailable)."""
+    st = _load()
+    if not st["ok"]:
+        return None
+    code = st["lib"].jaxqnav_grid_qlearning_isa()
+    return {v: k for k, v in ISAS.items()}[code]
+
+
+# ------------------------------------------------------------------ support check
+def _concrete(x):
+    if isinstance(x, jax.core.Tracer):
+        return None
+    return np.asarray(x)
+
+
+def unsupported(env, hp) -> str | None:
+    """None when the kernel runs ``env`` with ``hp``, else a sentence naming the first field
+    that it does not support. Code-path fields of ``hp`` must be concrete (not traced)."""
+    from ..envs.grid import GridWorld
+    from ..hparams import SCHEDULE_KINDS, TRACK_MEMORY
+    from ..learning.exploration import EPSILON_GREEDY
+
+    if not isinstance(env, GridWorld):
+        return f"env: the native kernel runs GridWorld only, got {type(env).__name__}"
+    spec = env.spec
+    if spec.motion not in _MOTIONS:
+        return f"motion: the native kernel supports {sorted(_MOTIONS)}, got {spec.motion!r}"
+    if spec.connectivity != 4:
+        return f"connectivity: the native kernel supports 4, got {spec.connectivity}"
+    if spec.observation != "cell":
+        return f"observation: the native kernel supports 'cell', got {spec.observation!r}"
+    if spec.obstacle_sampling != "full":
+        return f"obstacle_sampling: the native kernel supports 'full', got {spec.obstacle_sampling!r}"
+    if spec.walls:
+        return "walls: the native kernel does not support walls with moving obstacles"
+    if spec.motion == "teleport" and not spec.obstacle_overlap and spec.n_obstacles > 256:
+        return f"n_obstacles: at most 256 distinct obstacles in the native kernel, got {spec.n_obstacles}"
+    checks = (
+        ("exploration", lambda v: np.all(v == EPSILON_GREEDY), "'epsilon_greedy'"),
+        ("epsilon_schedule", lambda v: np.all(v == SCHEDULE_KINDS["constant"]), "'constant'"),
+        ("track_memory", lambda v: np.all(v == TRACK_MEMORY["off"]), "'off'"),
+        ("lam", lambda v: np.all(v == 0), "0"),
+    )
+    for field, ok, wanted in checks:
+        value = _concrete(getattr(hp, field))
+        if value is None:
+            return f"{field}: must be concrete (not traced) for the native kernel: it selects the code path"
+        if not ok(value):
+            return f"{field}: the native kernel supports {wanted} only"
+    low, high = _concrete(hp.q_init_low), _concrete(hp.q_init_high)
+    if low is None or high is None:
+        return "q_init_low, q_init_high: must be concrete (not traced) for the native kernel"
+    if np.any(np.broadcast_arrays(low, high)[0] != np.broadcast_arrays(low, high)[1]):
+        return "q_init_high: the native kernel supports a constant Q init (q_init_low == q_init_high) only"
+    return None
+
+
+# ------------------------------------------------------------------------- call
+_PARAM_FIELDS = ("start", "goal", "obstacle_map", "reward_goal", "reward_collision", "reward_step",
+                 "move_probability")
+
+
+def _per_agent(name, value, n, dtype, tail=()):
+    """``value`` as ``dtype [n, *tail]``: a shared value is broadcast, a per-agent one checked."""
+    x = jnp.asarray(value)
+    if x.dtype != dtype:
+        if not (jnp.issubdtype(x.dtype, jnp.floating) and jnp.issubdtype(dtype, jnp.floating)) and \
+                not (jnp.issubdtype(x.dtype, jnp.integer) and jnp.issubdtype(dtype, jnp.integer)) and \
+                not (x.dtype == jnp.bool_ and dtype == jnp.uint8):
+            raise ValueError(f"{name}: expected {jnp.dtype(dtype).name} values, got {x.dtype}")
+        x = x.astype(dtype)
+    if x.shape == tuple(tail):
+        return jnp.broadcast_to(x, (n,) + tuple(tail))
+    if x.shape == (n,) + tuple(tail):
+        return x
+    raise ValueError(f"{name}: expected shape {tuple(tail)} (shared) or {(n,) + tuple(tail)} (one per agent), "
+                     f"got {x.shape}")
+
+
+def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
+                      isa: str = "auto", threads: int = 0):
+    """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
+    :class:`~jaxqnav.training.TrainOutput`, bit for bit; no snapshots).
+
+    Args:
+      env, params: a supported ``GridWorld`` (see the module docstring) and its params.
+      hp: :class:`~jaxqnav.hparams.HParams` whose fields are scalars or arrays ``[B]``
+        (codes as from ``hparams_as_arrays`` or names); ``alpha``, ``gamma``,
+        ``epsilon``, ``max_steps`` and ``q_init_low`` may be traced, the fields that
+        choose the code path may not.
+      keys: ``B`` JAX keys, or their ``hash32`` words (uint32 ``[B, 2]``).
+      limits: int32 ``[B]`` episodes per agent, in ``[0, num_episodes]``.
+      num_episodes: static number of episodes ``E``.
+      swept_params: optional dict of per-agent params fields (leading axis ``B``).
+      isa: ``"auto"`` (AVX-512, AVX2 or portable, from the CPU's features), or one of them.
+      threads: threads the kernel's agent groups are shared among (0: one per core).
+
+    Returns:
+      :class:`~jaxqnav.training.TrainOutput` with leading axis ``B``.
+
+    Raises:
+      ValueError: an unsupported configuration (naming the field), bad shapes or dtypes,
+        or the kernel unavailable (with the reason).
+    """
+    from ..training import TrainOutput, unpack_metrics
+
+    if isinstance(num_episodes, bool) or not isinstance(num_episodes, (int, np.integer)) or num_episodes < 1:
+        raise ValueError(f"num_episodes: must be an integer >= 1, got {num_episodes!r}")
+    if isa not in ISAS:
+        raise ValueError(f"isa: one of {sorted(ISAS)}, got {isa!r}")
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
+        raise ValueError(f"threads: an integer >= 0, got {threads!r}")
+    reason = unsupported(env, hp)
+    if reason is not None:
+        raise ValueError(reason)
+    ok, why = available()
+    if not ok:
+        raise ValueError(f"the native kernel is not available: {why}")
+    spec = env.spec
+    h, w, s, a, e = spec.height, spec.width, env.num_states, env.num_actions, int(num_episodes)
+
+    # keys -> hash32 words [B, 2]
+    if jnp.issubdtype(getattr(keys, "dtype", np.float32), jax.dtypes.prng_key):
+        if jnp.ndim(keys) != 1:
+            raise ValueError(f"keys: expected a 1-d array of B keys, got shape {tuple(jnp.shape(keys))}")
+        words = jax.random.key_data(rng.hash32_key(keys))
+    else:
+        words = jnp.asarray(keys)
+        if words.ndim != 2 or words.shape[1] != 2 or words.dtype != jnp.uint32:
+            raise ValueError(f"keys: expected B typed keys or uint32 [B, 2] hash32 words, got "
+                             f"{words.dtype} {tuple(words.shape)}")
+    n = int(words.shape[0])
+    if n < 1:
+        raise ValueError("keys: at least one agent")
+    limits = jnp.asarray(limits)
+    if limits.shape != (n,) or not jnp.issubdtype(limits.dtype, jnp.integer):
+        raise ValueError(f"limits: expected integer [{n}], got {limits.dtype} {tuple(limits.shape)}")
+    limits = limits.astype(jnp.int32)
+    lim = _concrete(limits)
+    if lim is not None and (lim.min() < 0 or lim.max() > e):
+        raise ValueError(f"limits: expected integers in [0, {e}]")
+
+    swept = dict(swept_params or {})
+    unknown = set(swept) - set(_PARAM_FIELDS)
+    if unknown:
+        raise ValueError(f"swept_params: the native kernel takes {list(_PARAM_FIELDS)}, got {sorted(unknown)}")
+    p = {f: swept.get(f, getattr(params, f)) for f in _PARAM_FIELDS}
+    start = _per_agent("start", p["start"], n, jnp.int32, (2,))
+    goal = _per_agent("goal", p["goal"], n, jnp.int32, (2,))
+    start_cell = start[:, 0] * w + start[:, 1]
+    goal_cell = goal[:, 0] * w + goal[:, 1]
+    for name, cell in (("start", start_cell), ("goal", goal_cell)):
+        c = _concrete(cell)
+        if c is not None and (c.min() < 0 or c.max() >= h * w):
+            raise ValueError(f"{name}: off the grid")
+    fields = [("alpha", hp.alpha), ("gamma", hp.gamma), ("epsilon", hp.epsilon), ("q_init_low", hp.q_init_low),
+              ("reward_goal", p["reward_goal"]), ("reward_collision", p["reward_collision"]),
+              ("reward_step", p["reward_step"]), ("move_probability", p["move_probability"])]
+    fparams = jnp.stack([_per_agent(name, v, n, jnp.float32) for name, v in fields], axis=-1)
+    max_steps = _per_agent("max_steps", hp.max_steps, n, jnp.int32)
+    ms = _concrete(max_steps)
+    if ms is not None and ms.min() < 1:
+        raise ValueError("max_steps: must be >= 1")
+    iparams = jnp.stack([max_steps, limits, start_cell, goal_cell], axis=-1)
+    if spec.motion == "static":
+        omap = _per_agent("obstacle_map", jnp.asarray(p["obstacle_map"]).astype(jnp.uint8).reshape(
+            np.shape(p["obstacle_map"])[:-2] + (h * w,)), n, jnp.uint8, (h * w,))
+    else:
+        omap = jnp.zeros((n, 1), jnp.uint8)
+
+    call = jax.ffi.ffi_call(
+        TARGET_NAME,
+        (jax.ShapeDtypeStruct((n, s, a), jnp.float32), jax.ShapeDtypeStruct((n, s, a), jnp.float32),
+         jax.ShapeDtypeStruct((n, e, 4), jnp.int32)),
+        vmap_method="broadcast_all",
+    )
+    q, q_mean, packed = call(words, fparams, iparams, omap, height=np.int64(h), width=np.int64(w),
+                          n_obstacles=np.int64(spec.n_obstacles), motion=np.int64(_MOTIONS[spec.motion]),
+                          overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
+                          isa=np.int64(ISAS[isa]), threads=np.int64(threads))
+    return TrainOutput(q=q, q_mean=q_mean, metrics=unpack_metrics(packed))

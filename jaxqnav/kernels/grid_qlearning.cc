@@ -1,0 +1,299 @@
+// jaxqnav's tabular Q-learning loop on the grid worlds as a native CPU kernel, called from
+// JAX through XLA's FFI (jax.ffi.ffi_call; see jaxqnav/kernels/__init__.py).
+//
+// It runs what jaxqnav.training.run_agents runs for the configuration it supports (static
+// maps and teleporting obstacles, 4-connectivity, full sampling, distinct or independent
+// obstacles, epsilon-greedy with a constant epsilon, constant Q init, lambda 0, no track
+// memory, the averaged table's correction and the packed [E, 4] metrics), reading the same
+// hash32 words and doing the same float32 operations in the same order, so its results are
+// bit-identical (tests/test_kernels.py). Lanes are agents: a group of 16 (AVX-512), 8 (AVX2)
+// or 4 (portable GCC vectors) agents is stepped together, each lane its own agent, until the
+// group's last agent has finished; finished lanes are masked. The instruction set is chosen
+// at run time with __builtin_cpu_supports (or forced with the `isa` attribute), and the
+// groups are shared among `threads` threads.
+//
+// Build: g++ -O3 -std=c++17 -fPIC -shared -ffp-contract=off -pthread -I<jax.ffi.include_dir()>
+// (-ffp-contract=off: every fused multiply-add is explicit, where XLA:CPU fuses one; see kFma*).
+
+#include <immintrin.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace jq {
+
+constexpr uint32_t kWeyl = 0x9E3779B9u;
+constexpr uint32_t kFoldMul = 0x85EBCA77u;
+constexpr uint32_t kFoldSalt = 0x27D4EB2Fu;
+constexpr uint32_t kChildSalt = 0x165667B1u;
+
+constexpr int kStatic = 0;
+constexpr int kTeleport = 1;
+constexpr int kMaxDistinct = 256;  // distinct teleport layouts: at most this many obstacles
+
+// Which multiply-adds are fused (one rounding), as XLA:CPU compiles the JAX step:
+// the TD target r + discount * max Q(s'), the update q + alpha * td, the correction
+// lag - change * episode.
+constexpr int kFmaTd = 1;
+constexpr int kFmaQ = 2;
+constexpr int kFmaLag = 4;
+
+enum Isa { kAuto = 0, kPortable = 1, kAvx2 = 2, kAvx512 = 3 };
+
+struct Config {
+  int height, width, n_obstacles, motion, overlap, num_episodes, fma;
+};
+
+// Number of float32 / int32 per-agent parameters (packed by the Python side).
+constexpr int kFloatParams = 8;  // alpha, gamma, epsilon, q_init, reward_goal, reward_collision, reward_step, move_p
+constexpr int kIntParams = 4;    // max_steps, limit, start cell, goal cell
+constexpr int kMaxLanes = 16;
+
+struct LaneInputs {
+  uint32_t key0[kMaxLanes], key1[kMaxLanes];
+  int32_t limit[kMaxLanes], max_steps[kMaxLanes], start[kMaxLanes], goal[kMaxLanes];
+  float alpha[kMaxLanes], gamma[kMaxLanes], epsilon[kMaxLanes], q_init[kMaxLanes];
+  float reward_goal[kMaxLanes], reward_collision[kMaxLanes], reward_step[kMaxLanes], move_probability[kMaxLanes];
+};
+
+struct Scratch {
+  int32_t* map = nullptr;               // [lanes, S] static map of each lane (int32 for gathers)
+  const uint32_t* thresholds = nullptr;  // [S + 1] rng.index_thresholds(j, H*W - 2)
+};
+
+}  // namespace jq
+
+// ----------------------------------------------------------- one copy per ISA
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,fma")
+namespace jq::avx512 {
+using namespace jq;
+#define JQ_W 16
+#define JQ_ISA_AVX512 1
+#include "grid_qlearning_lanes.inc"
+#undef JQ_ISA_AVX512
+#undef JQ_W
+}  // namespace jq::avx512
+#pragma GCC pop_options
+
+#pragma GCC push_options
+#pragma GCC target("avx2,fma")
+namespace jq::avx2 {
+using namespace jq;
+#define JQ_W 8
+#define JQ_ISA_AVX2 1
+#include "grid_qlearning_lanes.inc"
+#undef JQ_ISA_AVX2
+#undef JQ_W
+}  // namespace jq::avx2
+#pragma GCC pop_options
+
+namespace jq::portable {
+using namespace jq;
+#define JQ_W 4
+#include "grid_qlearning_lanes.inc"
+#undef JQ_W
+}  // namespace jq::portable
+
+namespace jq {
+
+static int choose_isa(int requested) {
+  if (requested != kAuto) return requested;
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+      __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl"))
+    return kAvx512;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return kAvx2;
+  return kPortable;
+}
+
+static int lanes_of(int isa) { return isa == kAvx512 ? 16 : isa == kAvx2 ? 8 : 4; }
+
+struct Problem {
+  Config cfg;
+  int64_t n_agents;
+  const uint32_t* keys;     // [N, 2]
+  const float* fparams;     // [N, kFloatParams]
+  const int32_t* iparams;   // [N, kIntParams]
+  const uint8_t* map;       // [N, S] (static) or unused
+  float* q;                 // [N, S, A]
+  float* lag;               // [N, S, A]: the correction, then q_mean
+  int32_t* metrics;         // [N, E, 4]
+  std::vector<uint32_t> thresholds;
+};
+
+static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<float>& tq,
+                          std::vector<float>& tlag, std::vector<int32_t>& tmet, std::vector<int32_t>& map) {
+  const int lanes = lanes_of(isa);
+  const int S = p.cfg.height * p.cfg.width, A = 4, E = p.cfg.num_episodes;
+  const int64_t first = group * lanes;
+  const int n = (int)std::min<int64_t>(lanes, p.n_agents - first);
+  LaneInputs in;
+  for (int l = 0; l < lanes; ++l) {
+    // lanes past the batch repeat its last agent with limit 0 (never written back)
+    int64_t a = first + std::min(l, n - 1);
+    const float* f = p.fparams + a * kFloatParams;
+    const int32_t* i = p.iparams + a * kIntParams;
+    in.key0[l] = p.keys[2 * a];
+    in.key1[l] = p.keys[2 * a + 1];
+    in.alpha[l] = f[0];
+    in.gamma[l] = f[1];
+    in.epsilon[l] = f[2];
+    in.q_init[l] = f[3];
+    in.reward_goal[l] = f[4];
+    in.reward_collision[l] = f[5];
+    in.reward_step[l] = f[6];
+    in.move_probability[l] = f[7];
+    in.max_steps[l] = i[0];
+    in.limit[l] = l < n ? i[1] : 0;
+    in.start[l] = i[2];
+    in.goal[l] = i[3];
+    if (p.cfg.motion == kStatic)
+      for (int c = 0; c < S; ++c) map[(size_t)l * S + c] = p.map[a * S + c];
+  }
+  Scratch scratch;
+  scratch.map = map.data();
+  scratch.thresholds = p.thresholds.data();
+  const bool full = n == lanes;
+  float* q = full ? p.q + first * S * A : tq.data();
+  float* lag = full ? p.lag + first * S * A : tlag.data();
+  int32_t* met = full ? p.metrics + first * E * 4 : tmet.data();
+  std::memset(lag, 0, sizeof(float) * (size_t)lanes * S * A);
+  std::memset(met, 0, sizeof(int32_t) * (size_t)lanes * E * 4);
+  switch (isa) {
+    case kAvx512: avx512::run_group(p.cfg, in, q, lag, met, scratch); break;
+    case kAvx2: avx2::run_group(p.cfg, in, q, lag, met, scratch); break;
+    default: portable::run_group(p.cfg, in, q, lag, met, scratch); break;
+  }
+  // training.finish: q_mean = q + lag / max(limit, 1), which XLA:CPU compiles as one fused
+  // multiply-add with the reciprocal, fma(lag, 1 / max(limit, 1), q) (matched bit for bit)
+  for (int l = 0; l < n; ++l) {
+    const float recip = 1.0f / (float)std::max(in.limit[l], 1);
+    float* ql = q + (size_t)l * S * A;
+    float* ml = lag + (size_t)l * S * A;
+    for (int i = 0; i < S * A; ++i) ml[i] = std::fma(ml[i], recip, ql[i]);
+  }
+  if (!full) {
+    std::memcpy(p.q + first * S * A, q, sizeof(float) * (size_t)n * S * A);
+    std::memcpy(p.lag + first * S * A, lag, sizeof(float) * (size_t)n * S * A);
+    std::memcpy(p.metrics + first * E * 4, met, sizeof(int32_t) * (size_t)n * E * 4);
+  }
+}
+
+static void run_all(const Problem& p, int isa, int threads) {
+  const int lanes = lanes_of(isa);
+  const int S = p.cfg.height * p.cfg.width, A = 4, E = p.cfg.num_episodes;
+  const int64_t groups = (p.n_agents + lanes - 1) / lanes;
+  if (threads <= 0) threads = (int)std::max(1u, std::thread::hardware_concurrency());
+  threads = (int)std::max<int64_t>(1, std::min<int64_t>(threads, groups));
+  std::atomic<int64_t> next{0};
+  auto worker = [&]() {
+    std::vector<float> tq((size_t)lanes * S * A), tlag((size_t)lanes * S * A);
+    std::vector<int32_t> tmet((size_t)lanes * E * 4);
+    std::vector<int32_t> map(p.cfg.motion == kStatic ? (size_t)lanes * S : 1);
+    for (int64_t g; (g = next.fetch_add(1)) < groups;) run_one_group(p, isa, g, tq, tlag, tmet, map);
+  };
+  if (threads == 1) {
+    worker();
+    return;
+  }
+  std::vector<std::thread> pool;
+  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+  for (auto& t : pool) t.join();
+}
+
+// rng.index_thresholds(j, n) for j = 0..count-1 (uint32 arithmetic, wrapping as in JAX)
+static std::vector<uint32_t> index_thresholds(uint32_t n, int count) {
+  uint64_t q = (uint64_t(1) << 32) / n, r = (uint64_t(1) << 32) % n;
+  std::vector<uint32_t> out(count);
+  for (int j = 0; j < count; ++j)
+    out[j] = uint32_t(j) * uint32_t(q) + (uint32_t(j) * uint32_t(r) + (n - 1)) / n;
+  return out;
+}
+
+static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi::F32> fparams,
+                                    ffi::Buffer<ffi::S32> iparams, ffi::Buffer<ffi::U8> map,
+                                    ffi::ResultBuffer<ffi::F32> q, ffi::ResultBuffer<ffi::F32> q_mean,
+                                    ffi::ResultBuffer<ffi::S32> metrics, int64_t height, int64_t width,
+                                    int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
+                                    int64_t isa, int64_t threads) {
+  if (height < 2 || width < 2 || height * width > 65535)
+    return ffi::Error::InvalidArgument("grid_qlearning: height, width out of range");
+  const int64_t S = height * width, A = 4;
+  if (motion != kStatic && motion != kTeleport)
+    return ffi::Error::InvalidArgument("grid_qlearning: motion must be 0 (static) or 1 (teleport)");
+  if (n_obstacles < 0 || n_obstacles >= S - 2 || (motion == kStatic && n_obstacles != 0) ||
+      (motion == kTeleport && !overlap && n_obstacles > kMaxDistinct))
+    return ffi::Error::InvalidArgument("grid_qlearning: n_obstacles out of range");
+  if (isa < kAuto || isa > kAvx512) return ffi::Error::InvalidArgument("grid_qlearning: isa out of range");
+  if (keys.dimensions().size() < 1 || keys.dimensions().back() != 2)
+    return ffi::Error::InvalidArgument("grid_qlearning: keys must be [..., 2]");
+  const int64_t N = (int64_t)keys.element_count() / 2;
+  auto qd = q->dimensions(), md = metrics->dimensions();
+  if (md.size() < 2 || md.back() != 4)
+    return ffi::Error::InvalidArgument("grid_qlearning: metrics must be [..., E, 4]");
+  const int64_t E = md[md.size() - 2];
+  if ((int64_t)fparams.element_count() != N * kFloatParams || (int64_t)iparams.element_count() != N * kIntParams ||
+      (int64_t)q->element_count() != N * S * A || (int64_t)q_mean->element_count() != N * S * A ||
+      (int64_t)metrics->element_count() != N * E * 4 ||
+      (motion == kStatic && (int64_t)map.element_count() != N * S) || qd.size() < 2)
+    return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
+  if (N == 0) return ffi::Error::Success();
+  const int32_t* ip = iparams.typed_data();
+  for (int64_t a = 0; a < N; ++a) {
+    const int32_t* i = ip + a * kIntParams;
+    if (i[0] < 1 || i[1] < 0 || i[1] > E || i[2] < 0 || i[2] >= S || i[3] < 0 || i[3] >= S || i[2] == i[3])
+      return ffi::Error::InvalidArgument("grid_qlearning: max_steps, limit, start or goal out of range");
+  }
+  Problem p;
+  p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma};
+  p.n_agents = N;
+  p.keys = keys.typed_data();
+  p.fparams = fparams.typed_data();
+  p.iparams = ip;
+  p.map = map.typed_data();
+  p.q = q->typed_data();
+  p.lag = q_mean->typed_data();  // holds the correction until finish
+  p.metrics = metrics->typed_data();
+  p.thresholds = index_thresholds((uint32_t)(S - 2), (int)S + 2);
+  int chosen = choose_isa((int)isa);
+  if (chosen == kAvx512 && !__builtin_cpu_supports("avx512f"))
+    return ffi::Error::InvalidArgument("grid_qlearning: isa=avx512 requested but the CPU lacks AVX-512");
+  if (chosen == kAvx2 && !__builtin_cpu_supports("avx2"))
+    return ffi::Error::InvalidArgument("grid_qlearning: isa=avx2 requested but the CPU lacks AVX2");
+  run_all(p, chosen, (int)threads);
+  return ffi::Error::Success();
+}
+
+}  // namespace jq
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::U32>>()  // keys [N, 2]
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // fparams [N, 8]
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // iparams [N, 4]
+                                  .Arg<ffi::Buffer<ffi::U8>>()   // map [N, S] (static) or [N, 1]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A]
+                                  .Ret<ffi::Buffer<ffi::S32>>()  // metrics [N, E, 4]
+                                  .Attr<int64_t>("height")
+                                  .Attr<int64_t>("width")
+                                  .Attr<int64_t>("n_obstacles")
+                                  .Attr<int64_t>("motion")
+                                  .Attr<int64_t>("overlap")
+                                  .Attr<int64_t>("fma")
+                                  .Attr<int64_t>("isa")
+                                  .Attr<int64_t>("threads"));
+
+// Which instruction set "auto" picks on this CPU (3 AVX-512, 2 AVX2, 1 portable), for reports.
+extern "C" int jaxqnav_grid_qlearning_isa() { return jq::choose_isa(jq::kAuto); }

@@ -1,0 +1,355 @@
+// The lane-parallel training loop of one group of JQ_W agents (lanes = agents).
+//
+// Included by grid_qlearning.cc once per instruction set, inside a namespace and a
+// `#pragma GCC target` region: JQ_W is the number of lanes (16 AVX-512, 8 AVX2, 4 portable),
+// JQ_ISA_AVX512 / JQ_ISA_AVX2 select the gather/scatter/FMA primitives. Every operation below
+// is an elementwise GCC vector-extension expression over the lanes, written to perform the
+// same uint32 and float32 operations, in the same order, as the JAX path
+// (jaxqnav/training.py _agent_step, jaxqnav/envs/grid.py, jaxqnav/rng.py,
+// jaxqnav/learning/exploration.py); the comments name the JAX function each part mirrors.
+
+typedef uint32_t VU __attribute__((vector_size(4 * JQ_W)));
+typedef int32_t VI __attribute__((vector_size(4 * JQ_W)));
+typedef float VF __attribute__((vector_size(4 * JQ_W)));
+
+static inline VU splat_u(uint32_t x) { return (VU){} + x; }
+static inline VI splat_i(int32_t x) { return (VI){} + x; }
+static inline VF splat_f(float x) { return (VF){} + x; }
+
+static inline bool any(VI m) {
+  for (int l = 0; l < JQ_W; ++l)
+    if (m[l]) return true;
+  return false;
+}
+
+// ------------------------------------------------------------------------- rng.py
+static inline VU mix32(VU x) {
+  x = x ^ (x >> 16);
+  x = x * 0x21F0AAADu;
+  x = x ^ (x >> 15);
+  x = x * 0x735A2D97u;
+  x = x ^ (x >> 15);
+  return x;
+}
+
+static inline VU keyed_mix32(VU x, VU k) {
+  x = x ^ (x >> 17);
+  x = x * 0xED5AD4BBu;
+  x = x ^ k;
+  x = x ^ (x >> 11);
+  x = x * 0xAC4C1B51u;
+  x = x ^ (x >> 15);
+  x = x * 0x31848BABu;
+  x = x ^ (x >> 14);
+  return x;
+}
+
+static inline void fold_words(VU k0, VU k1, VU d, VU* a_out, VU* b_out) {
+  VU t = mix32(k1 ^ (d * kFoldMul + kFoldSalt));
+  VU a = mix32(k0 + t);
+  *b_out = mix32(t ^ a ^ kChildSalt);
+  *a_out = a;
+}
+
+static inline VU stream_word(VU k0, VU k1, uint32_t i) { return keyed_mix32(k0 + kWeyl * i, k1); }
+
+static inline VI uniform_index(VU w, VU n) {
+  VU high = (w >> 16) * n;
+  VU low = ((w & 0xFFFFu) * n) >> 16;
+  return (VI)((high + low) >> 16);
+}
+
+static inline VF uniform_unit(VU w) {
+  return __builtin_convertvector((VI)(w >> 8), VF) * 5.9604644775390625e-08f;  // 2**-24
+}
+
+// ------------------------------------------------------- gathers, scatters, fma
+static inline VF gather_f(const float* base, VI idx) {
+#if defined(JQ_ISA_AVX512)
+  return (VF)_mm512_i32gather_ps((__m512i)idx, base, 4);
+#elif defined(JQ_ISA_AVX2)
+  return (VF)_mm256_i32gather_ps(base, (__m256i)idx, 4);
+#else
+  VF out;
+  for (int l = 0; l < JQ_W; ++l) out[l] = base[idx[l]];
+  return out;
+#endif
+}
+
+static inline VI gather_i(const int32_t* base, VI idx) {
+#if defined(JQ_ISA_AVX512)
+  return (VI)_mm512_i32gather_epi32((__m512i)idx, base, 4);
+#elif defined(JQ_ISA_AVX2)
+  return (VI)_mm256_i32gather_epi32(base, (__m256i)idx, 4);
+#else
+  VI out;
+  for (int l = 0; l < JQ_W; ++l) out[l] = base[idx[l]];
+  return out;
+#endif
+}
+
+static inline void scatter_f(float* base, VI idx, VF value, VI mask) {
+#if defined(JQ_ISA_AVX512)
+  __mmask16 m = _mm512_cmpneq_epi32_mask((__m512i)mask, _mm512_setzero_si512());
+  _mm512_mask_i32scatter_ps(base, m, (__m512i)idx, (__m512)value, 4);
+#else
+  for (int l = 0; l < JQ_W; ++l)
+    if (mask[l]) base[idx[l]] = value[l];
+#endif
+}
+
+// a * b + c, rounded once (what XLA:CPU emits where it contracts a multiply-add)
+static inline VF fmadd(VF a, VF b, VF c) {
+#if defined(JQ_ISA_AVX512)
+  return (VF)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
+#elif defined(JQ_ISA_AVX2)
+  return (VF)_mm256_fmadd_ps((__m256)a, (__m256)b, (__m256)c);
+#else
+  VF out;
+  for (int l = 0; l < JQ_W; ++l) out[l] = std::fma(a[l], b[l], c[l]);
+  return out;
+#endif
+}
+
+static inline VF vmax(VF a, VF b) { return a > b ? a : b; }  // no NaN reaches here in practice
+static inline VI vmin_i(VI a, VI b) { return a < b ? a : b; }
+static inline VI vmax_i(VI a, VI b) { return a > b ? a : b; }
+
+// ---------------------------------------------------------------- envs/grid.py
+// GridWorld._targets for 4-connectivity: the clipped target cell of each action and
+// whether it is off the grid.
+struct Targets {
+  VI cell[4];
+  VI off[4];
+};
+
+static inline Targets targets4(const Config& cfg, VI cell, VI row, VI col) {
+  Targets t;
+  const VI zero = splat_i(0);
+  t.off[0] = row == zero;
+  t.off[1] = row == splat_i(cfg.height - 1);
+  t.off[2] = col == zero;
+  t.off[3] = col == splat_i(cfg.width - 1);
+  t.cell[0] = t.off[0] ? cell : cell - cfg.width;
+  t.cell[1] = t.off[1] ? cell : cell + cfg.width;
+  t.cell[2] = t.off[2] ? cell : cell - 1;
+  t.cell[3] = t.off[3] ? cell : cell + 1;
+  return t;
+}
+
+// GridWorld._blocked_moves: bit a set when action a collides (off the grid or an obstacle).
+static inline VI blocked_moves(const Config& cfg, const Scratch& scratch, VI lane_map, VI cell, VI row,
+                               VI col, VU lk0, VU lk1, VI anchor, VI goal) {
+  Targets t = targets4(cfg, cell, row, col);
+  VI occ[4];
+  if (cfg.motion == kStatic) {
+    for (int a = 0; a < 4; ++a) occ[a] = gather_i(scratch.map, lane_map + t.cell[a]) != 0;
+  } else {
+    const int k = cfg.n_obstacles;
+    const int n = cfg.height * cfg.width - 2;
+    VI lo = vmin_i(anchor, goal), hi = vmax_i(anchor, goal);
+    for (int a = 0; a < 4; ++a) occ[a] = splat_i(0);
+    if (!cfg.overlap) {
+      // _distinct_cells: R. Floyd's algorithm on the K words of the layout key
+      VI chosen[kMaxDistinct];
+      for (int i = 0; i < k; ++i) {
+        int j = n - k + i;
+        VI tk = uniform_index(stream_word(lk0, lk1, i), splat_u(j + 1));
+        VI taken = splat_i(0);
+        for (int c = 0; c < i; ++c) taken = taken | (chosen[c] == tk);
+        chosen[i] = taken ? splat_i(j) : tk;
+      }
+      for (int i = 0; i < k; ++i) {
+        VI c = chosen[i];
+        c = c - (c >= lo);  // (c >= lo) is -1 where true: c + 1
+        c = c - (c >= hi);
+        for (int a = 0; a < 4; ++a) occ[a] = occ[a] | (c == t.cell[a]);
+      }
+    } else {
+      // _layout_hits: each target's index range of words, tested against every word
+      VU lower[4], width[4];
+      for (int a = 0; a < 4; ++a) {
+        VI tc = t.cell[a];
+        VI j = tc + (tc > lo) + (tc > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
+        lower[a] = (VU)gather_i((const int32_t*)scratch.thresholds, j);
+        width[a] = (VU)gather_i((const int32_t*)scratch.thresholds, j + 1) - lower[a];
+      }
+      for (int i = 0; i < k; ++i) {
+        VU w = stream_word(lk0, lk1, i);
+        for (int a = 0; a < 4; ++a) occ[a] = occ[a] | (VI)((w - lower[a]) < width[a]);
+      }
+      for (int a = 0; a < 4; ++a) occ[a] = occ[a] & (t.cell[a] != anchor) & (t.cell[a] != goal);
+    }
+  }
+  VI mask = splat_i(0);
+  for (int a = 0; a < 4; ++a) mask = mask | (((t.off[a] | occ[a]) & 1) << a);
+  return mask;
+}
+
+// ------------------------------------------------------------------ the group
+// Runs JQ_W agents (lanes) to the end of their episode limits. `in` holds each lane's inputs
+// (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back,
+// metrics their [E, 4] rows, all already zeroed except for what is written here.
+static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* lag, int32_t* metrics,
+                      Scratch& scratch) {
+  const int S = cfg.height * cfg.width, A = 4, E = cfg.num_episodes, K = cfg.n_obstacles;
+  VU ak0, ak1;
+  VI limit, max_steps, start, goal, start_row, start_col;
+  VF alpha, gamma, epsilon, r_goal, r_coll, r_step, move_p;
+  VI lane_q, lane_map;
+  for (int l = 0; l < JQ_W; ++l) {
+    ak0[l] = in.key0[l];
+    ak1[l] = in.key1[l];
+    limit[l] = in.limit[l];
+    max_steps[l] = in.max_steps[l];
+    start[l] = in.start[l];
+    goal[l] = in.goal[l];
+    start_row[l] = in.start[l] / cfg.width;
+    start_col[l] = in.start[l] % cfg.width;
+    alpha[l] = in.alpha[l];
+    gamma[l] = in.gamma[l];
+    epsilon[l] = in.epsilon[l];
+    r_goal[l] = in.reward_goal[l];
+    r_coll[l] = in.reward_collision[l];
+    r_step[l] = in.reward_step[l];
+    move_p[l] = in.move_probability[l];
+    lane_q[l] = l * S * A;
+    lane_map[l] = l * S;
+    float q0 = in.q_init[l];
+    for (int i = 0; i < S * A; ++i) q[l * S * A + i] = q0;
+    // lag stays 0 (zeroed by the caller)
+  }
+
+  // init_agent
+  VU ek0, ek1;
+  fold_words(ak0, ak1, splat_u(0), &ek0, &ek1);
+  VI cell = start, row = start_row, col = start_col;
+  VU lk0 = ek0, lk1 = ek1;
+  VI anchor = start;
+  if (cfg.motion == kStatic) {
+    lk0 = splat_u(0);
+    lk1 = splat_u(0);
+    anchor = splat_i(0);
+  }
+  VI blocked = blocked_moves(cfg, scratch, lane_map, cell, row, col, lk0, lk1, anchor, goal);
+  VI episode = splat_i(0), time = splat_i(0), collisions = splat_i(0);
+  VF ep_return = splat_f(0.0f);
+  VF qrow[4];
+  for (int a = 0; a < 4; ++a) qrow[a] = gather_f(q, lane_q + cell * A + a);
+
+  const VI zero = splat_i(0);
+  for (;;) {
+    VI active = episode < limit;
+    if (!any(active)) break;
+
+    // _decide: the policy's two words, epsilon_greedy_action
+    VU pk0, pk1;
+    VU t2 = (VU)(time + time);
+    fold_words(ek0, ek1, t2 + 1u, &pk0, &pk1);
+    VU w0 = keyed_mix32(pk0, pk1);
+    VU w1 = keyed_mix32(pk0 + kWeyl, pk1);
+    VI explore = uniform_unit(w0) < epsilon;
+    VF best = vmax(vmax(vmax(qrow[0], qrow[1]), qrow[2]), qrow[3]);
+    VI tie[4];
+    VI n_ties = zero;
+    for (int a = 0; a < 4; ++a) {
+      tie[a] = qrow[a] == best;
+      n_ties = n_ties - tie[a];
+    }
+    VI n = explore ? splat_i(4) : n_ties;
+    VI pick = uniform_index(w1, (VU)n);
+    VI action = zero, rank = zero;
+    for (int a = 0; a < 4; ++a) {
+      VI cand = explore | tie[a];
+      action = (cand & (rank == pick)) ? splat_i(a) : action;
+      rank = rank - cand;
+    }
+    VU ev0, ev1;
+    fold_words(ek0, ek1, t2, &ev0, &ev1);
+
+    // _agent_step / GridWorld._move_robot
+    VI time1 = time + 1;
+    VI truncated = time1 >= max_steps;
+    VI dr = (action == 0) - (action == 1);  // masks are -1: up -1, down +1
+    VI dc = (action == 2) - (action == 3);
+    VI trow = row + dr, tcol = col + dc;
+    trow = vmax_i(vmin_i(trow, splat_i(cfg.height - 1)), zero);
+    tcol = vmax_i(vmin_i(tcol, splat_i(cfg.width - 1)), zero);
+    VI collision = ((blocked >> action) & 1) != 0;
+    VI nrow = collision ? row : trow;
+    VI ncol = collision ? col : tcol;
+    VI ncell = nrow * cfg.width + ncol;
+    VI success = ncell == goal;
+    VF reward = collision ? r_coll : r_step + (success ? r_goal : splat_f(0.0f));
+    if (cfg.motion == kTeleport) {
+      VU coin = stream_word(ev0, ev1, K);
+      VI redraw = uniform_unit(coin) < move_p;
+      lk0 = redraw ? ev0 : lk0;
+      lk1 = redraw ? ev1 : lk1;
+      anchor = redraw ? ncell : anchor;
+    }
+
+    // Q-learning and the average table's correction
+    VF next[4];
+    for (int a = 0; a < 4; ++a) next[a] = gather_f(q, lane_q + ncell * A + a);
+    VF best_next = vmax(vmax(vmax(next[0], next[1]), next[2]), next[3]);
+    VF discount = gamma * (1.0f - (success ? splat_f(1.0f) : splat_f(0.0f)));
+    VF q_sa = qrow[0];
+    for (int a = 1; a < 4; ++a) q_sa = action == a ? qrow[a] : q_sa;
+    VF target = (cfg.fma & kFmaTd) ? fmadd(discount, best_next, reward) : reward + discount * best_next;
+    VF td = target - q_sa;
+    VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
+    VF new_q = active ? updated : q_sa;
+    VI index = lane_q + cell * A + action;
+    VF lag_sa = gather_f(lag, index);
+    VF change = new_q - q_sa;
+    VF ep_f = __builtin_convertvector(episode, VF);
+    VF lagged = (cfg.fma & kFmaLag) ? fmadd(-change, ep_f, lag_sa) : lag_sa - change * ep_f;
+    VF new_lag = active ? lagged : lag_sa;
+    scatter_f(q, index, new_q, active);
+    scatter_f(lag, index, new_lag, active);
+
+    // the episode's metrics
+    ep_return = ep_return + reward;
+    collisions = collisions + (collision & 1);
+    VI done = success | truncated;
+    VI record = active & done;
+    if (any(record)) {
+      for (int l = 0; l < JQ_W; ++l) {
+        if (!record[l]) continue;
+        int32_t* m = metrics + ((size_t)l * E + episode[l]) * 4;
+        float r = ep_return[l];
+        std::memcpy(&m[0], &r, 4);
+        m[1] = time1[l];
+        m[2] = success[l] ? 1 : 0;
+        m[3] = collisions[l];
+      }
+    }
+    if (any(done)) {
+      VU nk0, nk1;
+      fold_words(ak0, ak1, (VU)(episode + 1), &nk0, &nk1);
+      time = done ? zero : time1;
+      ep_return = done ? splat_f(0.0f) : ep_return;
+      collisions = done ? zero : collisions;
+      ek0 = done ? nk0 : ek0;
+      ek1 = done ? nk1 : ek1;
+      episode = episode - done;
+      // the automatic reset (GridWorld.step_autoreset: the fresh layout of the next episode)
+      cell = done ? start : ncell;
+      row = done ? start_row : nrow;
+      col = done ? start_col : ncol;
+      if (cfg.motion != kStatic) {
+        lk0 = done ? nk0 : lk0;
+        lk1 = done ? nk1 : lk1;
+        anchor = done ? start : anchor;
+      }
+    } else {
+      time = time1;
+      cell = ncell;
+      row = nrow;
+      col = ncol;
+    }
+    blocked = blocked_moves(cfg, scratch, lane_map, cell, row, col, lk0, lk1, anchor, goal);
+    for (int a = 0; a < 4; ++a) qrow[a] = gather_f(q, lane_q + cell * A + a);
+  }
+}
