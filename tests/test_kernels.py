@@ -1,0 +1,191 @@
+"""The native grid Q-learning kernel (jaxqnav.kernels) equals the JAX path bit for bit.
+
+Each equality test trains a small ragged batch (40 agents x 30 episodes, per-agent alpha,
+gamma, epsilon, horizon and episode limit, some limits 0) with ``jq.run_batch`` (the JAX
+trainer, ``training.run_agents``) and with ``run_agents_native``, and compares the float32
+bits of Q and the averaged table and every packed metric exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+
+import jaxqnav as jq
+from jaxqnav import kernels
+from jaxqnav.hparams import hparams_as_arrays
+
+OK, REASON = kernels.available()
+pytestmark = pytest.mark.skipif(not OK, reason=f"native kernel unavailable: {REASON}")
+
+B, E = 40, 30
+METRICS = ("return", "length", "success", "collisions")
+
+
+def _static_env():
+    m = np.zeros((8, 8), bool)
+    m[2, 1:6] = True
+    m[5, 3:8] = True
+    m[6, 1] = True
+    return jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=8, width=8, obstacle_map=m,
+                   start=(0, 0), goal=(7, 7))
+
+
+ENVS = {
+    "teleport_distinct": lambda: jq.make("TeleportGrid-10x10"),
+    "teleport_overlap": lambda: jq.make("TeleportGrid-10x10", obstacle_overlap=True),
+    "teleport_persisting": lambda: jq.make("TeleportGrid-10x10", height=7, width=9, n_obstacles=9,
+                                           move_probability=0.5),
+    "static_map": _static_env,
+}
+
+
+def _batch(seed=0, n=B):
+    rs = np.random.default_rng(seed)
+    hp = jq.HParams(alpha=rs.choice([0.1, 0.3, 0.7, 1.0], n).astype(np.float32),
+                    gamma=rs.choice([0.9, 0.95, 0.99, 1.0], n).astype(np.float32),
+                    epsilon=rs.choice([0.0, 0.05, 0.1, 0.3, 1.0], n).astype(np.float32),
+                    max_steps=rs.choice([1, 20, 50, 100], n).astype(np.int32),
+                    q_init_low=0.5, q_init_high=0.5)
+    keys = jax.random.split(jax.random.key(seed + 3), n)
+    limits = rs.integers(0, E + 1, n).astype(np.int32)
+    limits[:3] = (0, E, 1)
+    return hp, keys, limits
+
+
+_REFS: dict = {}
+
+
+def _reference(name):
+    if name not in _REFS:
+        env, params = ENVS[name]()
+        hp, keys, limits = _batch()
+        _REFS[name] = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0)
+    return _REFS[name]
+
+
+def _bits(x):
+    x = np.asarray(x)
+    return x.view(np.uint32) if x.dtype == np.float32 else x
+
+
+def _assert_identical(out, ref):
+    for field, got in (("q", out.q), ("q_mean", out.q_mean)) + tuple((m, out.metrics[m]) for m in METRICS):
+        a, b = _bits(got), _bits(ref[field])
+        assert a.shape == b.shape, field
+        bad = a != b
+        assert not bad.any(), (f"{field}: {int(bad.sum())} of {bad.size} values differ (agents "
+                               f"{np.unique(np.nonzero(bad)[0])[:8].tolist()})")
+
+
+def _native(name, isa="auto", threads=0):
+    env, params = ENVS[name]()
+    hp, keys, limits = _batch()
+    return kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E, isa=isa,
+                                     threads=threads)
+
+
+def _isa_ok(isa):
+    flags = open("/proc/cpuinfo").read() if isa != "portable" else ""
+    return isa == "portable" or (isa == "avx2" and " avx2" in flags) or (isa == "avx512" and " avx512f" in flags)
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_equal_to_jax_path(name):
+    _assert_identical(_native(name), _reference(name))
+
+
+@pytest.mark.parametrize("isa", ["portable", "avx2", "avx512"])
+def test_every_instruction_set_equal(isa):
+    if not _isa_ok(isa):
+        pytest.skip(f"this CPU lacks {isa}")
+    for name in ("teleport_distinct", "static_map"):
+        _assert_identical(_native(name, isa=isa, threads=1), _reference(name))
+
+
+def test_swept_goals_equal():
+    env, params = jq.make("TeleportGrid-10x10", obstacle_overlap=True)
+    hp, keys, limits = _batch(seed=5, n=24)
+    goals = np.array([[9, 9], [0, 9], [5, 4], [9, 0]] * 6, np.int32)
+    ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, swept_params={"goal": goals}, workers=0)
+    out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E,
+                                    swept_params={"goal": goals})
+    _assert_identical(out, ref)
+
+
+def test_jit_and_vmap():
+    env, params = ENVS["teleport_distinct"]()
+    hp, keys, limits = _batch()
+    hpa = hparams_as_arrays(hp)
+    plain = kernels.run_agents_native(env, params, hpa, keys, limits, num_episodes=E)
+
+    @jax.jit
+    def run(alpha, keys, limits):
+        return kernels.run_agents_native(env, params, hpa.replace(alpha=alpha), keys, limits, num_episodes=E)
+
+    jitted = run(hpa.alpha, keys, limits)
+    for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(jitted)):
+        np.testing.assert_array_equal(_bits(a), _bits(b))
+
+    # the agent axis split in two under vmap: the same agents
+    half = B // 2
+    split = lambda x: jnp.reshape(x, (2, half) + jnp.shape(x)[1:])
+    fields = {f: split(jnp.broadcast_to(getattr(hpa, f), (B,))) for f in ("alpha", "gamma", "epsilon", "max_steps")}
+
+    def one(f, k, lim):
+        return kernels.run_agents_native(env, params, hpa.replace(**f), k, lim, num_episodes=E)
+
+    mapped = jax.jit(jax.vmap(one))(fields, split(jax.random.key_data(jq.rng.hash32_key(keys))), split(limits))
+    for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(mapped)):
+        np.testing.assert_array_equal(_bits(a), _bits(np.reshape(b, np.shape(a))))
+
+
+@pytest.mark.parametrize("override, field", [
+    (dict(connectivity=8), "connectivity"),
+    (dict(obstacle_sampling="marginal", obstacle_overlap=True), "obstacle_sampling"),
+    (dict(observation="cell+neighbours"), "observation"),
+])
+def test_unsupported_env_is_a_value_error(override, field):
+    env, params = jq.make("TeleportGrid-10x10", **override)
+    hp, keys, limits = _batch(n=4)
+    with pytest.raises(ValueError, match=field):
+        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E)
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(exploration="boltzmann"), "exploration"),
+    (dict(epsilon_schedule="exponential"), "epsilon_schedule"),
+    (dict(lam=0.5), "lam"),
+    (dict(q_init_low=0.0, q_init_high=1.0), "q_init_high"),
+    (dict(track_memory="avoid_revisits"), "track_memory"),
+])
+def test_unsupported_hparams_is_a_value_error(change, field):
+    env, params = jq.make("TeleportGrid-10x10")
+    hp, keys, limits = _batch(n=4)
+    hp = jq.HParams(**{**{f: getattr(hp, f) for f in hp.__dataclass_fields__}, **change})
+    with pytest.raises(ValueError, match=field):
+        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E)
+
+
+def test_bad_inputs_are_value_errors():
+    env, params = jq.make("TeleportGrid-10x10")
+    hp, keys, limits = _batch(n=4)
+    hpa = hparams_as_arrays(hp)
+    run = lambda **kw: kernels.run_agents_native(env, params, kw.get("hp", hpa), kw.get("keys", keys),
+                                                 kw.get("limits", limits), num_episodes=kw.get("e", E))
+    with pytest.raises(ValueError, match="keys"):
+        run(keys=np.zeros((4, 3), np.uint32))
+    with pytest.raises(ValueError, match="keys"):
+        run(keys=np.zeros((4, 2), np.int64))
+    with pytest.raises(ValueError, match="limits"):
+        run(limits=np.zeros(5, np.int32))
+    with pytest.raises(ValueError, match="limits"):
+        run(limits=np.full(4, E + 1, np.int32))
+    with pytest.raises(ValueError, match="alpha"):
+        run(hp=hpa.replace(alpha=jnp.zeros(3, jnp.float32)))
+    with pytest.raises(ValueError, match="max_steps"):
+        run(hp=hpa.replace(max_steps=jnp.zeros(4, jnp.int32)))
+    with pytest.raises(ValueError, match="num_episodes"):
+        run(e=0)
