@@ -30,6 +30,8 @@
 
 namespace ffi = xla::ffi;
 
+#define JQ_INLINE inline __attribute__((always_inline))
+
 namespace jq {
 
 constexpr uint32_t kWeyl = 0x9E3779B9u;

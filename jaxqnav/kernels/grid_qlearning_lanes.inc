@@ -12,18 +12,24 @@ typedef uint32_t VU __attribute__((vector_size(4 * JQ_W)));
 typedef int32_t VI __attribute__((vector_size(4 * JQ_W)));
 typedef float VF __attribute__((vector_size(4 * JQ_W)));
 
-static inline VU splat_u(uint32_t x) { return (VU){} + x; }
-static inline VI splat_i(int32_t x) { return (VI){} + x; }
-static inline VF splat_f(float x) { return (VF){} + x; }
+static JQ_INLINE VU splat_u(uint32_t x) { return (VU){} + x; }
+static JQ_INLINE VI splat_i(int32_t x) { return (VI){} + x; }
+static JQ_INLINE VF splat_f(float x) { return (VF){} + x; }
 
-static inline bool any(VI m) {
+static JQ_INLINE bool any(VI m) {
+#if defined(JQ_ISA_AVX512)
+  return _mm512_test_epi32_mask((__m512i)m, (__m512i)m) != 0;
+#elif defined(JQ_ISA_AVX2)
+  return !_mm256_testz_si256((__m256i)m, (__m256i)m);
+#else
   for (int l = 0; l < JQ_W; ++l)
     if (m[l]) return true;
   return false;
+#endif
 }
 
 // ------------------------------------------------------------------------- rng.py
-static inline VU mix32(VU x) {
+static JQ_INLINE VU mix32(VU x) {
   x = x ^ (x >> 16);
   x = x * 0x21F0AAADu;
   x = x ^ (x >> 15);
@@ -32,7 +38,7 @@ static inline VU mix32(VU x) {
   return x;
 }
 
-static inline VU keyed_mix32(VU x, VU k) {
+static JQ_INLINE VU keyed_mix32(VU x, VU k) {
   x = x ^ (x >> 17);
   x = x * 0xED5AD4BBu;
   x = x ^ k;
@@ -44,27 +50,27 @@ static inline VU keyed_mix32(VU x, VU k) {
   return x;
 }
 
-static inline void fold_words(VU k0, VU k1, VU d, VU* a_out, VU* b_out) {
+static JQ_INLINE void fold_words(VU k0, VU k1, VU d, VU* a_out, VU* b_out) {
   VU t = mix32(k1 ^ (d * kFoldMul + kFoldSalt));
   VU a = mix32(k0 + t);
   *b_out = mix32(t ^ a ^ kChildSalt);
   *a_out = a;
 }
 
-static inline VU stream_word(VU k0, VU k1, uint32_t i) { return keyed_mix32(k0 + kWeyl * i, k1); }
+static JQ_INLINE VU stream_word(VU k0, VU k1, uint32_t i) { return keyed_mix32(k0 + kWeyl * i, k1); }
 
-static inline VI uniform_index(VU w, VU n) {
+static JQ_INLINE VI uniform_index(VU w, VU n) {
   VU high = (w >> 16) * n;
   VU low = ((w & 0xFFFFu) * n) >> 16;
   return (VI)((high + low) >> 16);
 }
 
-static inline VF uniform_unit(VU w) {
+static JQ_INLINE VF uniform_unit(VU w) {
   return __builtin_convertvector((VI)(w >> 8), VF) * 5.9604644775390625e-08f;  // 2**-24
 }
 
 // ------------------------------------------------------- gathers, scatters, fma
-static inline VF gather_f(const float* base, VI idx) {
+static JQ_INLINE VF gather_f(const float* base, VI idx) {
 #if defined(JQ_ISA_AVX512)
   return (VF)_mm512_i32gather_ps((__m512i)idx, base, 4);
 #elif defined(JQ_ISA_AVX2)
@@ -76,7 +82,7 @@ static inline VF gather_f(const float* base, VI idx) {
 #endif
 }
 
-static inline VI gather_i(const int32_t* base, VI idx) {
+static JQ_INLINE VI gather_i(const int32_t* base, VI idx) {
 #if defined(JQ_ISA_AVX512)
   return (VI)_mm512_i32gather_epi32((__m512i)idx, base, 4);
 #elif defined(JQ_ISA_AVX2)
@@ -88,7 +94,7 @@ static inline VI gather_i(const int32_t* base, VI idx) {
 #endif
 }
 
-static inline void scatter_f(float* base, VI idx, VF value, VI mask) {
+static JQ_INLINE void scatter_f(float* base, VI idx, VF value, VI mask) {
 #if defined(JQ_ISA_AVX512)
   __mmask16 m = _mm512_cmpneq_epi32_mask((__m512i)mask, _mm512_setzero_si512());
   _mm512_mask_i32scatter_ps(base, m, (__m512i)idx, (__m512)value, 4);
@@ -99,7 +105,7 @@ static inline void scatter_f(float* base, VI idx, VF value, VI mask) {
 }
 
 // a * b + c, rounded once (what XLA:CPU emits where it contracts a multiply-add)
-static inline VF fmadd(VF a, VF b, VF c) {
+static JQ_INLINE VF fmadd(VF a, VF b, VF c) {
 #if defined(JQ_ISA_AVX512)
   return (VF)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
 #elif defined(JQ_ISA_AVX2)
@@ -111,79 +117,45 @@ static inline VF fmadd(VF a, VF b, VF c) {
 #endif
 }
 
-static inline VF vmax(VF a, VF b) { return a > b ? a : b; }  // no NaN reaches here in practice
-static inline VI vmin_i(VI a, VI b) { return a < b ? a : b; }
-static inline VI vmax_i(VI a, VI b) { return a > b ? a : b; }
+static JQ_INLINE VF vmax(VF a, VF b) { return a > b ? a : b; }  // no NaN reaches here in practice
+static JQ_INLINE VI vmin_i(VI a, VI b) { return a < b ? a : b; }
+static JQ_INLINE VI vmax_i(VI a, VI b) { return a > b ? a : b; }
 
 // ---------------------------------------------------------------- envs/grid.py
-// GridWorld._targets for 4-connectivity: the clipped target cell of each action and
-// whether it is off the grid.
-struct Targets {
-  VI cell[4];
-  VI off[4];
-};
-
-static inline Targets targets4(const Config& cfg, VI cell, VI row, VI col) {
-  Targets t;
-  const VI zero = splat_i(0);
-  t.off[0] = row == zero;
-  t.off[1] = row == splat_i(cfg.height - 1);
-  t.off[2] = col == zero;
-  t.off[3] = col == splat_i(cfg.width - 1);
-  t.cell[0] = t.off[0] ? cell : cell - cfg.width;
-  t.cell[1] = t.off[1] ? cell : cell + cfg.width;
-  t.cell[2] = t.off[2] ? cell : cell - 1;
-  t.cell[3] = t.off[3] ? cell : cell + 1;
-  return t;
-}
-
-// GridWorld._blocked_moves: bit a set when action a collides (off the grid or an obstacle).
-static inline VI blocked_moves(const Config& cfg, const Scratch& scratch, VI lane_map, VI cell, VI row,
-                               VI col, VU lk0, VU lk1, VI anchor, VI goal) {
-  Targets t = targets4(cfg, cell, row, col);
-  VI occ[4];
-  if (cfg.motion == kStatic) {
-    for (int a = 0; a < 4; ++a) occ[a] = gather_i(scratch.map, lane_map + t.cell[a]) != 0;
-  } else {
-    const int k = cfg.n_obstacles;
-    const int n = cfg.height * cfg.width - 2;
-    VI lo = vmin_i(anchor, goal), hi = vmax_i(anchor, goal);
-    for (int a = 0; a < 4; ++a) occ[a] = splat_i(0);
-    if (!cfg.overlap) {
-      // _distinct_cells: R. Floyd's algorithm on the K words of the layout key
-      VI chosen[kMaxDistinct];
-      for (int i = 0; i < k; ++i) {
-        int j = n - k + i;
-        VI tk = uniform_index(stream_word(lk0, lk1, i), splat_u(j + 1));
-        VI taken = splat_i(0);
-        for (int c = 0; c < i; ++c) taken = taken | (chosen[c] == tk);
-        chosen[i] = taken ? splat_i(j) : tk;
-      }
-      for (int i = 0; i < k; ++i) {
-        VI c = chosen[i];
-        c = c - (c >= lo);  // (c >= lo) is -1 where true: c + 1
-        c = c - (c >= hi);
-        for (int a = 0; a < 4; ++a) occ[a] = occ[a] | (c == t.cell[a]);
-      }
-    } else {
-      // _layout_hits: each target's index range of words, tested against every word
-      VU lower[4], width[4];
-      for (int a = 0; a < 4; ++a) {
-        VI tc = t.cell[a];
-        VI j = tc + (tc > lo) + (tc > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
-        lower[a] = (VU)gather_i((const int32_t*)scratch.thresholds, j);
-        width[a] = (VU)gather_i((const int32_t*)scratch.thresholds, j + 1) - lower[a];
-      }
-      for (int i = 0; i < k; ++i) {
-        VU w = stream_word(lk0, lk1, i);
-        for (int a = 0; a < 4; ++a) occ[a] = occ[a] | (VI)((w - lower[a]) < width[a]);
-      }
-      for (int a = 0; a < 4; ++a) occ[a] = occ[a] & (t.cell[a] != anchor) & (t.cell[a] != goal);
+// Whether the (on-grid) cell `tc` holds an obstacle now: GridWorld._blocked_moves' test for
+// one target. The JAX path computes it for every action's target after each step and keeps
+// the bitmask; only the chosen action's bit is ever read (observation "cell", no track
+// memory), and the layout it reads (key, anchor) is still the state's at the next step, so
+// the kernel tests that one target there instead: the same words, the same answer.
+static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_map, VI tc, VU lk0, VU lk1, VI anchor,
+                          VI goal) {
+  if (cfg.motion == kStatic) return gather_i(scratch.map, lane_map + tc) != 0;
+  const int k = cfg.n_obstacles;
+  const int n = cfg.height * cfg.width - 2;
+  VI lo = vmin_i(anchor, goal), hi = vmax_i(anchor, goal);
+  // the index of tc among the n cells other than lo and hi (in increasing order); the
+  // layout's cells are exactly those n cells' images of the drawn indices
+  VI j = tc + (tc > lo) + (tc > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
+  VI hit = splat_i(0);
+  if (!cfg.overlap) {
+    // _distinct_cells: R. Floyd's algorithm on the K words of the layout key; tc is an
+    // obstacle when its index is among the K chosen
+    VI chosen[kMaxDistinct];
+    for (int i = 0; i < k; ++i) {
+      int jj = n - k + i;
+      VI t = uniform_index(stream_word(lk0, lk1, i), splat_u(jj + 1));
+      VI taken = splat_i(0);
+      for (int c = 0; c < i; ++c) taken = taken | (chosen[c] == t);
+      chosen[i] = taken ? splat_i(jj) : t;
+      hit = hit | (chosen[i] == j);
     }
+  } else {
+    // _layout_hits: the range of words that map to index j, tested against every word
+    VU lower = (VU)gather_i((const int32_t*)scratch.thresholds, j);
+    VU width = (VU)gather_i((const int32_t*)scratch.thresholds, j + 1) - lower;
+    for (int i = 0; i < k; ++i) hit = hit | (VI)((stream_word(lk0, lk1, i) - lower) < width);
   }
-  VI mask = splat_i(0);
-  for (int a = 0; a < 4; ++a) mask = mask | (((t.off[a] | occ[a]) & 1) << a);
-  return mask;
+  return hit & (tc != anchor) & (tc != goal);
 }
 
 // ------------------------------------------------------------------ the group
@@ -231,7 +203,6 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     lk1 = splat_u(0);
     anchor = splat_i(0);
   }
-  VI blocked = blocked_moves(cfg, scratch, lane_map, cell, row, col, lk0, lk1, anchor, goal);
   VI episode = splat_i(0), time = splat_i(0), collisions = splat_i(0);
   VF ep_return = splat_f(0.0f);
   VF qrow[4];
@@ -273,9 +244,10 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     VI dr = (action == 0) - (action == 1);  // masks are -1: up -1, down +1
     VI dc = (action == 2) - (action == 3);
     VI trow = row + dr, tcol = col + dc;
+    VI off = (trow < zero) | (trow >= splat_i(cfg.height)) | (tcol < zero) | (tcol >= splat_i(cfg.width));
     trow = vmax_i(vmin_i(trow, splat_i(cfg.height - 1)), zero);
     tcol = vmax_i(vmin_i(tcol, splat_i(cfg.width - 1)), zero);
-    VI collision = ((blocked >> action) & 1) != 0;
+    VI collision = off | occupied(cfg, scratch, lane_map, trow * cfg.width + tcol, lk0, lk1, anchor, goal);
     VI nrow = collision ? row : trow;
     VI ncol = collision ? col : tcol;
     VI ncell = nrow * cfg.width + ncol;
@@ -325,6 +297,9 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
         m[3] = collisions[l];
       }
     }
+    // the row to act from next: Q(s', .) as gathered, with this update where s' == s
+    VI same = ncell == cell;
+    for (int a = 0; a < 4; ++a) qrow[a] = (same & (action == a)) ? new_q : next[a];
     if (any(done)) {
       VU nk0, nk1;
       fold_words(ak0, ak1, (VU)(episode + 1), &nk0, &nk1);
@@ -343,13 +318,12 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
         lk1 = done ? nk1 : lk1;
         anchor = done ? start : anchor;
       }
+      for (int a = 0; a < 4; ++a) qrow[a] = done ? gather_f(q, lane_q + start * A + a) : qrow[a];
     } else {
       time = time1;
       cell = ncell;
       row = nrow;
       col = ncol;
     }
-    blocked = blocked_moves(cfg, scratch, lane_map, cell, row, col, lk0, lk1, anchor, goal);
-    for (int a = 0; a < 4; ++a) qrow[a] = gather_f(q, lane_q + cell * A + a);
   }
 }
