@@ -38,6 +38,8 @@ ENVS = {
     "teleport_overlap": lambda: jq.make("TeleportGrid-10x10", obstacle_overlap=True),
     "teleport_persisting": lambda: jq.make("TeleportGrid-10x10", height=7, width=9, n_obstacles=9,
                                            move_probability=0.5),
+    # 15 distinct obstacles among 23 cells: long chains in the kernel's Floyd membership test
+    "teleport_dense": lambda: jq.make("TeleportGrid-10x10", height=5, width=5, n_obstacles=15),
     "static_map": _static_env,
 }
 

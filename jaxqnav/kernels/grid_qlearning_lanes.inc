@@ -138,16 +138,31 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
   VI j = tc + (tc > lo) + (tc > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
   VI hit = splat_i(0);
   if (!cfg.overlap) {
-    // _distinct_cells: R. Floyd's algorithm on the K words of the layout key; tc is an
-    // obstacle when its index is among the K chosen
-    VI chosen[kMaxDistinct];
-    for (int i = 0; i < k; ++i) {
-      int jj = n - k + i;
-      VI t = uniform_index(stream_word(lk0, lk1, i), splat_u(jj + 1));
-      VI taken = splat_i(0);
-      for (int c = 0; c < i; ++c) taken = taken | (chosen[c] == t);
-      chosen[i] = taken ? splat_i(jj) : t;
-      hit = hit | (chosen[i] == j);
+    // _distinct_cells: R. Floyd's algorithm on the K words of the layout key; draw i picks
+    // t_i uniform in [0, n-K+i] and takes n-K+i instead when t_i was taken before. Whether
+    // index x is among the K taken follows from the t_i alone, without building the set:
+    // x is taken iff some t_i == x, or x = n-K+i* and t_{i*} was taken before draw i*
+    // (then draw i* took x); the second case asks the same question of t_{i*} < x among the
+    // draws before i*, so x walks down a chain of at most K links (usually 0-2). Same words,
+    // same answer as the JAX path's K x K comparisons.
+    VI t[kMaxDistinct];
+    for (int i = 0; i < k; ++i) t[i] = uniform_index(stream_word(lk0, lk1, i), splat_u(n - k + i + 1));
+    VI lane;
+    for (int l = 0; l < JQ_W; ++l) lane[l] = l;
+    const VI first_late = splat_i(n - k);
+    VI x = ((tc != anchor) & (tc != goal)) ? j : splat_i(-1);  // -1: never taken
+    VI last = splat_i(k - 1);  // draws 0..last may have taken x
+    VI live = splat_i(-1);
+    for (;;) {
+      VI found = splat_i(0);
+      for (int i = 0; i < k; ++i) found = found | ((t[i] == x) & (splat_i(i) <= last));
+      hit = hit | (live & found);
+      live = live & ~found & (x >= first_late);
+      if (!any(live)) break;
+      VI draw = live ? x - first_late : splat_i(0);
+      VI next = gather_i((const int32_t*)t, draw * JQ_W + lane);
+      x = live ? next : x;
+      last = live ? draw - 1 : last;
     }
   } else {
     // _layout_hits: the range of words that map to index j, tested against every word
