@@ -1,0 +1,344 @@
+// The lane-parallel training loop of one group of JQ_W agents (lanes = agents).
+//
+// Included by grid_qlearning.cc once per instruction set, inside a namespace and a
+// `#pragma GCC target` region: JQ_W is the number of lanes (16 AVX-512, 8 AVX2, 4 portable),
+// JQ_ISA_AVX512 / JQ_ISA_AVX2 select the gather/scatter/FMA primitives. Every operation below
+// is an elementwise GCC vector-extension expression over the lanes, written to perform the
+// same uint32 and float32 operations, in the same order, as the JAX path
+// (jaxqnav/training.py _agent_step, jaxqnav/envs/grid.py, jaxqnav/rng.py,
+// jaxqnav/learning/exploration.py); the comments name the JAX function each part mirrors.
+
+typedef uint32_t VU __attribute__((vector_size(4 * JQ_W)));
+typedef int32_t VI __attribute__((vector_size(4 * JQ_W)));
+typedef float VF __attribute__((vector_size(4 * JQ_W)));
+
+static JQ_INLINE VU splat_u(uint32_t x) { return (VU){} + x; }
+static JQ_INLINE VI splat_i(int32_t x) { return (VI){} + x; }
+static JQ_INLINE VF splat_f(float x) { return (VF){} + x; }
+
+static JQ_INLINE bool any(VI m) {
+#if defined(JQ_ISA_AVX512)
+  return _mm512_test_epi32_mask((__m512i)m, (__m512i)m) != 0;
+#elif defined(JQ_ISA_AVX2)
+  return !_mm256_testz_si256((__m256i)m, (__m256i)m);
+#else
+  for (int l = 0; l < JQ_W; ++l)
+    if (m[l]) return true;
+  return false;
+#endif
+}
+
+// ------------------------------------------------------------------------- rng.py
+static JQ_INLINE VU mix32(VU x) {
+  x = x ^ (x >> 16);
+  x = x * 0x21F0AAADu;
+  x = x ^ (x >> 15);
+  x = x * 0x735A2D97u;
+  x = x ^ (x >> 15);
+  return x;
+}
+
+static JQ_INLINE VU keyed_mix32(VU x, VU k) {
+  x = x ^ (x >> 17);
+  x = x * 0xED5AD4BBu;
+  x = x ^ k;
+  x = x ^ (x >> 11);
+  x = x * 0xAC4C1B51u;
+  x = x ^ (x >> 15);
+  x = x * 0x31848BABu;
+  x = x ^ (x >> 14);
+  return x;
+}
+
+static JQ_INLINE void fold_words(VU k0, VU k1, VU d, VU* a_out, VU* b_out) {
+  VU t = mix32(k1 ^ (d * kFoldMul + kFoldSalt));
+  VU a = mix32(k0 + t);
+  *b_out = mix32(t ^ a ^ kChildSalt);
+  *a_out = a;
+}
+
+static JQ_INLINE VU stream_word(VU k0, VU k1, uint32_t i) { return keyed_mix32(k0 + kWeyl * i, k1); }
+
+static JQ_INLINE VI uniform_index(VU w, VU n) {
+  VU high = (w >> 16) * n;
+  VU low = ((w & 0xFFFFu) * n) >> 16;
+  return (VI)((high + low) >> 16);
+}
+
+static JQ_INLINE VF uniform_unit(VU w) {
+  return __builtin_convertvector((VI)(w >> 8), VF) * 5.9604644775390625e-08f;  // 2**-24
+}
+
+// ------------------------------------------------------- gathers, scatters, fma
+static JQ_INLINE VF gather_f(const float* base, VI idx) {
+#if defined(JQ_ISA_AVX512)
+  return (VF)_mm512_i32gather_ps((__m512i)idx, base, 4);
+#elif defined(JQ_ISA_AVX2)
+  return (VF)_mm256_i32gather_ps(base, (__m256i)idx, 4);
+#else
+  VF out;
+  for (int l = 0; l < JQ_W; ++l) out[l] = base[idx[l]];
+  return out;
+#endif
+}
+
+static JQ_INLINE VI gather_i(const int32_t* base, VI idx) {
+#if defined(JQ_ISA_AVX512)
+  return (VI)_mm512_i32gather_epi32((__m512i)idx, base, 4);
+#elif defined(JQ_ISA_AVX2)
+  return (VI)_mm256_i32gather_epi32(base, (__m256i)idx, 4);
+#else
+  VI out;
+  for (int l = 0; l < JQ_W; ++l) out[l] = base[idx[l]];
+  return out;
+#endif
+}
+
+static JQ_INLINE void scatter_f(float* base, VI idx, VF value, VI mask) {
+#if defined(JQ_ISA_AVX512)
+  __mmask16 m = _mm512_cmpneq_epi32_mask((__m512i)mask, _mm512_setzero_si512());
+  _mm512_mask_i32scatter_ps(base, m, (__m512i)idx, (__m512)value, 4);
+#else
+  for (int l = 0; l < JQ_W; ++l)
+    if (mask[l]) base[idx[l]] = value[l];
+#endif
+}
+
+// a * b + c, rounded once (what XLA:CPU emits where it contracts a multiply-add)
+static JQ_INLINE VF fmadd(VF a, VF b, VF c) {
+#if defined(JQ_ISA_AVX512)
+  return (VF)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
+#elif defined(JQ_ISA_AVX2)
+  return (VF)_mm256_fmadd_ps((__m256)a, (__m256)b, (__m256)c);
+#else
+  VF out;
+  for (int l = 0; l < JQ_W; ++l) out[l] = std::fma(a[l], b[l], c[l]);
+  return out;
+#endif
+}
+
+static JQ_INLINE VF vmax(VF a, VF b) { return a > b ? a : b; }  // no NaN reaches here in practice
+static JQ_INLINE VI vmin_i(VI a, VI b) { return a < b ? a : b; }
+static JQ_INLINE VI vmax_i(VI a, VI b) { return a > b ? a : b; }
+
+// ---------------------------------------------------------------- envs/grid.py
+// Whether the (on-grid) cell `tc` holds an obstacle now: GridWorld._blocked_moves' test for
+// one target. The JAX path computes it for every action's target after each step and keeps
+// the bitmask; only the chosen action's bit is ever read (observation "cell", no track
+// memory), and the layout it reads (key, anchor) is still the state's at the next step, so
+// the kernel tests that one target there instead: the same words, the same answer.
+static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_map, VI tc, VU lk0, VU lk1, VI anchor,
+                          VI goal) {
+  if (cfg.motion == kStatic) return gather_i(scratch.map, lane_map + tc) != 0;
+  const int k = cfg.n_obstacles;
+  const int n = cfg.height * cfg.width - 2;
+  VI lo = vmin_i(anchor, goal), hi = vmax_i(anchor, goal);
+  // the index of tc among the n cells other than lo and hi (in increasing order); the
+  // layout's cells are exactly those n cells' images of the drawn indices
+  VI j = tc + (tc > lo) + (tc > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
+  VI hit = splat_i(0);
+  if (!cfg.overlap) {
+    // _distinct_cells: R. Floyd's algorithm on the K words of the layout key; draw i picks
+    // t_i uniform in [0, n-K+i] and takes n-K+i instead when t_i was taken before. Whether
+    // index x is among the K taken follows from the t_i alone, without building the set:
+    // x is taken iff some t_i == x, or x = n-K+i* and t_{i*} was taken before draw i*
+    // (then draw i* took x); the second case asks the same question of t_{i*} < x among the
+    // draws before i*, so x walks down a chain of at most K links (usually 0-2). Same words,
+    // same answer as the JAX path's K x K comparisons.
+    VI t[kMaxDistinct];
+    for (int i = 0; i < k; ++i) t[i] = uniform_index(stream_word(lk0, lk1, i), splat_u(n - k + i + 1));
+    VI lane;
+    for (int l = 0; l < JQ_W; ++l) lane[l] = l;
+    const VI first_late = splat_i(n - k);
+    VI x = ((tc != anchor) & (tc != goal)) ? j : splat_i(-1);  // -1: never taken
+    VI last = splat_i(k - 1);  // draws 0..last may have taken x
+    VI live = splat_i(-1);
+    for (;;) {
+      VI found = splat_i(0);
+      for (int i = 0; i < k; ++i) found = found | ((t[i] == x) & (splat_i(i) <= last));
+      hit = hit | (live & found);
+      live = live & ~found & (x >= first_late);
+      if (!any(live)) break;
+      VI draw = live ? x - first_late : splat_i(0);
+      VI next = gather_i((const int32_t*)t, draw * JQ_W + lane);
+      x = live ? next : x;
+      last = live ? draw - 1 : last;
+    }
+  } else {
+    // _layout_hits: the range of words that map to index j, tested against every word
+    VU lower = (VU)gather_i((const int32_t*)scratch.thresholds, j);
+    VU width = (VU)gather_i((const int32_t*)scratch.thresholds, j + 1) - lower;
+    for (int i = 0; i < k; ++i) hit = hit | (VI)((stream_word(lk0, lk1, i) - lower) < width);
+  }
+  return hit & (tc != anchor) & (tc != goal);
+}
+
+// ------------------------------------------------------------------ the group
+// Runs JQ_W agents (lanes) to the end of their episode limits. `in` holds each lane's inputs
+// (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back,
+// metrics their [E, 4] rows, all already zeroed except for what is written here.
+static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* lag, int32_t* metrics,
+                      Scratch& scratch) {
+  const int S = cfg.height * cfg.width, A = 4, E = cfg.num_episodes, K = cfg.n_obstacles;
+  VU ak0, ak1;
+  VI limit, max_steps, start, goal, start_row, start_col;
+  VF alpha, gamma, epsilon, r_goal, r_coll, r_step, move_p;
+  VI lane_q, lane_map;
+  for (int l = 0; l < JQ_W; ++l) {
+    ak0[l] = in.key0[l];
+    ak1[l] = in.key1[l];
+    limit[l] = in.limit[l];
+    max_steps[l] = in.max_steps[l];
+    start[l] = in.start[l];
+    goal[l] = in.goal[l];
+    start_row[l] = in.start[l] / cfg.width;
+    start_col[l] = in.start[l] % cfg.width;
+    alpha[l] = in.alpha[l];
+    gamma[l] = in.gamma[l];
+    epsilon[l] = in.epsilon[l];
+    r_goal[l] = in.reward_goal[l];
+    r_coll[l] = in.reward_collision[l];
+    r_step[l] = in.reward_step[l];
+    move_p[l] = in.move_probability[l];
+    lane_q[l] = l * S * A;
+    lane_map[l] = l * S;
+    float q0 = in.q_init[l];
+    for (int i = 0; i < S * A; ++i) q[l * S * A + i] = q0;
+    // lag stays 0 (zeroed by the caller)
+  }
+
+  // init_agent
+  VU ek0, ek1;
+  fold_words(ak0, ak1, splat_u(0), &ek0, &ek1);
+  VI cell = start, row = start_row, col = start_col;
+  VU lk0 = ek0, lk1 = ek1;
+  VI anchor = start;
+  if (cfg.motion == kStatic) {
+    lk0 = splat_u(0);
+    lk1 = splat_u(0);
+    anchor = splat_i(0);
+  }
+  VI episode = splat_i(0), time = splat_i(0), collisions = splat_i(0);
+  VF ep_return = splat_f(0.0f);
+  VF qrow[4];
+  for (int a = 0; a < 4; ++a) qrow[a] = gather_f(q, lane_q + cell * A + a);
+
+  const VI zero = splat_i(0);
+  for (;;) {
+    VI active = episode < limit;
+    if (!any(active)) break;
+
+    // _decide: the policy's two words, epsilon_greedy_action
+    VU pk0, pk1;
+    VU t2 = (VU)(time + time);
+    fold_words(ek0, ek1, t2 + 1u, &pk0, &pk1);
+    VU w0 = keyed_mix32(pk0, pk1);
+    VU w1 = keyed_mix32(pk0 + kWeyl, pk1);
+    VI explore = uniform_unit(w0) < epsilon;
+    VF best = vmax(vmax(vmax(qrow[0], qrow[1]), qrow[2]), qrow[3]);
+    VI tie[4];
+    VI n_ties = zero;
+    for (int a = 0; a < 4; ++a) {
+      tie[a] = qrow[a] == best;
+      n_ties = n_ties - tie[a];
+    }
+    VI n = explore ? splat_i(4) : n_ties;
+    VI pick = uniform_index(w1, (VU)n);
+    VI action = zero, rank = zero;
+    for (int a = 0; a < 4; ++a) {
+      VI cand = explore | tie[a];
+      action = (cand & (rank == pick)) ? splat_i(a) : action;
+      rank = rank - cand;
+    }
+    VU ev0, ev1;
+    fold_words(ek0, ek1, t2, &ev0, &ev1);
+
+    // _agent_step / GridWorld._move_robot
+    VI time1 = time + 1;
+    VI truncated = time1 >= max_steps;
+    VI dr = (action == 0) - (action == 1);  // masks are -1: up -1, down +1
+    VI dc = (action == 2) - (action == 3);
+    VI trow = row + dr, tcol = col + dc;
+    VI off = (trow < zero) | (trow >= splat_i(cfg.height)) | (tcol < zero) | (tcol >= splat_i(cfg.width));
+    trow = vmax_i(vmin_i(trow, splat_i(cfg.height - 1)), zero);
+    tcol = vmax_i(vmin_i(tcol, splat_i(cfg.width - 1)), zero);
+    VI collision = off | occupied(cfg, scratch, lane_map, trow * cfg.width + tcol, lk0, lk1, anchor, goal);
+    VI nrow = collision ? row : trow;
+    VI ncol = collision ? col : tcol;
+    VI ncell = nrow * cfg.width + ncol;
+    VI success = ncell == goal;
+    VF reward = collision ? r_coll : r_step + (success ? r_goal : splat_f(0.0f));
+    if (cfg.motion == kTeleport) {
+      VU coin = stream_word(ev0, ev1, K);
+      VI redraw = uniform_unit(coin) < move_p;
+      lk0 = redraw ? ev0 : lk0;
+      lk1 = redraw ? ev1 : lk1;
+      anchor = redraw ? ncell : anchor;
+    }
+
+    // Q-learning and the average table's correction
+    VF next[4];
+    for (int a = 0; a < 4; ++a) next[a] = gather_f(q, lane_q + ncell * A + a);
+    VF best_next = vmax(vmax(vmax(next[0], next[1]), next[2]), next[3]);
+    VF discount = gamma * (1.0f - (success ? splat_f(1.0f) : splat_f(0.0f)));
+    VF q_sa = qrow[0];
+    for (int a = 1; a < 4; ++a) q_sa = action == a ? qrow[a] : q_sa;
+    VF target = (cfg.fma & kFmaTd) ? fmadd(discount, best_next, reward) : reward + discount * best_next;
+    VF td = target - q_sa;
+    VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
+    VF new_q = active ? updated : q_sa;
+    VI index = lane_q + cell * A + action;
+    VF lag_sa = gather_f(lag, index);
+    VF change = new_q - q_sa;
+    VF ep_f = __builtin_convertvector(episode, VF);
+    VF lagged = (cfg.fma & kFmaLag) ? fmadd(-change, ep_f, lag_sa) : lag_sa - change * ep_f;
+    VF new_lag = active ? lagged : lag_sa;
+    scatter_f(q, index, new_q, active);
+    scatter_f(lag, index, new_lag, active);
+
+    // the episode's metrics
+    ep_return = ep_return + reward;
+    collisions = collisions + (collision & 1);
+    VI done = success | truncated;
+    VI record = active & done;
+    if (any(record)) {
+      for (int l = 0; l < JQ_W; ++l) {
+        if (!record[l]) continue;
+        int32_t* m = metrics + ((size_t)l * E + episode[l]) * 4;
+        float r = ep_return[l];
+        std::memcpy(&m[0], &r, 4);
+        m[1] = time1[l];
+        m[2] = success[l] ? 1 : 0;
+        m[3] = collisions[l];
+      }
+    }
+    // the row to act from next: Q(s', .) as gathered, with this update where s' == s
+    VI same = ncell == cell;
+    for (int a = 0; a < 4; ++a) qrow[a] = (same & (action == a)) ? new_q : next[a];
+    if (any(done)) {
+      VU nk0, nk1;
+      fold_words(ak0, ak1, (VU)(episode + 1), &nk0, &nk1);
+      time = done ? zero : time1;
+      ep_return = done ? splat_f(0.0f) : ep_return;
+      collisions = done ? zero : collisions;
+      ek0 = done ? nk0 : ek0;
+      ek1 = done ? nk1 : ek1;
+      episode = episode - done;
+      // the automatic reset (GridWorld.step_autoreset: the fresh layout of the next episode)
+      cell = done ? start : ncell;
+      row = done ? start_row : nrow;
+      col = done ? start_col : ncol;
+      if (cfg.motion != kStatic) {
+        lk0 = done ? nk0 : lk0;
+        lk1 = done ? nk1 : lk1;
+        anchor = done ? start : anchor;
+      }
+      for (int a = 0; a < 4; ++a) qrow[a] = done ? gather_f(q, lane_q + start * A + a) : qrow[a];
+    } else {
+      time = time1;
+      cell = ncell;
+      row = nrow;
+      col = ncol;
+    }
+  }
+}
