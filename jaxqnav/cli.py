@@ -142,6 +142,10 @@ def _parser() -> _Parser:
                     help="on a finished sweep, draw sweep.png again (otherwise nothing on disk is redone)")
     sw.add_argument("--overwrite", action="store_true",
                     help="replace the sweep held in --out (deletes its manifest, chunks/, sweep.nc, sweep.png)")
+    sw.add_argument("--backend", choices=("auto", "jax", "native"), default="auto",
+                    help="trainer: the native CPU kernel where it supports the sweep ('auto', the default), "
+                         "the JAX path ('jax'), or the kernel or an error naming what it lacks ('native'); "
+                         "the results are the same bits")
     sw.add_argument("--memory-budget", dest="memory_budget", type=_bytes,
                     help="working memory per chunk, e.g. 512M or 2G (default: an eighth of the free RAM, "
                          "at most 1G)")
@@ -179,6 +183,8 @@ def _parser() -> _Parser:
     hm.add_argument("--gamma", type=float, default=0.95, help="discount factor (default: 0.95)")
     hm.add_argument("--epsilon", type=float, default=0.1, help="epsilon-greedy exploration (default: 0.1)")
     hm.add_argument("--root-seed", dest="root_seed", type=int, default=0, help="root key seed (default 0)")
+    hm.add_argument("--backend", choices=("auto", "jax", "native"), default="auto",
+                    help="trainer of the learned agents (see sweep --backend)")
     hm.add_argument("--quick", action="store_true",
                     help="toy sizes: 2 seeds, 50 episodes (unless --episodes is given), 50 trials, T 20,50")
     hm.add_argument("--out", default="results", help="output folder (default: %(default)s)")
@@ -496,7 +502,8 @@ def _sweep(args) -> int:
                       key=key, out=out, overwrite=args.overwrite,
                       memory_budget=settings["memory_budget"], chunk_agents=settings["chunk_agents"],
                       progress=False if args.quiet else None, process_index=index, process_count=count,
-                      metadata={k: v for k, v in metadata.items() if k != "command"})
+                      metadata={k: v for k, v in metadata.items() if k != "command"},
+                      backend=args.backend)
     except ValueError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         return 2
@@ -817,6 +824,12 @@ def _envs(verbose: bool = False) -> int:
             mark = " [sweepable]" if f.name in scalar else ""
             print(f"      {f.name} = {_short(getattr(params, f.name))}{mark}: {param_docs.get(f.name, '')}")
     if verbose:
+        from .backends import native_status
+
+        ok, why = native_status()
+        print("native CPU kernel: " + ("built and loaded (the default trainer where it supports a sweep; "
+                                       "--backend jax for the JAX path)" if ok else
+                                       f"absent ({why}); every sweep runs on the JAX path"))
         hp, docs = HParams(), _attribute_docs(HParams)
         print("HParams (every field traced and sweepable: --set NAME=V1,V2):")
         from .hparams import CODE_FIELDS
@@ -1043,7 +1056,7 @@ def _heatmap(args) -> int:
     t0 = time.perf_counter()
     ds = jq.success_heatmap(env, params, hp, jax.random.key(args.root_seed), max_steps=args.max_steps,
                             num_seeds=args.seeds, num_episodes=episodes, num_trials=args.trials,
-                            policies=args.policies, table=args.table)
+                            policies=args.policies, table=args.table, backend=args.backend)
     elapsed = time.perf_counter() - t0
     ds.attrs["command"] = " ".join(["jaxqnav"] + (sys.argv[1:] if sys.argv else ["heatmap"]))
     ds.attrs["wall_seconds"] = round(elapsed, 3)

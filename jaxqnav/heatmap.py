@@ -271,7 +271,7 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
                     max_steps: Sequence[int] = (100, 200, 500, 1000), num_seeds: int = 100,
                     num_episodes: int | Sequence[int] = 500, num_trials: int = 1000,
                     policies: Sequence[str] = POLICIES, *, table: str = "mean", monte_carlo: bool = True,
-                    memory_budget: int | None = None):
+                    memory_budget: int | None = None, backend: str = "auto"):
     """Success probability from the start to every goal cell (module docstring).
 
     Args:
@@ -295,6 +295,8 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
       monte_carlo: also estimate ``random`` and ``learned`` by simulation
         (``success_mc``; the learned ones at every budget).
       memory_budget: for training, see :func:`jaxqnav.sweep`.
+      backend: the learned agents' trainer, ``"auto"``, ``"jax"`` or
+        ``"native"`` (:mod:`jaxqnav.backends`; the same bits either way).
 
     Returns:
       ``xarray.Dataset`` with dims ``(policy, [num_episodes,] max_steps, row,
@@ -389,7 +391,8 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
             seed_keys = jax.vmap(lambda s: seed_key(train_root, s))(jnp.arange(num_seeds))
             out = run_batch(env, params, HParams(**fields), seed_keys[jnp.asarray(s_idx)], budgets[-1],
                             swept_params={"goal": g_all[g_idx]}, keep_q=not budget_dim,
-                            snapshots=budgets if budget_dim else None, memory_budget=memory_budget)
+                            snapshots=budgets if budget_dim else None, memory_budget=memory_budget,
+                            backend=backend)
             if budget_dim:
                 q_all = out["q_mean_snapshots" if table == "mean" else "q_snapshots"]  # [B, n_b, S, A]
             else:

@@ -52,6 +52,10 @@ class BatchPlan(NamedTuple):
         the agents of every call are padded to it (padding agents run 0
         episodes).
       block_steps: steps per loop iteration.
+      backend: ``"jax"`` (:func:`jaxqnav.training.run_agents`) or ``"native"``
+        (:func:`jaxqnav.kernels.run_agents_native`: one device, one tile per
+        call, the kernel's own threads over the cores); see
+        :mod:`jaxqnav.backends`.
     """
 
     variant: Variant
@@ -59,10 +63,11 @@ class BatchPlan(NamedTuple):
     n_devices: int
     call_agents: int
     block_steps: int
+    backend: str = "jax"
 
 
 def plan_batch(env, params, num_episodes: int, variant: Variant, *, max_agents: int, tile: int,
-               devices: int | None, block_steps: int, budget: int) -> BatchPlan:
+               devices: int | None, block_steps: int, budget: int, backend: str = "jax") -> BatchPlan:
     """The :class:`BatchPlan` for calls of at most ``max_agents`` agents each.
 
     Args:
@@ -74,12 +79,19 @@ def plan_batch(env, params, num_episodes: int, variant: Variant, *, max_agents: 
       block_steps: steps per loop iteration.
       budget: bytes one program call may use (a call holds at least one
         tile per device).
+      backend: ``"jax"`` or ``"native"`` (resolved: :func:`jaxqnav.backends.resolve_backend`).
     """
+    per_agent = bytes_per_agent(env, num_episodes, variant.q_mean, params=params, variant=variant)
+    if backend == "native":
+        # One device and one tile per call: the kernel spreads its agents over
+        # the cores itself.
+        call_agents = max(MIN_BATCH, min(max(1, budget // per_agent), max_agents))
+        return BatchPlan(variant=variant, tile=int(call_agents), n_devices=1, call_agents=int(call_agents),
+                         block_steps=int(block_steps), backend="native")
     n_local = len(jax.local_devices())
     n_dev = n_local if devices is None else max(1, min(int(devices), n_local))
     tile = max(MIN_BATCH, min(tile, math.ceil(max_agents / n_dev)))
     group = n_dev * tile
-    per_agent = bytes_per_agent(env, num_episodes, variant.q_mean, params=params, variant=variant)
     fit = max(1, budget // (per_agent * group))
     call_agents = min(fit, math.ceil(max_agents / group)) * group
     return BatchPlan(variant=variant, tile=int(tile), n_devices=int(n_dev), call_agents=int(call_agents),
@@ -87,13 +99,19 @@ def plan_batch(env, params, num_episodes: int, variant: Variant, *, max_agents: 
 
 
 def device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_episodes, variant,
-                  block_steps, tile):
+                  block_steps, tile, backend="jax"):
     """All agents of one device: tiles one after another (``lax.map``), the
-    agents of a tile in lockstep (:func:`jaxqnav.training.run_agents`).
+    agents of a tile in lockstep (:func:`jaxqnav.training.run_agents`); or,
+    with ``backend="native"``, all of them in one call of the native kernel.
 
     Shapes: every leaf of ``swept_params``, ``hp``, ``keys``, ``limits`` has a
     leading axis ``n_tiles * tile``.
     """
+    if backend == "native":
+        from .kernels import run_agents_native
+
+        return run_agents_native(env, shared_params, hp, jax.random.key_data(keys), limits,
+                                 num_episodes=num_episodes, swept_params=swept_params, checked=True)
 
     def one_tile(args):
         return run_agents(env, shared_params, *args, num_episodes=num_episodes, variant=variant,
@@ -107,7 +125,7 @@ def device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_epis
 
 
 @functools.lru_cache(maxsize=32)
-def compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices):
+def compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices, backend="jax"):
     devices = jax.local_devices()[:n_devices]
     mesh = Mesh(np.array(devices), ("agents",))
 
@@ -116,7 +134,7 @@ def compiled_runner(env, num_episodes, variant, block_steps, tile, n_devices):
         # inside the compiled program, so no host-side key op is compiled.
         keys = jax.random.wrap_key_data(key_words, impl=rng.HASH32)
         return device_batch(env, shared, swept, hp, keys, limits, num_episodes=num_episodes,
-                             variant=variant, block_steps=block_steps, tile=tile)
+                             variant=variant, block_steps=block_steps, tile=tile, backend=backend)
 
     batched = P("agents")
     fn = jax.shard_map(per_device, mesh=mesh, in_specs=(P(), batched, batched, batched, batched),
@@ -172,7 +190,7 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         raise ValueError(f"plan: {n_dev} devices planned, this process has {len(jax.local_devices())}")
 
     snapshots = plan.variant.snapshots
-    runner, sharding = compiled_runner(env, num_episodes, plan.variant, plan.block_steps, tile, n_dev)
+    runner, sharding = compiled_runner(env, num_episodes, plan.variant, plan.block_steps, tile, n_dev, plan.backend)
     results = {k: np.zeros((n_agents, num_episodes), dtype=d) for k, d in
                (("return", np.float32), ("length", np.int32), ("success", bool), ("collisions", np.int32))}
     if keep_q:

@@ -44,6 +44,7 @@ from . import greedy_success as test_phase
 from . import rng
 from .envs.contract import params_fields, used_params
 from .hparams import CODE_FIELDS, HPARAM_FIELDS, HParams, validate_hparams, variant_of
+from .backends import resolve_backend, validate_backend
 from .runner import BatchPlan, bytes_per_agent, plan_batch, run_local
 from .training import DEFAULT_BLOCK_STEPS, check_track_memory, validate_run_args
 
@@ -286,7 +287,8 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
               episode_limits: np.ndarray | None = None, keep_q: bool = True,
               memory_budget: int | None = None, tile: int = DEFAULT_TILE,
               block_steps: int = DEFAULT_BLOCK_STEPS, devices: int | None = None,
-              workers: int | str | None = "auto", snapshots: Sequence[int] | None = None) -> dict:
+              workers: int | str | None = "auto", snapshots: Sequence[int] | None = None,
+              backend: str = "auto") -> dict:
     """Train a flat batch of B agents, each with its own hyperparameters and key.
 
     The batch is ordered by horizon, cut into tiles, dealt to the devices (or
@@ -319,7 +321,10 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
       workers: ``0`` runs in this process on its devices; ``n > 0`` on ``n``
         worker processes pinned one per core (see :mod:`jaxqnav._workers`);
         ``"auto"`` (default) uses one worker per core on a multi-core CPU
-        when the batch is big enough to repay their start (about 3 s).
+        when the batch is big enough to repay their start (about 3 s). The
+        native kernel always runs in this process (it threads over the cores).
+      backend: ``"auto"``, ``"jax"`` or ``"native"`` (:mod:`jaxqnav.backends`;
+        results do not depend on it).
 
     Returns:
       dict of numpy arrays: ``return``, ``length``, ``success``,
@@ -329,6 +334,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
       num_states, num_actions]``.
     """
     validate_run_args(env, num_episodes)
+    validate_backend(backend)
     snapshots = validate_snapshots(snapshots, num_episodes)
     _check_layout(tile, block_steps)
     validate_hparams(hp)
@@ -357,14 +363,21 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     key_words = np.asarray(jax.random.key_data(rng.hash32_key(keys))) if typed else \
         np.asarray(keys, np.uint32)
 
-    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
-    plan = _plan(env, params, num_episodes, variant, n_agents, n_workers, tile, devices, block_steps, budget)
+    resolved = resolve_backend(backend, env, HParams(**stacked), variant, tuple(swept))
+    n_workers = 0 if resolved == "native" else _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    plan = _plan(env, params, num_episodes, variant, n_agents, n_workers, tile, devices, block_steps, budget,
+                 resolved)
     return _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan, n_workers)
 
 
-def _plan(env, params, num_episodes, variant, max_block, n_workers, tile, devices, block_steps, budget) -> BatchPlan:
+def _plan(env, params, num_episodes, variant, max_block, n_workers, tile, devices, block_steps, budget,
+          backend="jax") -> BatchPlan:
     """The plan of calls of at most ``max_block`` agents, in this process or
-    shared among ``n_workers`` single-device workers."""
+    shared among ``n_workers`` single-device workers (the native kernel runs
+    in this process: it uses every core itself)."""
+    if backend == "native":
+        return plan_batch(env, params, num_episodes, variant, max_agents=max_block, tile=tile, devices=1,
+                          block_steps=block_steps, budget=budget, backend="native")
     if n_workers:
         return plan_batch(env, params, num_episodes, variant, max_agents=math.ceil(max_block / n_workers),
                           tile=tile, devices=1, block_steps=block_steps, budget=budget // n_workers)
@@ -480,7 +493,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
           progress: bool | None = None, chunk_agents: int | None = None,
           process_index: int | None = None, process_count: int | None = None,
           per_seed_params: Mapping[str, np.ndarray] | None = None, metadata: Mapping[str, str] | None = None,
-          greedy_success: bool = True, greedy_trials: int = 100):
+          greedy_success: bool = True, greedy_trials: int = 100, backend: str = "auto"):
     """Train every configuration of ``grid`` x ``num_seeds`` seeds in one batch.
 
     Args:
@@ -534,6 +547,12 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
         attribute says which). False skips it (no averaged table is tracked
         then, unless ``keep_q``).
       greedy_trials: Monte Carlo episodes per agent and table.
+      backend: ``"auto"`` (the native kernel where it supports the whole
+        sweep on a CPU, else the JAX path), ``"jax"`` or ``"native"`` (a
+        ``ValueError`` naming the unsupported field where it cannot run); see
+        :mod:`jaxqnav.backends`. Results do not depend on it (bit-identical);
+        the Dataset's ``training_backend`` attribute says which one the
+        sweep was started with.
 
     Returns:
       ``xarray.Dataset`` with dims ``(*grid, "seed", "episode")`` and variables
@@ -548,6 +567,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     from . import results as store_lib
 
     validate_run_args(env, num_episodes)
+    validate_backend(backend)
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ValueError(f"num_seeds: must be an integer >= 1, got {num_seeds!r}")
     _check_layout(tile, block_steps)
@@ -581,11 +601,13 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
                                      or chunk_agents < 1):
         raise ValueError(f"chunk_agents: must be an integer >= 1, got {chunk_agents!r}")
     chunk = int(chunk_agents) if chunk_agents is not None else _chunk_agents(n_agents, budget, per_agent)
+    swept_names = tuple(n for n in names if n not in HPARAM_FIELDS) + tuple(per_seed)
+    resolved = resolve_backend(backend, env, HParams(**stacked), variant, swept_names)
 
     base = HParams() if hp is None else hp
     manifest = _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents,
                                chunk, per_seed, metadata,
-                               _greedy_description(test_method, greedy_trials))
+                               _greedy_description(test_method, greedy_trials), resolved)
     store = None
     if out is not None:
         store = store_lib.SweepStore.open(os.fspath(out), manifest, overwrite=overwrite)
@@ -601,7 +623,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     # One decision about worker processes for the whole sweep (not per chunk),
     # and one plan: sized for the largest block of any chunk, done or not, so
     # a resumed run compiles the program of an uninterrupted one.
-    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    n_workers = 0 if resolved == "native" else _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
     limits = np.full(n_agents, num_episodes, np.int32)
 
     def size(i):
@@ -609,7 +631,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
 
     largest = max(stop - start for i in {0, num_chunks - 1}
                   for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)))
-    plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget)
+    plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget,
+                 resolved)
 
     mine = store_lib.my_chunks(num_chunks, process_index, process_count)
     todo = [i for i in mine if store is None or not store.is_done(i, repair=True)]
@@ -671,7 +694,7 @@ def _greedy_description(test_method, greedy_trials) -> str:
 
 
 def _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents, chunk,
-                    per_seed, metadata, greedy: str = "off") -> dict:
+                    per_seed, metadata, greedy: str = "off", training_backend: str = "jax") -> dict:
     """The manifest of a sweep (:mod:`jaxqnav.results`): its config and chunk plan."""
     from . import results as store_lib
 
@@ -686,6 +709,8 @@ def _build_manifest(env, params, names, values, base, key, num_seeds, num_episod
         "jaxqnav_version": _version(),
         "jax_version": jax.__version__,
         "backend": jax.default_backend() + (" x64" if jax.config.jax_enable_x64 else ""),
+        # not part of the sweep's identity: both backends give the same bits
+        "training_backend": training_backend,
     }
     for k, v in (metadata or {}).items():
         if k in attrs or not isinstance(k, str) or not isinstance(v, str):

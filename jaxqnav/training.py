@@ -555,25 +555,32 @@ def run_agents(env, params, swept_params, hp, keys, limits, *, num_episodes, var
     return jax.vmap(lambda s: finish(s, num_episodes, variant.snapshots))(state)
 
 
-def _train_impl(env, params, hp, key, *, num_episodes, variant, block_steps):
+def _train_impl(env, params, hp, key, *, num_episodes, variant, block_steps, backend="jax"):
     # A batch of two with the second agent inactive: XLA simplifies a batch
     # axis of size 1 and then fuses (and contracts FMAs) differently from the
     # tiles of a sweep, which are always >= 2 agents (MIN_BATCH).
     batch = jax.tree.map(lambda x: jnp.stack([x, x]), (hp, key))
-    out = run_agents(env, params, {}, *batch, jnp.array([num_episodes, 0]), num_episodes=num_episodes,
-                     variant=variant, block_steps=block_steps)
+    limits = jnp.array([num_episodes, 0], jnp.int32)
+    if backend == "native":
+        from .kernels import run_agents_native
+
+        out = run_agents_native(env, params, batch[0], batch[1], limits, num_episodes=num_episodes,
+                                checked=True)
+    else:
+        out = run_agents(env, params, {}, *batch, limits, num_episodes=num_episodes, variant=variant,
+                         block_steps=block_steps)
     return jax.tree.map(lambda x: x[0], out)
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled_train(env, num_episodes, variant, block_steps):
+def _compiled_train(env, num_episodes, variant, block_steps, backend="jax"):
     fn = functools.partial(_train_impl, env, num_episodes=num_episodes, variant=variant,
-                           block_steps=block_steps)
+                           block_steps=block_steps, backend=backend)
     return jax.jit(fn, compiler_options=compiler_options())
 
 
 def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
-          block_steps: int = DEFAULT_BLOCK_STEPS) -> TrainOutput:
+          block_steps: int = DEFAULT_BLOCK_STEPS, backend: str = "auto") -> TrainOutput:
     """Train one tabular Q-learning agent for ``num_episodes`` episodes.
 
     Args:
@@ -584,11 +591,17 @@ def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
         ``jax.random.fold_in(root_key, s)``.
       num_episodes: number of episodes (static).
       block_steps: steps per loop iteration (speed only; results do not depend on it).
+      backend: ``"auto"`` (the native CPU kernel where it supports ``env``
+        and ``hp``, else the JAX path), ``"jax"`` or ``"native"``; see
+        :mod:`jaxqnav.backends` (the results are the same bits).
 
     Returns:
       :class:`TrainOutput`.
     """
+    from .backends import resolve_backend, validate_backend
+
     validate_run_args(env, num_episodes)
+    validate_backend(backend)
     validate_hparams(hp)
     check_track_memory(env, hp)
     if any(jnp.ndim(leaf) for leaf in jax.tree.leaves(hp)):
@@ -597,10 +610,12 @@ def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
     variant = variant_of(hp)
     if _traced(params, hp, key):
         # Inside the caller's jit/vmap: trace inline (a nested jit may not set
-        # compiler options).
+        # compiler options), on the JAX path unless the kernel was asked for.
+        chosen = "jax" if backend == "auto" else resolve_backend(backend, env, hp, variant)
         return _train_impl(env, params, hparams_as_arrays(hp), key, num_episodes=num_episodes,
-                           variant=variant, block_steps=block_steps)
-    fn = _compiled_train(env, num_episodes, variant, block_steps)
+                           variant=variant, block_steps=block_steps, backend=chosen)
+    chosen = resolve_backend(backend, env, hp, variant)
+    fn = _compiled_train(env, num_episodes, variant, block_steps, chosen)
     return fn(params, hparams_as_arrays(hp), key)
 
 

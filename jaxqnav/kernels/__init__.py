@@ -165,7 +165,10 @@ def unsupported(env, hp) -> str | None:
         return "walls: the native kernel does not support walls with moving obstacles"
     if spec.motion == "teleport" and not spec.obstacle_overlap and spec.n_obstacles > 256:
         return f"n_obstacles: at most 256 distinct obstacles in the native kernel, got {spec.n_obstacles}"
+    from ..learning.rules import RULE_KINDS
+
     checks = (
+        ("rule", lambda v: np.all(v == RULE_KINDS["q_learning"]), "'q_learning'"),
         ("exploration", lambda v: np.all(v == EPSILON_GREEDY), "'epsilon_greedy'"),
         ("epsilon_schedule", lambda v: np.all(v == SCHEDULE_KINDS["constant"]), "'constant'"),
         ("track_memory", lambda v: np.all(v == TRACK_MEMORY["off"]), "'off'"),
@@ -208,7 +211,7 @@ def _per_agent(name, value, n, dtype, tail=()):
 
 
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
-                      isa: str = "auto", threads: int = 0):
+                      isa: str = "auto", threads: int = 0, checked: bool = False):
     """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
     :class:`~jaxqnav.training.TrainOutput`, bit for bit; no snapshots).
 
@@ -224,6 +227,9 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
       swept_params: optional dict of per-agent params fields (leading axis ``B``).
       isa: ``"auto"`` (AVX-512, AVX2 or portable, from the CPU's features), or one of them.
       threads: threads the kernel's agent groups are shared among (0: one per core).
+      checked: the caller has checked the configuration with :func:`unsupported` on
+        the concrete batch (the trainer and the runner do, before they compile), so
+        the code-path fields of ``hp`` may be traced here.
 
     Returns:
       :class:`~jaxqnav.training.TrainOutput` with leading axis ``B``.
@@ -240,7 +246,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         raise ValueError(f"isa: one of {sorted(ISAS)}, got {isa!r}")
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
         raise ValueError(f"threads: an integer >= 0, got {threads!r}")
-    reason = unsupported(env, hp)
+    reason = None if checked else unsupported(env, hp)
     if reason is not None:
         raise ValueError(reason)
     ok, why = available()
