@@ -131,7 +131,8 @@ def run_one(task: dict) -> dict:
         hp = jq.HParams(alpha=ALPHA, gamma=GAMMA, epsilon=EPSILON, max_steps=horizon(task["size"]))
     kwargs = dict(grid={"alpha": [hp.alpha]}, hp=hp, num_seeds=batch, num_episodes=episodes,
                   workers=task["workers"], progress=False, memory_budget=512 * 2**20,
-                  greedy_success=False)  # training only, as the peer (no test phase)
+                  greedy_success=False,  # training only, as the peer (no test phase)
+                  backend=task.get("backend", "jax"))
     rss_start = _rss()
     t0 = time.perf_counter()
     jq.sweep(env, params, **kwargs)  # compile (and start the workers)
@@ -303,12 +304,29 @@ def _share(rate: float, limit: float) -> str:
     return f"{rate / limit:>7.1%}" if limit > 0 else "      -"
 
 
+def _native_supports(size: int, mode: str) -> bool:
+    """Whether jaxqnav's native kernel trains this world (else only the JAX path is measured)."""
+    import jaxqnav as jq
+    from jaxqnav import backends
+    from jaxqnav.hparams import variant_of
+
+    env, _ = _grid_env(size, mode)
+    hp = jq.HParams(alpha=ALPHA, gamma=GAMMA, epsilon=EPSILON, max_steps=horizon(size))
+    return backends.native_unsupported(env, hp, variant_of(hp)) is None
+
+
+def _backends(size: int, mode: str, args) -> list[str]:
+    wanted = [b for b in args.backends.split(",") if b]
+    return [b for b in wanted if b == "jax" or _native_supports(size, mode)]
+
+
 def part_batch(peers, args):
     batches = [QUICK_B] if args.quick else [int(b) for b in args.batch.split(",")]
     print("\n== TeleportGrid-10x10 (K = 20, T 100): jq.sweep vs the numba peer ==")
     print("limit: agent-steps/s at which JAX alone produces the step's words (K + 3 full, 3 marginal); "
-          "'share' = jaxqnav / limit")
-    header = (f"{'obstacles':>9} {'B':>9} {'E':>5} {'jaxqnav M/s':>11} {'share':>7} {'peer M/s':>9} "
+          "'share' = jaxqnav / limit; backend: jq.sweep(backend=...), the JAX path or the native kernel "
+          "(the same bits; measured where the kernel supports the world)")
+    header = (f"{'obstacles':>9} {'backend':>7} {'B':>9} {'E':>5} {'jaxqnav M/s':>11} {'share':>7} {'peer M/s':>9} "
               f"{'ratio':>6} {'limit M/s':>9} {'compile+1st s':>13} {'RSS B/agent':>11}")
     print(header)
     rows = []
@@ -316,14 +334,15 @@ def part_batch(peers, args):
         limit = word_limit(words_per_step(mode, 20), args.quick)
         for b in batches:
             episodes = QUICK_E if args.quick else episodes_for(b, 60, args.steps)
-            workers = 0 if (args.quick or b < 8192) else "auto"
-            ours = measure(dict(env="TeleportGrid", size=10, mode=mode, batch=b, episodes=episodes,
-                                workers=workers), in_process=args.quick)
             peer_rate, _ = peer_run(peers, 10, mode, b, episodes)
-            rows.append((mode, b, ours["rate"], peer_rate))
-            print(f"{mode:>9} {b:>9,} {episodes:>5} {ours['rate'] / 1e6:>11.2f} {_share(ours['rate'], limit)} "
-                  f"{peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} {limit / 1e6:>9.1f} "
-                  f"{ours['warmup']:>13.1f} {ours['rss_per_agent']:>11,.0f}", flush=True)
+            for backend in _backends(10, mode, args):
+                workers = 0 if (args.quick or b < 8192 or backend == "native") else "auto"
+                ours = measure(dict(env="TeleportGrid", size=10, mode=mode, batch=b, episodes=episodes,
+                                    workers=workers, backend=backend), in_process=args.quick)
+                rows.append((mode, backend, b, ours["rate"], peer_rate))
+                print(f"{mode:>9} {backend:>7} {b:>9,} {episodes:>5} {ours['rate'] / 1e6:>11.2f} "
+                      f"{_share(ours['rate'], limit)} {peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} "
+                      f"{limit / 1e6:>9.1f} {ours['warmup']:>13.1f} {ours['rss_per_agent']:>11,.0f}", flush=True)
     return rows
 
 
@@ -334,8 +353,9 @@ def part_worlds(peers, args):
           f"B = {batch:,} ==")
     print("bytes/agent: peak RSS of the measuring process minus RSS after import, over B (outputs "
           "included), and runner.bytes_per_agent (the planner's bound); Q = the agent's Q-table")
-    print(f"{'H=W':>4} {'K':>5} {'obstacles':>9} {'E':>4} {'jaxqnav M/s':>11} {'share':>7} {'peer M/s':>9} "
-          f"{'ratio':>6} {'RSS B/agent':>11} {'bound B/agent':>13} {'Q bytes':>8} {'RSS/Q':>6} {'bound/Q':>7}")
+    print(f"{'H=W':>4} {'K':>5} {'obstacles':>9} {'backend':>7} {'E':>4} {'jaxqnav M/s':>11} {'share':>7} "
+          f"{'peer M/s':>9} {'ratio':>6} {'RSS B/agent':>11} {'bound B/agent':>13} {'Q bytes':>8} {'RSS/Q':>6} "
+          f"{'bound/Q':>7}")
     rows = []
     for size in sizes:
         k = n_obstacles(size)
@@ -343,20 +363,21 @@ def part_worlds(peers, args):
             limit = word_limit(words_per_step(mode, k), args.quick)
             mean_length = min(horizon(size), 6.0 * size)
             episodes = QUICK_E if args.quick else episodes_for(batch, mean_length, args.world_steps)
-            ours = measure(dict(env="TeleportGrid", size=size, mode=mode, batch=batch, episodes=episodes,
-                                workers=0), in_process=args.quick, timeout=args.time_limit)
             peer_rate, _ = peer_run(peers, size, mode, batch, episodes)
-            rows.append((size, mode, ours, peer_rate))
-            if ours is None:
-                print(f"{size:>4} {k:>5} {mode:>9} {episodes:>4} {'-':>11} {'-':>7} {peer_rate / 1e6:>9.2f} "
-                      f"{'-':>6}  jaxqnav: compile + two calls did not finish in {args.time_limit:.0f} s",
-                      flush=True)
-                continue
-            print(f"{size:>4} {k:>5} {mode:>9} {episodes:>4} {ours['rate'] / 1e6:>11.2f} "
-                  f"{_share(ours['rate'], limit)} {peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} "
-                  f"{ours['rss_per_agent']:>11,.0f} {ours['bound_per_agent']:>13,} {ours['q_bytes']:>8,} "
-                  f"{ours['rss_per_agent'] / ours['q_bytes']:>6.2f} {ours['bound_per_agent'] / ours['q_bytes']:>7.2f}",
-                  flush=True)
+            for backend in _backends(size, mode, args):
+                ours = measure(dict(env="TeleportGrid", size=size, mode=mode, batch=batch, episodes=episodes,
+                                    workers=0, backend=backend), in_process=args.quick, timeout=args.time_limit)
+                rows.append((size, mode, backend, ours, peer_rate))
+                if ours is None:
+                    print(f"{size:>4} {k:>5} {mode:>9} {backend:>7} {episodes:>4} {'-':>11} {'-':>7} "
+                          f"{peer_rate / 1e6:>9.2f} {'-':>6}  jaxqnav: compile + two calls did not finish in "
+                          f"{args.time_limit:.0f} s", flush=True)
+                    continue
+                print(f"{size:>4} {k:>5} {mode:>9} {backend:>7} {episodes:>4} {ours['rate'] / 1e6:>11.2f} "
+                      f"{_share(ours['rate'], limit)} {peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} "
+                      f"{ours['rss_per_agent']:>11,.0f} {ours['bound_per_agent']:>13,} {ours['q_bytes']:>8,} "
+                      f"{ours['rss_per_agent'] / ours['q_bytes']:>6.2f} "
+                      f"{ours['bound_per_agent'] / ours['q_bytes']:>7.2f}", flush=True)
     return rows
 
 
@@ -640,6 +661,9 @@ def main(argv=None) -> int:
     parser.add_argument("--profile-worlds", default="full,marginal,robot",
                         help="worlds of part 'profile': TeleportGrid-10x10 full, marginal, PointRobot-Goal-30 Q(lambda)")
     parser.add_argument("--profile-top", type=int, default=12, help="rows per table of part 'profile'")
+    parser.add_argument("--backends", default="jax,native",
+                        help="jaxqnav trainers measured in parts 'batch' and 'worlds' (native only where it "
+                             "supports the world)")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]

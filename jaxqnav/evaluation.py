@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from ._devices import compiler_options
 from ._pytree import pytree_dataclass
 from . import rng
-from .envs.contract import check_environment
+from .envs.contract import DrawsRollouts, check_environment
 from .learning import exploration as explore
 
 __all__ = ["EvalResult", "Rollout", "evaluate", "rollout", "greedy_policy", "epsilon_greedy_policy",
@@ -284,10 +284,10 @@ def rollout(env, params, q, key, max_steps: int, *, policy: Callable = greedy_po
         ``env.step`` yourself).
     """
     check_environment(env)
-    if not callable(getattr(env, "obstacle_cells", None)):
+    if not isinstance(env, DrawsRollouts):
         raise TypeError(f"env: rollout records grid-world paths (robot cells and obstacle cells), and "
-                        f"{type(env).__name__} has no obstacle_cells; record other worlds' states with "
-                        "jaxqnav.training.record_episode")
+                        f"{type(env).__name__} does not declare them (jaxqnav.envs.contract.DrawsRollouts); "
+                        "record other worlds' states with jaxqnav.training.record_episode")
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps: must be an integer >= 1, got {max_steps!r}")
     env.validate_params(params)

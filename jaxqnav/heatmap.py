@@ -122,7 +122,7 @@ def goal_cells(env, params) -> tuple[np.ndarray, np.ndarray]:
 def _q_random_walk(env, params) -> np.ndarray:
     """A table whose greedy policy (random tie-breaking) is the random walker:
     every in-grid move ties at 0, off-grid moves rank last."""
-    model = planning.cell_model(env, params) if env.spec.motion != "wander" else None
+    model = planning.cell_model(env, params) if planning.has_exact_model(env, params) else None
     if model is not None:
         valid = np.asarray(model.valid_move)
     else:
@@ -345,8 +345,7 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
     n_goals, n_t, n_b = len(g_all), len(horizons), len(budgets)
     # The exact planners work on the robot's cell: a learned policy that also
     # sees its neighbours is evaluated by Monte Carlo only.
-    exact_available = spec.observation == "cell" and (spec.motion == "static" or (
-        spec.motion == "teleport" and float(np.asarray(params.move_probability)) == 1.0))
+    exact_available = planning.has_exact_model(env, params)
     train_root, eval_root, fixed_root = (jax.random.fold_in(key, i) for i in range(3))
     shape = (len(policies), n_b, n_t, h, w)
     success = np.full(shape, np.nan)

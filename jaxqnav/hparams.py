@@ -97,7 +97,7 @@ class HParams:
         the track path in memory to avoid small loops").
         Only the behaviour changes: the update is still Q-learning's, so the
         learned table's greedy policy is measured as before. Needs an env
-        with cells (``env.track_targets``: the grid worlds).
+        with cells (``jaxqnav.envs.contract.HasTrackMemory``: the grid worlds).
       rule: the update rule, a name of :data:`jaxqnav.learning.rules.RULES`:
         ``"q_learning"`` (the default; Watkins' Q(lambda) when ``lam > 0``),
         ``"sarsa"`` or ``"expected_sarsa"`` (one-step only: ``lam`` must be 0,

@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 
 from ._pytree import pytree_dataclass
+from .envs.contract import HasExactModel
 from .envs.grid import blocked_probability, diagonal_step_reward
 from .envs.tabular import TabularModel
 
@@ -111,24 +112,32 @@ class CellModel:
 
 
 def cell_model(env, params) -> CellModel:
-    """The exact cell-level model of a grid world (see the module docstring),
-    or the ``exact_model(params)`` of any other env that has one (a tabular MDP).
+    """The exact model of ``env`` (``env.exact_model(params)``, after checking
+    the params): a grid world's :class:`CellModel` (see the module
+    docstring), a tabular MDP's :class:`~jaxqnav.envs.tabular.TabularModel`.
 
     Args:
-      env: a :class:`jaxqnav.GridWorld` with ``motion`` ``"static"`` or
-        ``"teleport"`` (``move_probability`` must be 1 for teleport), or an
-        env with an ``exact_model`` method (:class:`jaxqnav.envs.TabularMDP`).
+      env: an env that declares :class:`jaxqnav.envs.contract.HasExactModel`
+        (a :class:`jaxqnav.GridWorld` with ``motion`` ``"static"`` or
+        ``"teleport"`` with ``move_probability`` 1, a
+        :class:`jaxqnav.envs.TabularMDP`).
       params: its params (may be traced, e.g. a vmapped goal or a batch of MDPs).
 
     Raises:
+      TypeError: the env declares no exact model.
       ValueError: for ``wander`` obstacles or a teleport grid whose layout may
         persist (``move_probability < 1``), where the cell is not Markov.
     """
-    if hasattr(env, "exact_model"):
-        env.validate_params(params)
-        return env.exact_model(params)
-    spec = env.spec
+    if not isinstance(env, HasExactModel):
+        raise TypeError(f"env: {getattr(env, 'name', type(env).__name__)} declares no exact model "
+                        f"(jaxqnav.envs.contract.HasExactModel); use jaxqnav.evaluate")
     env.validate_params(params)
+    return env.exact_model(params)
+
+
+def grid_cell_model(env, params) -> CellModel:
+    """A grid world's :class:`CellModel` (``GridWorld.exact_model``; params checked by the caller)."""
+    spec = env.spec
     if spec.motion == "wander":
         raise ValueError("motion: 'wander' obstacles persist between steps, so the robot's cell is "
                          "not a Markov state and there is no exact cell planner; use jaxqnav.evaluate")
@@ -631,17 +640,11 @@ def greedy_path_check(model: CellModel, q: jax.Array, start, costs: jax.Array, l
 
 
 def has_exact_model(env, params) -> bool:
-    """Whether :func:`cell_model` applies (static or every-step teleport obstacles,
-    and a cell-only observation, so that a table over cells is a policy; or
-    an env with its own ``exact_model``, e.g. a tabular MDP)."""
-    if hasattr(env, "exact_model"):
-        return True
-    spec = getattr(env, "spec", None)
-    if spec is None or not hasattr(spec, "motion") or spec.observation != "cell":
-        return False
-    if spec.motion == "static":
-        return True
-    return spec.motion == "teleport" and float(np.min(np.asarray(params.move_probability))) == 1.0
+    """Whether :func:`cell_model` applies and a table over the env's states is
+    a policy of its model (``env.has_exact_model(params)`` of an env that
+    declares :class:`~jaxqnav.envs.contract.HasExactModel`: static or
+    every-step teleport obstacles with a cell-only observation; a tabular MDP)."""
+    return isinstance(env, HasExactModel) and bool(env.has_exact_model(params))
 
 
 def _check_epsilon(epsilon) -> None:
@@ -735,11 +738,11 @@ def _epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):
 
 def start_distribution(env, params) -> jax.Array:
     """float32 ``[S]``: where an episode starts (a grid: one-hot on the start
-    cell; a tabular MDP: its start distribution), to weight per-state values."""
-    if hasattr(env, "exact_model"):
-        return jnp.asarray(params.start, jnp.float32)
-    start = params.start[0] * env.spec.width + params.start[1]
-    return (jnp.arange(env.spec.num_cells) == start).astype(jnp.float32)
+    cell; a tabular MDP: its start distribution), to weight per-state values
+    (``env.start_distribution``, :class:`~jaxqnav.envs.contract.HasExactModel`)."""
+    if not isinstance(env, HasExactModel):
+        raise TypeError(f"env: {getattr(env, 'name', type(env).__name__)} declares no exact model")
+    return env.start_distribution(params)
 
 
 def best_epsilon_greedy_success(env, params, epsilon, max_steps) -> float:

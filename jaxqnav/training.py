@@ -54,7 +54,7 @@ from ._devices import compiler_options
 from ._fusion import materialize
 from ._pytree import pytree_dataclass
 from . import rng
-from .envs.contract import AutoResetOutput, check_environment
+from .envs.contract import AutoResetOutput, HasTrackMemory, check_environment
 from .hparams import TRACK_MEMORY, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
 from .learning import exploration as explore
 from .learning import rules
@@ -158,12 +158,12 @@ def check_track_memory(env, hp: HParams) -> None:
     """
     if variant_of(hp).track_memory and not _has_track(env):
         raise ValueError(f"track_memory: 'avoid_revisits' needs an env with cells to remember "
-                         f"(env.track_targets, e.g. the grid worlds); {getattr(env, 'name', type(env).__name__)} "
+                         f"(jaxqnav.envs.contract.HasTrackMemory, e.g. the grid worlds); {getattr(env, 'name', type(env).__name__)} "
                          f"has none")
 
 
 def _has_track(env) -> bool:
-    return hasattr(env, "track_targets") and hasattr(env, "track_cells")
+    return isinstance(env, HasTrackMemory)
 
 
 def _uses_track(env, variant: Variant) -> bool:

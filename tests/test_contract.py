@@ -186,3 +186,27 @@ def test_a_sweep_over_a_field_the_street_graph_never_reads_is_refused():
     env, params = jq.make("StreetGraph-Irregular")
     with pytest.raises(ValueError, match="never reads 'goal_period'"):
         jq.sweep(env, params, grid={"goal_period": [0, 5]}, num_seeds=1, num_episodes=2)
+
+
+def test_capabilities_are_declared_by_protocol():
+    from jaxqnav.envs.contract import capabilities
+
+    expected = {"TeleportGrid-10x10": {"exact_model", "track_memory", "rollout"},
+                "StaticGrid-20x20": {"exact_model", "track_memory", "rollout"},
+                "WanderGrid-10x10": {"exact_model", "track_memory", "rollout"},
+                "PointRobot-Goal-30": set(), "PointRobot-Lidar": set(), "StreetGraph-Irregular": set(),
+                "tabular_mdp:FrozenLake-4x4": {"exact_model"}}
+    for env_id, caps in expected.items():
+        env, params = _made(env_id)
+        assert capabilities(env) == caps, env_id
+    # declaring the model is not having it for every spec: wandering obstacles persist
+    env, params = _made("WanderGrid-10x10")
+    assert not jq.planning.has_exact_model(env, params)
+    with pytest.raises(ValueError, match="motion: 'wander'"):
+        jq.planning.cell_model(env, params)
+    env, params = _made("TeleportGrid-10x10")
+    assert jq.planning.has_exact_model(env, params)
+    assert not jq.planning.has_exact_model(env, params.replace(move_probability=jnp.float32(0.5)))
+    robot, robot_params = _made("PointRobot-Goal-30")
+    with pytest.raises(TypeError, match="declares no exact model"):
+        jq.planning.cell_model(robot, robot_params)

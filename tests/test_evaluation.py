@@ -181,7 +181,7 @@ def test_rollout_bad_input(teleport):
 
     for env_id in ("PointRobot-Lidar", "StreetGraph-Irregular"):
         env, params = jq.make(env_id)
-        with pytest.raises(TypeError, match=r"env: rollout records grid-world paths .* has no obstacle_cells"):
+        with pytest.raises(TypeError, match=r"env: rollout records grid-world paths .* does not declare them"):
             rollout(env, params, jnp.zeros((env.num_states, env.num_actions)), jax.random.key(0), 5)
     env, params = teleport
     with pytest.raises(ValueError, match="max_steps"):

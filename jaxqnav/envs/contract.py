@@ -25,6 +25,16 @@ Optional members, used when present:
   AutoResetOutput`` (a fused step-then-reset; otherwise the trainer calls
   ``step`` and ``reset`` and selects);
 
+Optional capabilities are declared by satisfying a protocol of their own
+(:data:`CAPABILITIES`), never guessed from a world's class or spec:
+
+* :class:`HasExactModel`: an exact tabular model (value iteration, the
+  finite-horizon DPs, the exact test phase, the epsilon-greedy bound);
+* :class:`HasTrackMemory`: cells a track memory can remember
+  (``HParams.track_memory``);
+* :class:`DrawsRollouts`: obstacle cells and occupancy for ``jq.rollout``
+  and its figures.
+
 Which params fields a world reads is derived, not declared:
 :func:`used_params` traces ``reset``, ``step`` and ``step_autoreset`` with
 the params as inputs and keeps the fields their outputs depend on. A sweep
@@ -45,7 +55,8 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["Environment", "ResetOutput", "StepOutput", "AutoResetOutput", "StepInfo", "params_fields",
-           "used_params", "check_environment"]
+           "used_params", "check_environment", "HasExactModel", "HasTrackMemory", "DrawsRollouts", "CAPABILITIES",
+           "capabilities"]
 
 
 class StepInfo(NamedTuple):
@@ -128,6 +139,53 @@ class Environment(Protocol):
 
     def step(self, key: jax.Array, state, action: jax.Array, params) -> StepOutput:
         """Take one action."""
+
+
+@runtime_checkable
+class HasExactModel(Protocol):
+    """An environment with an exact model that :mod:`jaxqnav.planning` solves."""
+
+    def has_exact_model(self, params) -> bool:
+        """Whether :meth:`exact_model` applies to these (concrete) params, and a
+        table over the env's states is a policy of that model."""
+
+    def exact_model(self, params):
+        """The model (a :class:`jaxqnav.planning.CellModel` or a
+        :class:`jaxqnav.envs.tabular.TabularModel`); params may be traced.
+        ``ValueError`` where it does not apply."""
+
+    def start_distribution(self, params) -> jax.Array:
+        """float32 ``[S]``: where an episode starts."""
+
+
+@runtime_checkable
+class HasTrackMemory(Protocol):
+    """An environment whose moves have target cells a track memory can remember."""
+
+    track_cells: int
+
+    def track_targets(self, state):
+        """``(cell, targets)``: the current cell and, int32 ``[A]``, each move's target."""
+
+
+@runtime_checkable
+class DrawsRollouts(Protocol):
+    """An environment whose episodes ``jq.rollout`` records and the grid figures draw."""
+
+    def obstacle_cells(self, state, params) -> jax.Array:
+        """int32 ``[K]``: the obstacle cells of ``state``."""
+
+    def occupancy(self, state, params) -> jax.Array:
+        """bool ``[H, W]``: cells occupied by walls or obstacles."""
+
+
+# capability name -> the protocol that declares it
+CAPABILITIES = {"exact_model": HasExactModel, "track_memory": HasTrackMemory, "rollout": DrawsRollouts}
+
+
+def capabilities(env) -> frozenset[str]:
+    """The names of :data:`CAPABILITIES` whose protocol ``env`` satisfies."""
+    return frozenset(name for name, proto in CAPABILITIES.items() if isinstance(env, proto))
 
 
 def check_environment(env, what: str = "env") -> None:

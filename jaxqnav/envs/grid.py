@@ -454,6 +454,29 @@ class GridWorld:
         targets, off_grid = self._targets(state.cell)
         return state.cell, jnp.stack([jnp.where(off, state.cell, t) for t, off in zip(targets, off_grid)])
 
+    # ------------------------------------------------------- the exact model
+    def has_exact_model(self, params: GridParams) -> bool:
+        """Whether the robot's cell is a Markov state a cell table acts on:
+        a static map, or obstacles re-drawn after every step
+        (``move_probability`` 1), with ``observation="cell"``."""
+        if self.spec.observation != "cell":
+            return False
+        if self.spec.motion == "static":
+            return True
+        return self.spec.motion == "teleport" and float(np.min(np.asarray(params.move_probability))) == 1.0
+
+    def exact_model(self, params: GridParams):
+        """The :class:`jaxqnav.planning.CellModel` of these params (may be traced);
+        ``ValueError`` for wandering obstacles or layouts that may persist."""
+        from ..planning import grid_cell_model
+
+        return grid_cell_model(self, params)
+
+    def start_distribution(self, params: GridParams) -> jax.Array:
+        """float32 ``[num_cells]``: one-hot on the start cell."""
+        start = params.start[0] * self.spec.width + params.start[1]
+        return (jnp.arange(self.spec.num_cells) == start).astype(jnp.float32)
+
     # ---------------------------------------------------------------- params
     def default_params(self, **overrides) -> GridParams:
         """Parameters with the start at the top-left and the goal at the bottom-right."""

@@ -205,6 +205,14 @@ class TabularMDP:
             return
         self.make_params(**{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)})
 
+    def has_exact_model(self, params: TabularParams) -> bool:
+        """Always: the arrays are the model."""
+        return True
+
+    def start_distribution(self, params: TabularParams) -> jax.Array:
+        """float32 ``[S]``: ``params.start``."""
+        return jnp.asarray(params.start, jnp.float32)
+
     def exact_model(self, params: TabularParams) -> TabularModel:
         """The model :mod:`jaxqnav.planning` solves (params may be traced)."""
         p = jnp.asarray(params.transitions, jnp.float32)
