@@ -52,13 +52,14 @@ import jax.numpy as jnp
 
 from ._devices import compiler_options
 from ._fusion import materialize
+from ._select import pick, tree_where
 from ._pytree import pytree_dataclass
 from . import rng
 from .envs.contract import AutoResetOutput, HasTrackMemory, check_environment
 from .hparams import TRACK_MEMORY, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
 from .learning import exploration as explore
 from .learning import rules
-from .learning.contract import NEXT_ACTION, POLICY_PROBABILITIES, Transition, pick
+from .learning.contract import NEXT_ACTION, POLICY_PROBABILITIES, Transition
 from .learning.q_lambda import trace_update, watkins_traces
 from .learning.schedules import schedule_value
 
@@ -245,16 +246,6 @@ def select_action(key, q_values, hp: HParams, episode, variant: Variant = Varian
     return _action_from_words(rng.stream_words(*rng.key_words(key), 2), q_values, hp, episode, variant)
 
 
-def _tree_where(pred, on_true, on_false):
-    def pick(a, b):
-        if jnp.issubdtype(a.dtype, jax.dtypes.prng_key):
-            data = jnp.where(pred, jax.random.key_data(a), jax.random.key_data(b))
-            return jax.random.wrap_key_data(data, impl=jax.random.key_impl(a))
-        return jnp.where(pred, a, b)
-
-    return jax.tree.map(pick, on_true, on_false)
-
-
 def step_autoreset(env, key, reset_key, env_state, action, params, truncate):
     """One step that restarts the episode when it ends.
 
@@ -271,7 +262,7 @@ def step_autoreset(env, key, reset_key, env_state, action, params, truncate):
     obs, stepped, reward, terminated, _, info = env.step(key, env_state, action, params)
     reset_obs, reset_state = env.reset(reset_key, params)
     done = terminated | truncate
-    next_obs, next_state = _tree_where(done, (reset_obs, reset_state), (obs, stepped))
+    next_obs, next_state = tree_where(done, (reset_obs, reset_state), (obs, stepped))
     return AutoResetOutput(obs, next_obs, next_state, reward, terminated, info)
 
 
@@ -389,7 +380,7 @@ def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, s
     # the rest of its state need not be.
     stepped = (time, episode_return, episode_collisions, state.episode_key)
     restarted = (jnp.int32(0), jnp.float32(0.0), jnp.int32(0), next_episode_key)
-    time, episode_return, episode_collisions, episode_key = _tree_where(done, restarted, stepped)
+    time, episode_return, episode_collisions, episode_key = tree_where(done, restarted, stepped)
     episode = state.episode + done.astype(jnp.int32)
     obs = materialize(next_obs)
     next_action = state.next_action if transition.a_t is None else transition.a_t
@@ -739,7 +730,7 @@ def _probe_impl(env, params, hp, key, *, num_episodes, variant, probe, block_ste
         # itself (the limit is e + 1 during episode e), so only the small
         # rest is selected here.
         new = _agent_step(env, params, hp, num_episodes, variant, s)
-        kept = _tree_where(s.episode <= e, new.replace(tables=s.tables, metrics=s.metrics), s)
+        kept = tree_where(s.episode <= e, new.replace(tables=s.tables, metrics=s.metrics), s)
         return kept.replace(tables=new.tables, metrics=new.metrics), None
 
     def episode(state, e):

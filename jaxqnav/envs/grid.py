@@ -21,6 +21,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from .._select import pick, tree_where
 from .._pytree import pytree_dataclass
 from .. import rng
 from .._fusion import materialize
@@ -904,7 +905,7 @@ class GridWorld:
         # stored once (a fusion barrier): otherwise XLA recomputes every action's
         # target inside each kernel that reads the move (marginal mode: 13 % of
         # the step's ops in the optimised HLO)
-        target = materialize(_pick(targets, action))
+        target = materialize(pick(targets, action))
         collision = ((state.blocked >> action) & 1).astype(bool)
         if spec.motion == "teleport" and spec.obstacle_sampling == "marginal":
             p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
@@ -920,7 +921,7 @@ class GridWorld:
             # the robot then enters its target if the target is free after that.
             obstacles = self._wander_move(key, state.obstacles, state.cell, goal_cell, params.move_probability,
                                           walls)
-            enters = ~_pick(off_grid, action) & ~jnp.any(obstacles == target)
+            enters = ~pick(off_grid, action) & ~jnp.any(obstacles == target)
             if walls is not None:  # a wall never moves: never entered
                 enters = enters & ~walls[jnp.clip(target, 0, spec.num_cells - 1)]
             cell = materialize(jnp.where(enters, target, state.cell))
@@ -1006,7 +1007,7 @@ class GridWorld:
         moved, reward, terminated, info = self._move_robot(key, state, action, params)
         done = terminated | truncate
         fresh = self._initial_layout(reset_key, params)
-        cell, layout_key, anchor, obstacles = _tree_select(done, fresh, moved)
+        cell, layout_key, anchor, obstacles = tree_where(done, fresh, moved)
         next_state = self._state(cell, layout_key, anchor, obstacles, params)
         if self.spec.observation == "cell":
             obs = moved[0]
@@ -1048,19 +1049,6 @@ def _no_corner_cutting(occupied, deltas):
         if dr and dc:
             out[a] = occupied[a] | occupied[orthogonal[(dr, 0)]] | occupied[orthogonal[(0, dc)]]
     return tuple(out)
-
-
-def _tree_select(pred, on_true, on_false):
-    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
-
-
-def _pick(values, index):
-    """``values[index]`` for a Python sequence of scalars, as a chain of selects
-    (elementwise over a batch, unlike a gather)."""
-    out = values[0]
-    for i, v in enumerate(values[1:], start=1):
-        out = jnp.where(index == i, v, out)
-    return out
 
 
 def _is_nan(value) -> bool:

@@ -105,6 +105,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from .._select import pick
 from .._pytree import pytree_dataclass
 from .._fusion import materialize, materialize_nonnegative
 from .contract import ResetOutput, StepInfo, StepOutput
@@ -556,14 +557,14 @@ class PointRobot:
             turns = jnp.stack([params.turn_large, params.turn_small, jnp.float32(0.0), -params.turn_small,
                                -params.turn_large])
             step = jnp.where(action == STEP_FORWARD, params.step_length, 0.0)
-            turn = _pick(turns, action)
-            cos_turn, sin_turn = _pick(jnp.cos(turns), action), _pick(jnp.sin(turns), action)
+            turn = pick(turns, action)
+            cos_turn, sin_turn = pick(jnp.cos(turns), action), pick(jnp.sin(turns), action)
             x, y = state.x + step * state.cos_theta, state.y + step * state.sin_theta
         else:
             omegas = jnp.stack([jnp.float32(0.0), params.omega, -params.omega])
-            turn = _pick(omegas, action) * params.dt
-            cos_turn = _pick(jnp.cos(omegas * params.dt), action)
-            sin_turn = _pick(jnp.sin(omegas * params.dt), action)
+            turn = pick(omegas, action) * params.dt
+            cos_turn = pick(jnp.cos(omegas * params.dt), action)
+            sin_turn = pick(jnp.sin(omegas * params.dt), action)
         c = state.cos_theta * cos_turn - state.sin_theta * sin_turn
         s = state.sin_theta * cos_turn + state.cos_theta * sin_turn
         norm = jnp.sqrt(c * c + s * s)
@@ -571,7 +572,7 @@ class PointRobot:
         theta = _wrap(state.theta + turn)
         if self.spec.actions == "vw3":
             v = jnp.where(action == VW_FORWARD, params.v_forward, params.v_turn)
-            w = _pick(jnp.stack([jnp.float32(0.0), params.omega, -params.omega]), action)
+            w = pick(jnp.stack([jnp.float32(0.0), params.omega, -params.omega]), action)
             straight = action == VW_FORWARD
             radius = v / jnp.where(straight, 1.0, w)
             x = jnp.where(straight, state.x + v * params.dt * state.cos_theta, state.x + radius * (s - state.sin_theta))
@@ -615,7 +616,7 @@ class PointRobot:
             gx, gy = params.target[0] - state.x, params.target[1] - state.y
             along = ((x - state.x) * gx + (y - state.y) * gy) / jnp.maximum(jnp.sqrt(gx * gx + gy * gy), 1e-6)
             continuous = params.r0 * along / jnp.maximum(dist, 1e-3)
-            reward = _pick(params.r_distance, near) + _pick(params.r_angle, angle_bin) + continuous + params.reward_step
+            reward = pick(params.r_distance, near) + pick(params.r_angle, angle_bin) + continuous + params.reward_step
             if spec.actions == "rotate5":
                 reward = jnp.where(action == STEP_FORWARD, reward, reward + params.reward_rotate)
             reward = jnp.where(success, reward + params.reward_goal, reward)
@@ -644,14 +645,6 @@ class PointRobot:
 
 def _wrap(theta):
     return jnp.mod(theta + jnp.pi, 2 * jnp.pi) - jnp.pi
-
-
-def _pick(values, index):
-    """``values[index]`` as a chain of selects (elementwise over a batch)."""
-    out = values[0]
-    for i in range(1, values.shape[0]):
-        out = jnp.where(index == i, values[i], out)
-    return out
 
 
 def _min_over(values, mask):

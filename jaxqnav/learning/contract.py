@@ -29,7 +29,8 @@ from __future__ import annotations
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import jax
-import jax.numpy as jnp
+
+from .._select import pick
 
 __all__ = ["Transition", "UpdateRule", "NEXT_ACTION", "POLICY_PROBABILITIES", "TRANSITION_EXTRAS",
            "check_rule", "pick"]
@@ -100,12 +101,3 @@ def check_rule(rule) -> None:
     if unknown:
         raise TypeError(f"{rule.name}: reads unknown transition fields {sorted(unknown)}; "
                         f"valid: {list(TRANSITION_EXTRAS)}")
-
-
-def pick(values: jax.Array, index) -> jax.Array:
-    """``values[index]`` for a row ``[A]`` as a chain of selects (elementwise over
-    a batch of agents, where a gather would be a scalar loop on XLA:CPU)."""
-    out = values[0]
-    for i in range(1, values.shape[0]):
-        out = jnp.where(index == i, values[i], out)
-    return out
