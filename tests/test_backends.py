@@ -110,3 +110,35 @@ def test_snapshots_stay_on_the_jax_path_and_bad_backend_names_are_refused(telepo
                  lambda: jq.sweep(env, params, grid={"alpha": [0.1]}, num_seeds=1, num_episodes=2, backend=None)):
         with pytest.raises(ValueError, match="backend: must be one of \\['auto', 'jax', 'native'\\]"):
             call()
+
+
+@pytest.mark.slow
+def test_without_a_compiler_the_jax_path_runs_and_native_says_why(tmp_path):
+    """A machine without a C++ compiler (CXX names none, an empty kernel
+    cache): jaxqnav imports and sweeps on the JAX path, `jaxqnav envs
+    --verbose` says the kernel is absent, and backend='native' names why."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import jax, jaxqnav as jq
+from jaxqnav import backends
+ok, why = backends.native_status()
+env, params = jq.make("TeleportGrid-10x10", height=4, width=4, n_obstacles=2)
+ds = jq.sweep(env, params, grid={"alpha": [0.1]}, num_seeds=2, num_episodes=3)
+try:
+    jq.train(env, params, jq.HParams(), jax.random.key(0), 2, backend="native")
+    native = "ran"
+except ValueError as err:
+    native = str(err)
+print(ok, ds.attrs["training_backend"], "|", native)
+"""
+    env = {**os.environ, "CXX": str(tmp_path / "no-compiler"), "JAXQNAV_KERNEL_CACHE": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    line = out.stdout.strip().splitlines()[-1]
+    assert line.startswith("False jax | backend='native': the native kernel is not available:"), line
+    listing = subprocess.run([sys.executable, "-m", "jaxqnav.cli", "envs", "--verbose"], capture_output=True,
+                             text=True, env=env, timeout=600)
+    assert "native CPU kernel: absent (" in listing.stdout
