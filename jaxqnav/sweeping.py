@@ -364,7 +364,8 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         np.asarray(keys, np.uint32)
 
     resolved = resolve_backend(backend, env, HParams(**stacked), variant, tuple(swept))
-    n_workers = 0 if resolved == "native" else _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    n_workers = 0 if resolved == "native" else n_workers  # the kernel threads over the cores itself
     plan = _plan(env, params, num_episodes, variant, n_agents, n_workers, tile, devices, block_steps, budget,
                  resolved)
     return _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan, n_workers)
@@ -623,7 +624,8 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     # One decision about worker processes for the whole sweep (not per chunk),
     # and one plan: sized for the largest block of any chunk, done or not, so
     # a resumed run compiles the program of an uninterrupted one.
-    n_workers = 0 if resolved == "native" else _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
+    n_workers = 0 if resolved == "native" else n_workers  # the kernel threads over the cores itself
     limits = np.full(n_agents, num_episodes, np.int32)
 
     def size(i):

@@ -269,7 +269,10 @@ def test_jax_distributed_processes_share_one_folder(teleport, tmp_path):
     expected = _reference_cli(teleport)
     for k in ("return", "length", "success", "collisions"):
         np.testing.assert_array_equal(merged[k].values, expected[k].values)
-    assert merged.identical(expected)
+    if not merged.identical(expected):
+        diffs = [k for k in merged.data_vars if not merged[k].identical(expected[k])]
+        attrs = {k: (merged.attrs.get(k), expected.attrs.get(k)) for k in set(merged.attrs) | set(expected.attrs) if merged.attrs.get(k) != expected.attrs.get(k)}
+        raise AssertionError(f"vars {diffs} attrs {attrs}")
 
 
 def test_kill_9_mid_run_then_resume_is_bit_identical(teleport, tmp_path):
