@@ -245,3 +245,28 @@ def test_bad_mdps_name_the_field(change, message):
     base.update(change)
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         tabular_mdp(**base)
+
+
+def test_a_hole_that_leads_to_the_goal_counts_zero():
+    # s0 -a0-> hole (s1) surely; s0 -a1-> goal (s2) w.p. 1/2, else stays in s0. The hole is terminal and
+    # not a goal, but its (never used) row leads to the goal: reaching the hole must still count 0.
+    p = np.zeros((3, 2, 3))
+    p[0, 0, 1] = 1.0
+    p[0, 1, [0, 2]] = 0.5
+    p[1, :, 2] = 1.0
+    p[2, :, 2] = 1.0
+    env, params = tabular_mdp(p, np.zeros((3, 2)), [1.0, 0.0, 0.0], [False, True, True],
+                              goal=[False, False, True])
+    model = planning.cell_model(env, params)
+    # by hand: the best is a1 forever, P*_T(s0) = 1 - 2^-T; the hole 0 and the goal 1 at every T
+    got = np.asarray(planning.success_probability_optimal(model, np.array([1, 2, 3])))
+    np.testing.assert_allclose(got, [[0.5, 0.0, 1.0], [0.75, 0.0, 1.0], [0.875, 0.0, 1.0]], atol=1e-6)
+    # the policy that always takes a0 walks into the hole: 0 from s0
+    always_a0 = jnp.array([[1.0, 0.0]] * 3)
+    np.testing.assert_allclose(np.asarray(planning.success_probability_policy(model, always_a0, 3)),
+                               [0.0, 0.0, 1.0], atol=1e-6)
+    # epsilon = 1/2: P_{k+1}(s0) = 1/2 max(0, R) + 1/2 mean(0, R) with R = 1/2 + P_k(s0) / 2,
+    # so 3/8 + 3/8 P_k(s0): 0.375, 0.515625, 0.568359375
+    eps = np.asarray(planning.success_probability_best_epsilon(model, 0.5, np.array([1, 2, 3])))
+    np.testing.assert_allclose(eps[:, 0], [0.375, 0.515625, 0.568359375], atol=1e-6)
+    np.testing.assert_allclose(eps[:, 1], 0.0)
