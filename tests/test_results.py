@@ -46,6 +46,25 @@ def test_persisted_equals_in_memory_and_resume_skips_work(teleport, reference, t
     assert not [n for n in os.listdir(out / "chunks") if n.startswith(".tmp-")]
 
 
+def test_an_interrupted_sweep_resumed_with_another_chunk_size_keeps_the_stored_plan(teleport, reference,
+                                                                                     tmp_path):
+    out = tmp_path / "s"
+    _sweep(teleport, out)  # 96 agents in chunks of 20: chunks 0-4, the last of 16
+    # interrupted: chunks 1 and 4 never written (chunk 1 without its checksum, chunk 4 not at all)
+    (out / "chunks" / "chunk-00001.nc.sha256").unlink()
+    for suffix in ("", ".sha256"):
+        (out / "chunks" / ("chunk-00004.nc" + suffix)).unlink()
+    kept = {n: os.stat(out / "chunks" / n).st_mtime_ns for n in os.listdir(out / "chunks") if n.startswith("chunk-")
+            and not n.startswith(("chunk-00001", "chunk-00004"))}
+    # resumed with chunk_agents=7 (a plan of 14 chunks): the stored 20 decides which agents each chunk holds
+    resumed = _sweep(teleport, out, chunk_agents=7)
+    assert resumed.identical(reference)
+    assert jq.load(out).identical(reference)
+    assert sorted(n for n in os.listdir(out / "chunks") if n.endswith(".nc")) == [
+        f"chunk-{i:05d}.nc" for i in range(5)]
+    assert {n: os.stat(out / "chunks" / n).st_mtime_ns for n in kept} == kept  # finished chunks not re-run
+
+
 def test_result_file_records_how_to_reproduce(teleport, reference, tmp_path):
     ds = _sweep(teleport, tmp_path / "s")
     for k in ("env", "env_spec", "env_params", "base_hparams", "root_key_data", "jaxqnav_version",
