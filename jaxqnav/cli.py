@@ -44,6 +44,9 @@ GRID_FLAGS = ("alpha", "gamma", "epsilon", "max_steps", "temperature", "explorat
 CONFIG_KEYS = ("preset", "env", "map", "motion", "connectivity", "n_obstacles", "seeds", "episodes", "root_seed",
                "out", "memory_budget", "chunk_agents") + GRID_FLAGS + ("set",)
 OPTIMA_FILE = "optima.json"
+# Version of optima.json: a cache of another version (e.g. one whose report
+# printed a bound for track memory) is ignored and computed again.
+OPTIMA_VERSION = 2
 
 
 class _Parser(argparse.ArgumentParser):
@@ -570,10 +573,12 @@ def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, s
 class _Optima:
     """The exact references per configuration (epsilon-greedy on Q*, the
     limit of epsilon-greedy Q-learning, and the best epsilon-greedy success,
-    a bound; :func:`_references_of`) and the printed report, cached in
+    a bound, None for a configuration with track memory where it is not one;
+    :func:`_references_of`) and the printed report, cached in
     ``DIR/optima.json`` under the sweep's config digest, so
     a finished sweep is reported without solving or summarising again (a
-    cache of another sweep, e.g. before ``--overwrite``, is ignored)."""
+    cache of another sweep, e.g. before ``--overwrite``, or of another
+    :data:`OPTIMA_VERSION` is ignored)."""
 
     def __init__(self, env, params, path=None, digest=None):
         self.env, self.params, self.path, self.digest = env, params, path, digest
@@ -582,7 +587,8 @@ class _Optima:
             try:
                 with open(path) as f:
                     stored = json.load(f)
-                if isinstance(stored, dict) and stored.get("config_digest") == digest:
+                if (isinstance(stored, dict) and stored.get("config_digest") == digest
+                        and stored.get("version") == OPTIMA_VERSION):
                     self.cache = dict(stored.get("optima", {}))
                     self.report = stored.get("report")
             except (OSError, ValueError):
@@ -601,7 +607,7 @@ class _Optima:
         if value is None:
             return None
         if isinstance(value, list) and len(value) == 3:  # older caches (2 numbers) are computed again
-            return (value[0], value[1]), value[2]
+            return (value[0], value[1]), (value[2] if _bound_holds(config, _base_hparams()) else None)
         if self.env is None:
             return None
         value = _references_of(self.env, self.params, {k: (v.item() if hasattr(v, "item") else v)
@@ -615,7 +621,8 @@ class _Optima:
             return
         from .results import write_atomic
 
-        content = {"config_digest": self.digest, "optima": self.cache, "report": self.report}
+        content = {"config_digest": self.digest, "version": OPTIMA_VERSION, "optima": self.cache,
+                   "report": self.report}
 
         def write(p):
             with open(p, "w") as f:
@@ -638,7 +645,9 @@ def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[st
     training success, each with its test phase (``greedy_success_mean``,
     ``greedy_success``) and, where the cell model applies, its two exact
     references: epsilon-greedy on Q* (the limit of epsilon-greedy
-    Q-learning) and the best epsilon-greedy success (a bound)."""
+    Q-learning) and the best epsilon-greedy success (a bound; with track
+    memory, where it is none, a note in its place)."""
+    from .planning import NO_BOUND_WITH_TRACK_MEMORY
     from .summary import final_window
 
     if optima is None and env is not None:
@@ -666,17 +675,30 @@ def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[st
                                                    for k, v in zip(grid, values)})
         if refs is not None:
             (limit_s, limit_l), bound = refs
-            lines.append(f"      exact: epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning) {limit_s:.3f}, "
-                         f"{limit_l:.1f} steps; best epsilon-greedy (bound) {bound:.3f}")
+            if bound is None:  # track memory: the learner is not epsilon-greedy over the cell
+                lines.append(f"      exact: epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning without "
+                             f"track memory) {limit_s:.3f}, {limit_l:.1f} steps; {NO_BOUND_WITH_TRACK_MEMORY}")
+            else:
+                lines.append(f"      exact: epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning) "
+                             f"{limit_s:.3f}, {limit_l:.1f} steps; best epsilon-greedy (bound) {bound:.3f}")
     if echo:
         print("\n".join(lines))
     return lines
 
 
+def _bound_holds(config: dict, base) -> bool:
+    """Whether the best epsilon-greedy success bounds this configuration's
+    learner (not with track memory: :func:`jaxqnav.planning.epsilon_greedy_bound_holds`)."""
+    from .planning import epsilon_greedy_bound_holds
+
+    return epsilon_greedy_bound_holds(config.get("track_memory", base.track_memory))
+
+
 def _references_of(env, params, config: dict, base):
     """``((success, length) of epsilon-greedy on Q*, best epsilon-greedy
-    success)`` for one configuration, or None (no cell model, Boltzmann
-    exploration or an epsilon schedule)."""
+    success)`` for one configuration (the second None with track memory,
+    where it is no bound), or None (no cell model, Boltzmann exploration or
+    an epsilon schedule)."""
     from .hparams import HParams
     from .planning import best_epsilon_greedy_success, epsilon_greedy_on_q_star, has_exact_model
     from .sweeping import sweepable_params
@@ -688,13 +710,15 @@ def _references_of(env, params, config: dict, base):
     if not has_exact_model(env, p):
         return None
     limit = epsilon_greedy_on_q_star(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
+    if not _bound_holds(config, base):
+        return limit, None
     return limit, best_epsilon_greedy_success(env, p, float(hp.epsilon), int(hp.max_steps))
 
 
 def _optima(ds, by, select, optima=None):
     """``{"success": {value of by: epsilon-greedy on Q*}, "length": {...},
     "bound": {value of by: best epsilon-greedy}}`` for the figure (None where
-    no exact reference is known)."""
+    no exact reference is known; no bound entry for a value with track memory)."""
     if optima is None:
         return {"success": None, "length": None, "bound": None}
     out = {"success": {}, "length": {}, "bound": {}}
@@ -704,7 +728,9 @@ def _optima(ds, by, select, optima=None):
         config = {k: (x.item() if hasattr(x, "item") else x) for k, x in config.items()}
         refs = optima(config)
         if refs is not None:
-            (out["success"][config[by]], out["length"][config[by]]), out["bound"][config[by]] = refs
+            (out["success"][config[by]], out["length"][config[by]]), bound = refs
+            if bound is not None:  # (learning_curves notes why a track-memory curve has none)
+                out["bound"][config[by]] = bound
     return out
 
 

@@ -71,6 +71,8 @@ __all__ = [
     "success_probability_best_epsilon",
     "epsilon_greedy_on_q_star",
     "best_epsilon_greedy_success",
+    "epsilon_greedy_bound_holds",
+    "NO_BOUND_WITH_TRACK_MEMORY",
     "epsilon_greedy_optimum",
     "has_exact_model",
     "random_walk_policy",
@@ -745,10 +747,30 @@ def start_distribution(env, params) -> jax.Array:
 def best_epsilon_greedy_success(env, params, epsilon, max_steps) -> float:
     """:func:`success_probability_best_epsilon` from the start of ``params``
     (a float): the most an epsilon-greedy learner's training success per
-    episode can be, whatever its step size, discount or table."""
+    episode can be, whatever its step size, discount or table (not a
+    learner with track memory: :func:`epsilon_greedy_bound_holds`)."""
     model = cell_model(env, params)
     return float(jnp.dot(start_distribution(env, params),
                          success_probability_best_epsilon(model, epsilon, int(max_steps))))
+
+
+# Why a configuration with track memory gets no bound (printed and drawn in its place).
+NO_BOUND_WITH_TRACK_MEMORY = ("no epsilon-greedy bound with track memory (the agent explores only among the moves "
+                              "off its track, so it is not an epsilon-greedy policy over the env's state)")
+
+
+def epsilon_greedy_bound_holds(track_memory) -> bool:
+    """Whether :func:`best_epsilon_greedy_success` bounds the training success
+    of a learner with this ``HParams.track_memory`` (a name, its code, or an
+    array of either, e.g. a sweep's values; True only if it holds for all).
+
+    The bound is over policies that, with probability ``epsilon``, draw
+    uniformly from all actions. With ``track_memory="avoid_revisits"`` the
+    agent's exploratory (and greedy) choice is restricted to the moves off
+    its episode's track, a rule that conditions on the track and is not such
+    a mixture: such a learner can lie above the bound.
+    """
+    return all(v == "off" or (not isinstance(v, str) and v == 0) for v in np.asarray(track_memory).reshape(-1).tolist())
 
 
 def epsilon_greedy_optimum(env, params, gamma, epsilon, max_steps):

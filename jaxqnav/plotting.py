@@ -6,6 +6,8 @@ Every function takes an ``xarray.Dataset`` (or DataArray) as produced by
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from .summary import final_window
@@ -87,6 +89,46 @@ def _plain(v):
     return v.item() if hasattr(v, "item") else v
 
 
+def _track_memory_of(da, attrs, by, value):
+    """The ``track_memory`` of the curve ``by = value`` of ``da`` (already
+    selected on the other dims): the dim's value where it is one, else the
+    sweep's base hparams (``attrs["base_hparams"]``), else "off"."""
+    if by == "track_memory" and value is not None:
+        return value
+    if "track_memory" in da.coords:
+        return da["track_memory"].values
+    try:
+        return json.loads(attrs.get("base_hparams", "{}")).get("track_memory", "off")
+    except (TypeError, ValueError, AttributeError):
+        return "off"
+
+
+def _bound_where_it_holds(da, attrs, by, values, bound):
+    """``(bound, dropped)``: ``bound`` without the curves (values of ``by``)
+    that have track memory, where it is no bound
+    (:func:`jaxqnav.planning.epsilon_greedy_bound_holds`), and whether any
+    were dropped (then the plot says why)."""
+    from .planning import epsilon_greedy_bound_holds
+
+    if bound is None:
+        return None, False
+    holds = {None if v is None else _plain(v):
+             epsilon_greedy_bound_holds(_track_memory_of(da if v is None else da.sel({by: v}), attrs, by, v))
+             for v in values}
+    if all(holds.values()):
+        return bound, False
+    if not isinstance(bound, dict):
+        return None, True
+    return {k: b for k, b in bound.items() if holds.get(k, True)}, True
+
+
+def _note_no_bound(ax):
+    from .planning import NO_BOUND_WITH_TRACK_MEMORY
+
+    ax.text(0.01, 0.01, NO_BOUND_WITH_TRACK_MEMORY.replace(" (", "\n("), transform=ax.transAxes, fontsize=7,
+            va="bottom", ha="left", color="0.3")
+
+
 def learning_curves(ds, variable: str = "success", by: str | None = None, smoothing: int = 10,
                     select: dict | None = None, ax=None, title: str | None = None,
                     reference: dict | None = None, reference_label: str = "reference",
@@ -107,7 +149,9 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
         depend on ``by``), labelled ``reference_label``.
       bound: optional ``{value of by (or None): y}``, drawn dotted the same way
         and labelled ``bound_label`` (e.g.
-        :func:`jaxqnav.planning.best_epsilon_greedy_success`).
+        :func:`jaxqnav.planning.best_epsilon_greedy_success`); left out, with
+        a note on the axes, for a curve with track memory, where it is no
+        bound (:func:`jaxqnav.planning.epsilon_greedy_bound_holds`).
     """
     plt = _pyplot()
     da = ds[variable] if hasattr(ds, "data_vars") else ds
@@ -122,6 +166,9 @@ def learning_curves(ds, variable: str = "success", by: str | None = None, smooth
         fig = ax.figure
     values = [None] if by is None else list(da[by].values)
     episodes = da["episode"].values
+    bound, no_bound = _bound_where_it_holds(da, getattr(ds, "attrs", {}), by, values, bound)
+    if no_bound:
+        _note_no_bound(ax)
     lines = {}
     for v in values:
         sub = da if v is None else da.sel({by: v})
@@ -482,7 +529,9 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
         aligned with ``ds[param]`` (one black line), or ``{value of by:
         sequence}`` (one line per curve, in its colour).
       bound: the same, drawn dotted and labelled ``bound_label`` (e.g. the
-        best epsilon-greedy success, :func:`jaxqnav.planning.best_epsilon_greedy_success`).
+        best epsilon-greedy success, :func:`jaxqnav.planning.best_epsilon_greedy_success`);
+        left out, with a note, for a curve with track memory (as in
+        :func:`learning_curves`).
       logx: log-scaled x axis (default: when the positive values span more
         than a factor of 20).
       even: place the values evenly, labelled by value (e.g. gamma 0.9, 0.95,
@@ -511,6 +560,9 @@ def sensitivity(ds, param: str, variable: str = "success", window=0.1, by: str |
         fig = ax.figure
     x = np.arange(da.sizes[param], dtype=float) if even else np.asarray(da[param].values, dtype=float)
     groups = [None] if by is None else list(da[by].values)
+    bound, no_bound = _bound_where_it_holds(da, getattr(ds, "attrs", {}), by, groups, bound)
+    if no_bound:
+        _note_no_bound(ax)
     for g in groups:
         sub = per_seed if g is None else per_seed.sel({by: g})
         values = sub.transpose("seed", param).values

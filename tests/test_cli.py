@@ -37,6 +37,56 @@ def test_sweep_smoke_writes_results_and_figure(tmp_path, capsys):
     assert ds["greedy_success_mean"].attrs["method"].startswith("exact")
 
 
+def test_no_bound_is_printed_drawn_or_cached_for_track_memory(tmp_path, capsys, monkeypatch):
+    """The best epsilon-greedy success bounds policies that explore uniformly over all actions; an agent
+    with track memory explores only off its track, so its configuration gets a note instead."""
+    import json
+
+    import jaxqnav as jq
+    from jaxqnav import cli, planning, plotting
+
+    out = tmp_path / "run"
+    argv = ["sweep", "--preset", "smoke", "--alpha", "0.5", "--seeds", "2", "--episodes", "4",
+            "--set", "track_memory=off,avoid_revisits", "--out", str(out)]
+    drawn = []
+    real = plotting.learning_curves
+
+    def spy(ds, variable="success", **kw):
+        fig = real(ds, variable, **kw)
+        if variable == "success":
+            drawn.append(kw["ax"])
+        return fig
+
+    monkeypatch.setattr(plotting, "learning_curves", spy)
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    env, params = jq.make("TeleportGrid-10x10")
+    bound = planning.best_epsilon_greedy_success(env, params, 0.1, 50)
+    rows = [line for line in text.splitlines() if "track_memory=" in line or "exact:" in line]
+    by_config = dict(zip(rows[::2], rows[1::2]))
+    (off,) = [v for k, v in by_config.items() if "track_memory=off" in k]
+    (memory,) = [v for k, v in by_config.items() if "track_memory=avoid_revisits" in k]
+    assert f"best epsilon-greedy (bound) {bound:.3f}" in off
+    assert "bound)" not in memory and "no epsilon-greedy bound with track memory" in memory
+    # cached as null, and a cache that holds a number for it (written by an older jaxqnav) is not believed
+    cache = json.loads((out / cli.OPTIMA_FILE).read_text())
+    values = {("avoid_revisits" in k): v for k, v in cache["optima"].items()}
+    assert values[True][2] is None and values[False][2] == pytest.approx(bound, abs=1e-6)
+    optima = cli._Optima(None, None, str(out / cli.OPTIMA_FILE), cache["config_digest"])
+    key = next(k for k in cache["optima"] if "avoid_revisits" in k)
+    optima.cache[key] = [0.5, 20.0, 0.4]
+    assert optima(json.loads(key))[1] is None
+    # the figure (by = track_memory): one dotted bound line, for the curve without track memory, and the note
+    (ax,) = drawn
+    dotted = [line for line in ax.lines if line.get_linestyle() == ":"]
+    assert [line.get_ydata()[0] for line in dotted] == [pytest.approx(bound, abs=1e-6)]
+    assert any("no epsilon-greedy bound with track memory" in t.get_text() for t in ax.texts)
+    # a finished sweep is reported from the cache, with the note
+    assert main(argv) == 0
+    again = capsys.readouterr().out
+    assert "no epsilon-greedy bound with track memory" in again and again.count("best epsilon-greedy (bound)") == 1
+
+
 def test_flags_override_preset(tmp_path):
     out = tmp_path / "o"
     rc = main(["sweep", "--preset", "smoke", "--alpha", "0.2,0.3,0.4", "--max-steps", "10", "--seeds", "3",

@@ -525,3 +525,10 @@ def test_bad_input_of_the_seed002_tools():
     model = planning.cell_model(env, params)
     with pytest.raises(ValueError, match="model: greedy_path_check needs a static map"):
         planning.greedy_path_check(model, jnp.zeros((100, 4)), 0, np.zeros(100), np.ones(4), max_steps=10)
+
+
+def test_the_epsilon_greedy_bound_holds_only_without_track_memory():
+    assert planning.epsilon_greedy_bound_holds("off") and planning.epsilon_greedy_bound_holds(0)
+    assert planning.epsilon_greedy_bound_holds(np.array(["off", "off"]))
+    for memory in ("avoid_revisits", 1, np.array(["off", "avoid_revisits"]), np.array([0, 1], np.int32)):
+        assert not planning.epsilon_greedy_bound_holds(memory), memory

@@ -269,3 +269,26 @@ def test_grid_q_table_cell_neighbours_draws_the_row_seen_without_moving_obstacle
     fig = grid_q_table(env, params, q)
     image = fig.axes[0].images[0].get_array()
     assert image[0, 0] == 3.0 and image[5, 5] == 2.0
+
+
+def test_no_bound_is_drawn_for_a_curve_with_track_memory(teleport):
+    # the best epsilon-greedy success bounds agents that explore uniformly over all actions, not agents that
+    # explore only off their track: their bound is left out, and the plot says why
+    from jaxqnav.plotting import sensitivity
+
+    env, params = teleport
+    ds = jq.sweep(env, params, grid={"alpha": [0.1, 0.5], "track_memory": ["off", "avoid_revisits"]},
+                  num_seeds=2, num_episodes=4, hp=jq.HParams(max_steps=10))
+    fig = learning_curves(ds, "success", by="track_memory", bound={"off": 0.9, "avoid_revisits": 0.95})
+    ax = fig.axes[0]
+    assert [line.get_ydata()[0] for line in ax.lines if line.get_linestyle() == ":"] == [0.9]
+    assert any("no epsilon-greedy bound with track memory" in t.get_text() for t in ax.texts)
+    # selected on the other dim: a bound per value of by is dropped whole for the track-memory selection
+    fig = learning_curves(ds, "success", by="alpha", select={"track_memory": "avoid_revisits"},
+                          bound={0.1: 0.9, 0.5: 0.95})
+    assert not [line for line in fig.axes[0].lines if line.get_linestyle() == ":"]
+    fig = sensitivity(ds, "alpha", select={"track_memory": "avoid_revisits"}, bound=[0.9, 0.95], logx=False)
+    assert not [line for line in fig.axes[0].lines if line.get_linestyle() == ":"]
+    assert any("track memory" in t.get_text() for t in fig.axes[0].texts)
+    fig = sensitivity(ds, "alpha", select={"track_memory": "off"}, bound=[0.9, 0.95], logx=False)
+    assert len([line for line in fig.axes[0].lines if line.get_linestyle() == ":"]) == 1 and not fig.axes[0].texts
