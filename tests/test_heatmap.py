@@ -95,11 +95,25 @@ def test_static_map_unreachable_goals_are_masked_and_reported():
 
 
 def test_wander_grid_uses_monte_carlo_only():
-    env, params = jq.make("WanderGrid-10x10", height=4, width=4, n_obstacles=2)
-    ds = jq.success_heatmap(env, params, max_steps=(8,), num_seeds=2, num_episodes=10, num_trials=50)
+    # without obstacles the wandering world is a plain random walk over the in-grid moves: its success
+    # within T is the walker's DP (_walk_within), which the Monte Carlo estimate must match
+    env, params = jq.make("WanderGrid-10x10", height=4, width=4, n_obstacles=0)
+    assert env.spec.connectivity == 4 and tuple(np.asarray(params.start)) == (0, 0)
+    trials = 3000
+    ds = jq.success_heatmap(env, params, max_steps=(3, 8), num_seeds=2, num_episodes=10, num_trials=trials,
+                            policies=("random", "optimal"))
     assert ds.attrs["exact"] == 0
     assert np.isnan(ds["success"].sel(policy="optimal").values).all()
-    np.testing.assert_allclose(ds["success"].sel(policy="random").values, ds["success_mc"].sel(policy="random").values)
+    got = ds["success"].sel(policy="random")
+    for r in range(4):
+        for c in range(4):
+            if (r, c) == (0, 0):
+                continue
+            for horizon in (3, 8):
+                exact = _walk_within(set(), set(), 0, r * 4 + c, 4, 4, horizon)
+                k = round(float(got.sel(max_steps=horizon, row=r, col=c)) * trials)
+                tail = min(stats.binom.cdf(k, trials, exact), stats.binom.sf(k - 1, trials, exact))
+                assert tail > 1e-6, ((r, c), horizon, k / trials, exact)
 
 
 def test_bad_input(teleport):
@@ -166,13 +180,57 @@ def test_random_fixed_matches_the_average_over_every_layout(overlap):
             assert tail > 1e-6, ((r, c), horizon, frac[ti, gi], exact)
 
 
+def _fixed_layout_average(h, w, start, goal, k, horizons):
+    """``{T: exact P(reach goal within T)}`` of the walker among ``k`` fixed
+    obstacles, averaged over every layout of ``k`` distinct cells other than
+    the start and the goal: _walk_within's DP for all layouts at once."""
+    import itertools
+
+    others = [cell for cell in range(h * w) if cell not in (start, goal)]
+    layouts = np.array(list(itertools.combinations(others, k)))
+    blocked = np.zeros((len(layouts), h * w), bool)
+    blocked[np.arange(len(layouts))[:, None], layouts] = True
+    neighbours = [[(r + dr) * w + c + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))
+                   if 0 <= r + dr < h and 0 <= c + dc < w] for r, c in (divmod(s, w) for s in range(h * w))]
+    p = np.zeros((len(layouts), h * w))
+    p[:, goal] = 1.0
+    out = {}
+    for t in range(1, max(horizons) + 1):
+        p = np.stack([np.mean([np.where(blocked[:, n], p[:, s], p[:, n]) for n in neighbours[s]], axis=0)
+                      for s in range(h * w)], axis=1)
+        p[:, goal] = 1.0
+        if t in horizons:
+            out[t] = float(p[:, start].mean())
+    return out
+
+
 def test_random_fixed_in_the_heatmap_with_wilson_interval(small):
     _, _, ds = small
     fixed = ds.sel(policy="random_fixed")
     ok = np.isfinite(fixed["success"].values)
     assert np.all(fixed["success_low"].values[ok] <= fixed["success"].values[ok] + 1e-6)
     assert np.all(fixed["success"].values[ok] <= fixed["success_high"].values[ok] + 1e-6)
-    np.testing.assert_array_equal(fixed["success"].values[ok], fixed["success_mc"].values[ok])
+    # against the exact average of the walker's DP over every layout of the 3 obstacles (distinct cells
+    # other than the start and the goal), within exact binomial tails of the fixture's 600 trials
+    env, params, _ = small
+    assert env.spec.connectivity == 4 and not env.spec.obstacle_overlap and env.spec.n_obstacles == 3
+    trials = 600
+    for r in range(4):
+        for c in range(4):
+            if (r, c) == (0, 0):
+                continue
+            exact = _fixed_layout_average(4, 4, 0, r * 4 + c, 3, (4, 10))
+            for horizon in (4, 10):
+                k = round(float(fixed["success"].sel(max_steps=horizon, row=r, col=c)) * trials)
+                tail = min(stats.binom.cdf(k, trials, exact[horizon]), stats.binom.sf(k - 1, trials, exact[horizon]))
+                assert tail > 1e-6, ((r, c), horizon, k / trials, exact[horizon])
+                # its 95 % Wilson score interval, written out
+                z, p = 1.959963984540054, k / trials
+                centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+                half = z / (1 + z * z / trials) * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials ** 2))
+                np.testing.assert_allclose([float(fixed["success_low"].sel(max_steps=horizon, row=r, col=c)),
+                                            float(fixed["success_high"].sel(max_steps=horizon, row=r, col=c))],
+                                           [max(0.0, centre - half), min(1.0, centre + half)], atol=1e-6)
     # a walker among re-drawn obstacles is never walled in for long; a fixed layout can wall it in
     redraw = ds["success"].sel(policy="random", max_steps=10).values
     assert np.nanmean(fixed["success"].sel(max_steps=10).values) < np.nanmean(redraw)

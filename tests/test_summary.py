@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 import xarray as xr
+from scipy.stats import trim_mean
 
 import jaxqnav as jq
-from jaxqnav.summary import final_scores, iqm, stratified_bootstrap
+from jaxqnav.summary import iqm, stratified_bootstrap
 
 
 def _reference_bootstrap(scores, statistic, reps, confidence, seed):
@@ -102,7 +103,7 @@ def test_summarize_dataset():
     assert s["mean"].dims == ("alpha", "gamma")
     scores = ds["success"].isel(episode=slice(5, 10)).mean("episode")
     np.testing.assert_allclose(s["mean"].values, scores.mean("seed").values)
-    np.testing.assert_allclose(s["iqm"].values, iqm(scores.values, axis=-1))
+    np.testing.assert_allclose(s["iqm"].values, trim_mean(scores.values, 0.25, axis=-1))
     assert (s["mean_low"] <= s["mean"]).all() and (s["mean"] <= s["mean_high"]).all()
     assert float(s["mean"].sel(alpha=0.5).min()) > float(s["mean"].sel(alpha=0.1).max())
     assert int(s["num_runs"]) == 20
@@ -114,7 +115,14 @@ def test_summarize_a_real_sweep(teleport):
     env, params = teleport
     ds = jq.sweep(env, params, {"alpha": [0.1, 0.5]}, num_seeds=8, num_episodes=20, workers=0)
     s = jq.summarize(ds, metric="length", reps=200)
-    np.testing.assert_allclose(s["mean"].values, final_scores(ds, "length").mean("seed").values)
+    # by hand in NumPy: each run's mean over the default window (the last tenth: episodes 18 and 19),
+    # then the mean and the interquartile mean (scipy's 25 % trimmed mean) over the 8 seeds
+    length = ds["length"].transpose("alpha", "seed", "episode").values.astype(np.float64)
+    assert length.shape == (2, 8, 20)
+    per_run = (length[:, :, 18] + length[:, :, 19]) / 2
+    np.testing.assert_allclose(s["mean"].transpose("alpha").values, per_run.mean(axis=1))
+    np.testing.assert_allclose(s["iqm"].transpose("alpha").values, trim_mean(per_run, 0.25, axis=1))
+    assert int(s["num_runs"]) == 8
 
 
 @pytest.mark.parametrize(
