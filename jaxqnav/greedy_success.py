@@ -20,7 +20,9 @@ start within the agent's own horizon T, with the agent's own env params:
   agent key folded with episode indices ``0..E-1`` and with ``0xFFFFFFFF``.)
 
 :func:`greedy_success_of` is called once per block of a sweep: the block's
-results dict in, the two arrays out.
+results dict in, the two arrays out. Each path is one compiled program per
+sweep: the horizon is a traced value and every call has the same number of
+agents (:func:`sweep_tile`), so groups of any horizon and size reuse it.
 """
 
 from __future__ import annotations
@@ -38,13 +40,12 @@ from . import planning, rng
 from .evaluation import _evaluate_impl, greedy_policy
 
 __all__ = ["METHODS", "VARIABLES", "TEST_KEY_TAG", "greedy_success_method", "greedy_success_of",
-           "method_description"]
+           "method_description", "sweep_tile"]
 
 METHODS = ("exact", "monte_carlo")
 VARIABLES = ("greedy_success", "greedy_success_mean")
 TEST_KEY_TAG = 0xFFFFFFFE
-_BLOCK = 4096  # agents per evaluation call (bounds the [agents, cells, actions] arrays)
-_TILE = 512  # agents evaluated together inside a call (their arrays stay in cache)
+_TILE = 512  # the most agents evaluated together in one call (their arrays stay in cache)
 
 
 def greedy_success_method(env, params, swept_values: Mapping[str, Sequence] | None = None) -> str:
@@ -68,22 +69,30 @@ def method_description(method: str, num_trials: int) -> str:
             "that reach the goal within the agent's max_steps")
 
 
-@functools.lru_cache(maxsize=None)
-def _exact_tabular_fn(horizon: int):
-    """``(model, q [B, S, A], start [S]) -> [B]``: the greedy policy of each
-    table (ties uniform) on a tabular model, exactly, weighted by the start
-    distribution."""
+def _exact_tabular_tile(model, q, horizon, start):
+    """``[tile]``: the greedy policy of each table ``q`` ``[tile, S, A]`` (ties
+    uniform) on a tabular model, exactly, weighted by the ``start``
+    distribution ``[S]``, within the traced ``horizon``. One table after
+    another (``lax.map``, not ``vmap``): a batched product ``P @ p`` rounds
+    differently with the batch size on CPU, and an agent's result must not
+    depend on the agents beside it."""
 
-    def one(model, q, start):
-        policy = planning.greedy_policy_matrix(q)
+    def one(table):
+        policy = planning.greedy_policy_matrix(table)
         return jnp.dot(start, planning.success_probability_policy(model, policy, horizon))
 
-    return jax.jit(jax.vmap(one, in_axes=(None, 0, None)))
+    return jax.lax.map(one, q)
 
 
-def greedy_success_probability(model: planning.CellModel, q: jax.Array, horizon: int, start) -> jax.Array:
+@functools.lru_cache(maxsize=None)
+def _exact_tabular_fn():
+    return jax.jit(_exact_tabular_tile)
+
+
+def greedy_success_probability(model: planning.CellModel, q: jax.Array, horizon, start) -> jax.Array:
     """P(the greedy policy of each table reaches the goal from ``start`` within
     ``horizon`` steps), for a batch of tables ``q`` ``[B, C, A]``: float32 ``[B]``.
+    ``horizon``: an int or a traced int32 scalar (the loop's bound).
 
     The same DP as :func:`jaxqnav.planning.success_probability_policy` on
     :func:`jaxqnav.planning.greedy_policy_matrix` (tested equal), laid out
@@ -113,13 +122,15 @@ def greedy_success_probability(model: planning.CellModel, q: jax.Array, horizon:
     return p[start]
 
 
-@functools.lru_cache(maxsize=64)
-def _exact_fn(horizon: int, tile: int):
-    def run(model, q, start):
-        tiles = q.reshape((-1, tile) + q.shape[1:])
-        return jax.lax.map(lambda x: greedy_success_probability(model, x, horizon, start), tiles).reshape(-1)
+def _exact_tile(model, q, horizon, start):
+    """``[tile]``: :func:`greedy_success_probability` of the tables ``q``
+    ``[tile, C, A]`` within the traced ``horizon`` (one program for every T)."""
+    return greedy_success_probability(model, q, horizon, start)
 
-    return jax.jit(run, compiler_options=compiler_options())
+
+@functools.lru_cache(maxsize=None)
+def _exact_fn():
+    return jax.jit(_exact_tile, compiler_options=compiler_options())
 
 
 @functools.lru_cache(maxsize=64)
@@ -143,10 +154,38 @@ def _groups(max_steps: np.ndarray, swept: Mapping[str, np.ndarray]):
     return [(int(unique[g][0]), np.flatnonzero(inverse.reshape(-1) == g)) for g in range(len(unique))]
 
 
+def sweep_tile(max_steps: np.ndarray, swept: Mapping[str, np.ndarray] | None, blocks) -> int:
+    """The number of agents per test-phase call for a whole sweep: the largest
+    group (:func:`_groups`: same horizon and swept env values) of any of its
+    ``blocks`` (``(start, stop)`` agent ranges, each passed to
+    :func:`greedy_success_of` on its own), at most 512. Every call of the
+    sweep then has this many agents (groups are padded to it and longer ones
+    cut into it), so the test phase is one compiled program per sweep.
+
+    Args:
+      max_steps: int ``[N]``, every agent's horizon.
+      swept: the swept env-param values per agent (``{name: [N, ...]}``) or None.
+      blocks: the ``(start, stop)`` ranges of the sweep's blocks.
+    """
+    swept = dict(swept or {})
+    max_steps = np.asarray(max_steps).reshape(-1)
+    largest = 1
+    for start, stop in blocks:
+        groups = _groups(max_steps[start:stop], {n: np.asarray(v)[start:stop] for n, v in swept.items()})
+        largest = max([largest] + [len(idx) for _, idx in groups])
+    return min(_TILE, largest)
+
+
 def greedy_success_of(results: Mapping[str, np.ndarray], env, params, *, max_steps: np.ndarray,
                       swept: Mapping[str, np.ndarray] | None, key_words: np.ndarray, method: str,
-                      num_trials: int = 100) -> tuple[np.ndarray, np.ndarray]:
+                      num_trials: int = 100, tile: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each agent's greedy test success, of its last and of its averaged table.
+
+    The agents are grouped by horizon and swept env values; each group is
+    evaluated in calls of exactly ``tile`` agents (the last one padded with
+    copies of its last agent), the horizon a traced value, so every call
+    with the same ``tile`` runs one compiled program. An agent's result does
+    not depend on ``tile`` or on the other agents of its call.
 
     Args:
       results: a block's results (needs ``q`` and ``q_mean``, ``[B, S, A]``).
@@ -157,44 +196,52 @@ def greedy_success_of(results: Mapping[str, np.ndarray], env, params, *, max_ste
         (Monte Carlo only).
       method: ``"exact"`` or ``"monte_carlo"`` (:func:`greedy_success_method`).
       num_trials: Monte Carlo episodes per agent and table.
+      tile: agents per call (a sweep passes :func:`sweep_tile`, the same for
+        all its blocks); default ``min(512, B)``.
 
     Returns:
       ``(greedy_success, greedy_success_mean)``: float32 ``[B]`` each.
+
+    Raises:
+      ValueError: an unknown ``method``; a ``tile`` that is not an integer >= 1.
     """
     if method not in METHODS:
         raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
     swept = dict(swept or {})
     tables = (np.asarray(results["q"]), np.asarray(results["q_mean"]))
     n = len(tables[0])
+    if tile is None:
+        tile = min(_TILE, max(n, 1))
+    if isinstance(tile, bool) or not isinstance(tile, (int, np.integer)) or tile < 1:
+        raise ValueError(f"tile: must be an integer >= 1, got {tile!r}")
+    tile = int(tile)
     out = (np.full(n, np.nan, np.float32), np.full(n, np.nan, np.float32))
     for horizon, idx in _groups(max_steps, swept):
         first = int(idx[0])  # every agent of the group has this agent's values
         p = params.replace(**{name: jnp.asarray(np.asarray(v)[first], np.asarray(getattr(params, name)).dtype)
                               for name, v in swept.items()})
+        t = jnp.int32(horizon)
         if method == "exact" and hasattr(env, "exact_model"):  # a tabular MDP: its start distribution
-            model, fn = planning.cell_model(env, p), _exact_tabular_fn(horizon)
+            model, fn = planning.cell_model(env, p), _exact_tabular_fn()
             weights = planning.start_distribution(env, p)
 
             def score(table, part):
-                return fn(model, jnp.asarray(table[part]), weights)
+                return fn(model, jnp.asarray(table[part]), t, weights)
         elif method == "exact":
-            model = planning.cell_model(env, p)
+            model, fn = planning.cell_model(env, p), _exact_fn()
             start = jnp.int32(int(p.start[0]) * env.spec.width + int(p.start[1]))
-            tile = min(_TILE, len(idx))
-            fn = _exact_fn(horizon, tile)
 
             def score(table, part):
-                padded = np.concatenate([part, np.full(-len(part) % tile, part[-1])])
-                return np.asarray(fn(model, jnp.asarray(table[padded]), start))[:len(part)]
+                return fn(model, jnp.asarray(table[part]), t, start)
         else:
             fn = _monte_carlo_fn(env, int(num_trials))
             words = np.asarray(key_words, np.uint32)
 
             def score(table, part):
-                return fn(p, jnp.asarray(table[part]), jnp.asarray(words[part, 0]), jnp.asarray(words[part, 1]),
-                          jnp.int32(horizon))
+                return fn(p, jnp.asarray(table[part]), jnp.asarray(words[part, 0]), jnp.asarray(words[part, 1]), t)
         for table, dest in zip(tables, out):
-            for lo in range(0, len(idx), _BLOCK):
-                part = idx[lo:lo + _BLOCK]
-                dest[part] = np.asarray(score(table, part))
+            for lo in range(0, len(idx), tile):
+                part = idx[lo:lo + tile]
+                padded = np.concatenate([part, np.full(tile - len(part), part[-1])])
+                dest[part] = np.asarray(score(table, padded))[:len(part)]
     return out

@@ -610,6 +610,10 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     largest = max(stop - start for i in {0, num_chunks - 1}
                   for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)))
     plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget)
+    # And one test-phase program: every call of it has as many agents (sized
+    # from the blocks of every chunk, done or not) and takes T as a value.
+    all_blocks = [b for i in range(num_chunks) for b in _agent_blocks(i * chunk, i * chunk + size(i))]
+    test_tile = None if test_method is None else test_phase.sweep_tile(stacked["max_steps"], swept, all_blocks)
 
     mine = store_lib.my_chunks(num_chunks, process_index, process_count)
     todo = [i for i in mine if store is None or not store.is_done(i, repair=True)]
@@ -628,7 +632,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
                     blocks[-1]["greedy_success"], blocks[-1]["greedy_success_mean"] = test_phase.greedy_success_of(
                         blocks[-1], env, params, max_steps=stacked["max_steps"][start:stop],
                         swept={n: v[start:stop] for n, v in swept.items()}, key_words=keys[start:stop],
-                        method=test_method, num_trials=int(greedy_trials))
+                        method=test_method, num_trials=int(greedy_trials), tile=test_tile)
                     if not keep_q:
                         del blocks[-1]["q"], blocks[-1]["q_mean"]
                 seconds += time.perf_counter() - t0

@@ -118,3 +118,26 @@ def test_groups_compare_whole_rows_of_array_params():
         expected = planning.success_probability_policy(model, planning.greedy_policy_matrix(jnp.asarray(tables[i])),
                                                        40)[1]
         assert float(a[i]) == pytest.approx(float(expected), abs=1e-6), i
+
+
+@pytest.mark.parametrize("world", ["grid", "tabular"])
+def test_an_agents_test_success_does_not_depend_on_the_call_size(world):
+    """The same tables, evaluated in calls of 1, 2, 3 or 5 agents (the last call padded), give the same
+    bits: an agent's result does not depend on the agents beside it (a batched product would round
+    differently with the batch size on a tabular MDP)."""
+    from jaxqnav.envs import frozen_lake
+
+    env, params = jq.make("TeleportGrid-10x10") if world == "grid" else frozen_lake()
+    model = planning.cell_model(env, params)
+    q = np.asarray(planning.value_iteration(model, 0.95).q)[None] + 0.003 * _tables(5, env.num_states,
+                                                                                     env.num_actions, 4)
+    args = dict(max_steps=np.array([20, 20, 7, 20, 7]), swept=None, key_words=np.zeros((5, 2), np.uint32),
+                method="exact")
+    results = [greedy_success_of({"q": q, "q_mean": q[::-1]}, env, params, tile=tile, **args) for tile in (1, 2, 3, 5)]
+    assert 0.0 < float(np.mean(results[0][0])) < 1.0 or world == "grid"
+    for other in results[1:]:
+        np.testing.assert_array_equal(other[0], results[0][0])
+        np.testing.assert_array_equal(other[1], results[0][1])
+    for bad in (0, 2.0, True):
+        with pytest.raises(ValueError, match="tile: must be an integer >= 1"):
+            greedy_success_of({"q": q, "q_mean": q}, env, params, tile=bad, **args)

@@ -379,3 +379,40 @@ def test_test_phase_by_monte_carlo_where_no_cell_model_applies():
     for var in ("greedy_success", "greedy_success_mean"):
         assert float(alone[var].isel(max_steps=0, seed=0)) == float(ds[var].isel(max_steps=0, seed=0))
     assert len(np.unique(ds["greedy_success"].values)) > 1
+
+
+@pytest.mark.parametrize("world", ["exact grid", "exact tabular", "monte carlo"])
+def test_the_test_phase_compiles_once_per_sweep(world, monkeypatch):
+    """2 alphas x 3 horizons x 7 seeds = 42 agents in chunks of 17: each chunk
+    holds groups of several horizons and sizes (once 7 traces); one now, on
+    each of the three paths of the test phase."""
+    from jaxqnav import greedy_success, planning
+    from jaxqnav.envs import frozen_lake
+
+    env, params = {"exact grid": lambda: jq.make("TeleportGrid-10x10"), "exact tabular": frozen_lake,
+                   "monte carlo": lambda: jq.make("WanderGrid-10x10")}[world]()
+    traced = {"exact grid": "greedy_success_probability", "exact tabular": "_exact_tabular_tile",
+              "monte carlo": "_evaluate_impl"}[world]
+    chex.clear_trace_counter()
+    monkeypatch.setattr(greedy_success, traced, chex.assert_max_traces(getattr(greedy_success, traced), n=1))
+    caches = (greedy_success._exact_fn, greedy_success._exact_tabular_fn, greedy_success._monte_carlo_fn)
+    for cache in caches:
+        cache.cache_clear()
+    try:
+        ds = jq.sweep(env, params, {"alpha": [0.1, 0.5], "max_steps": [5, 10, 20]}, num_seeds=7, num_episodes=3,
+                      chunk_agents=17, workers=0, keep_q=True, greedy_trials=8)
+    finally:
+        for cache in caches:
+            cache.cache_clear()
+    assert ds.sizes["seed"] == 7
+    if world == "monte carlo":
+        return
+    # each agent's value is the planner's, at its own horizon
+    model = planning.cell_model(env, params)
+    weights = np.asarray(planning.start_distribution(env, params))
+    for alpha, t, seed in ((0.1, 5, 0), (0.5, 20, 6), (0.5, 10, 3)):
+        cell = ds.sel(alpha=alpha, max_steps=t, seed=seed)
+        for table, name in (("q", "greedy_success"), ("q_mean", "greedy_success_mean")):
+            p = planning.success_probability_policy(
+                model, planning.greedy_policy_matrix(jnp.asarray(cell[table].values)), t)
+            assert float(cell[name]) == pytest.approx(float(weights @ np.asarray(p)), abs=1e-6)
