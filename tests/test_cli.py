@@ -11,6 +11,7 @@ import xarray as xr
 from jaxqnav.cli import PRESETS, main
 
 
+@pytest.mark.slow
 def test_sweep_smoke_writes_results_and_figure(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["sweep", "--preset", "smoke", "--out", str(out)]) == 0
@@ -87,6 +88,7 @@ def test_no_bound_is_printed_drawn_or_cached_for_track_memory(tmp_path, capsys, 
     assert "no epsilon-greedy bound with track memory" in again and again.count("best epsilon-greedy (bound)") == 1
 
 
+@pytest.mark.slow
 def test_flags_override_preset(tmp_path):
     out = tmp_path / "o"
     rc = main(["sweep", "--preset", "smoke", "--alpha", "0.2,0.3,0.4", "--max-steps", "10", "--seeds", "3",
@@ -175,6 +177,7 @@ def test_presets_are_valid():
         sweep_configs(grid)
 
 
+@pytest.mark.slow
 def test_heatmap_quick(tmp_path, capsys):
     out = tmp_path / "hm"
     assert main(["heatmap", "--quick", "--out", str(out)]) == 0
@@ -209,6 +212,7 @@ def finished(tmp_path_factory):
     return out, argv
 
 
+@pytest.mark.slow
 def test_set_and_map_sweep_any_field(finished):
     out, _ = finished
     ds = xr.load_dataset(out / "sweep.nc")
@@ -283,6 +287,7 @@ def test_plot_summarize_bad_input(finished, tmp_path, argv, message, capsys):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_config_file_flags_override_and_manifest(tmp_path):
     config = tmp_path / "sweep.toml"
     config.write_text('env = "TeleportGrid-10x10"\nseeds = 2\nepisodes = 6\nalpha = [0.1, 0.3]\nmax_steps = 20\n'
@@ -343,6 +348,7 @@ def test_bad_set_and_map_are_one_line_exit_2(tmp_path, argv, message, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_heatmap_on_a_text_map(tmp_path, capsys):
     (tmp_path / "floor.txt").write_text(FLOOR)
     out = tmp_path / "hm"
@@ -385,6 +391,7 @@ def test_help_of_every_command_lists_what_it_accepts(capsys):
             assert flag in text, (command, flag)
 
 
+@pytest.mark.slow
 def test_heatmap_budgets_and_table(tmp_path, capsys):
     out = tmp_path / "hm"
     argv = ["heatmap", "--quick", "--episodes", "3,6", "--table", "final", "--policies", "learned,optimal",

@@ -78,6 +78,7 @@ def _close(a, b):
     return True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
 def test_registered_env_satisfies_the_contract(env_id):
     env, params = _made(env_id)
@@ -114,6 +115,7 @@ def test_registered_env_satisfies_the_contract(env_id):
                           (stepped.obs, stepped.reward, stepped.terminated, stepped.info))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
 def test_jit_and_vmap_over_params(env_id):
     """Under jit, a batch of two params (a read scalar field changed) gives,

@@ -84,6 +84,7 @@ def test_static_shortest_path_policy_is_deterministic(static20):
     assert float(evaluate(env, params, q, jax.random.key(0), 20, moves - 1).success) == 0.0
 
 
+@pytest.mark.slow
 def test_vmap_over_goals_and_tables(teleport):
     env, params = teleport
     goals = jnp.array([[0, 1], [0, 9]])

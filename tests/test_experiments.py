@@ -4,6 +4,10 @@ import importlib.util
 import os
 
 import numpy as np
+import pytest
+
+# every test here runs a script or a notebook end to end
+pytestmark = pytest.mark.slow
 
 
 EXPERIMENTS = os.path.join(os.path.dirname(__file__), "..", "experiments")

@@ -238,6 +238,7 @@ def _rollout_fn(name):
     return env, params, rollout
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(_ENVS)), seed=st.integers(0, 2**31 - 1),
        actions=st.lists(st.integers(0, 7), min_size=_LEN, max_size=_LEN))
@@ -259,6 +260,7 @@ def test_invariants_robot_in_bounds_never_on_obstacle(name, seed, actions):
         assert np.all(occ.sum(axis=1) == env.spec.n_obstacles)
 
 
+@pytest.mark.slow
 def test_neighbour_observation_bits():
     env, params = _ENVS["teleport8_nb"]
     _, state = env.reset(_key(3), params)
@@ -359,6 +361,7 @@ def test_minigrid_collision_is_judged_before_the_obstacles_move():
     assert bool(info.collision) and bool(term) and int(new.cell) == 44
 
 
+@pytest.mark.slow
 def test_minigrid_obstacles_move_in_index_order_before_the_robot():
     """Robot at 0 moving right to 1. Obstacle 0 at 11 has one free cell in its
     box, 1 (0 is the robot's, the rest are taken): it moves there and stops the
@@ -384,6 +387,7 @@ def test_minigrid_obstacles_move_in_index_order_before_the_robot():
     assert int(new.cell) == 1 and not bool(info.collision) and 1 not in np.asarray(new.obstacles)
 
 
+@pytest.mark.slow
 def test_step_autoreset_equals_step_then_reset():
     for name in sorted(_ENVS):
         env, params = _ENVS[name]
@@ -453,6 +457,7 @@ def _replay_against_reference(env, params, ref, actions, on_step=None):
             ref.reset()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["teleport", "teleport_overlap", "wander", "wander_vn"])
 def test_random_walk_statistics_match_reference(name):
     """Under a uniformly random policy, the episode-length and collision
@@ -564,6 +569,7 @@ def test_bad_params(static20):
         env.make_params(start=(0, 1), goal=(18, 19), speed=3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("overlap", [False, True])
 def test_marginal_sampling_identical_in_distribution_to_full(overlap):
     """Under a fixed policy, episode lengths, successes and collisions of the
@@ -655,6 +661,7 @@ def test_wander_obstacles_start_on_the_o_cells():
     assert len(np.unique(starts)) == int((~walls).sum()) - 2  # every eligible cell is used by some draw
 
 
+@pytest.mark.slow
 def test_teleport_with_walls_exact_model_matches_simulation():
     from jaxqnav import planning
 
@@ -719,6 +726,7 @@ def test_no_corner_cutting_matches_reference_step_by_step():
     assert len(grazes) > 5  # the rule was exercised
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("overlap", [False, True])
 def test_no_corner_cutting_teleport_collision_probability(overlap):
     """A diagonal move of a teleport grid without corner cutting needs three
@@ -784,6 +792,7 @@ def test_track_targets():
     assert env.track_cells == 12
 
 
+@pytest.mark.slow
 def test_many_wander_obstacles_loop_gives_the_unrolled_result(monkeypatch):
     """Above WANDER_UNROLL_MAX obstacles the wander move runs as a loop over the
     obstacles (compile time), drawing the same words: the states of a random
@@ -801,6 +810,7 @@ def test_many_wander_obstacles_loop_gives_the_unrolled_result(monkeypatch):
             assert np.array_equal(np.asarray(a), np.asarray(b)), rule
 
 
+@pytest.mark.slow
 def test_many_distinct_obstacles_loop_gives_the_unrolled_layouts(monkeypatch):
     """Above DISTINCT_UNROLL_MAX obstacles Floyd's draws run as a loop: the same
     layouts (a wander reset's obstacles, teleport layouts and their collisions
@@ -824,6 +834,7 @@ def test_many_distinct_obstacles_loop_gives_the_unrolled_layouts(monkeypatch):
         assert np.array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_many_independent_obstacles_array_test_gives_the_unrolled_result(monkeypatch):
     """Above LAYOUT_UNROLL_MAX independently drawn obstacles the layout test runs
     over the K words as an array axis: the same collisions and observations

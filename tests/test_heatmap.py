@@ -24,6 +24,7 @@ def small():
     return env, params, ds
 
 
+@pytest.mark.slow
 def test_layout_and_masking(small):
     env, params, ds = small
     assert tuple(ds["success"].dims) == ("policy", "max_steps", "row", "col")
@@ -94,6 +95,7 @@ def test_static_map_unreachable_goals_are_masked_and_reported():
     assert "(0, 3)" in ds.attrs["masked_unreachable_goals"]
 
 
+@pytest.mark.slow
 def test_wander_grid_uses_monte_carlo_only():
     # without obstacles the wandering world is a plain random walk over the in-grid moves: its success
     # within T is the walker's DP (_walk_within), which the Monte Carlo estimate must match

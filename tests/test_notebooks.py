@@ -5,6 +5,9 @@ from pathlib import Path
 
 import pytest
 
+# every test here runs a script or a notebook end to end
+pytestmark = pytest.mark.slow
+
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")

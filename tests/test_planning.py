@@ -25,6 +25,7 @@ def _corridor():
     return env, params
 
 
+@pytest.mark.slow
 def test_static_corridor_by_hand():
     env, params = _corridor()
     model = planning.cell_model(env, params)
@@ -101,6 +102,7 @@ def test_finite_horizon_equals_enumeration_of_histories():
         assert dp[i, 0] == pytest.approx(reach(0, horizon), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_monte_carlo_within_four_standard_errors(teleport):
     env, params = teleport
     model = planning.cell_model(env, params)
@@ -136,6 +138,7 @@ def test_optimal_dominates_and_is_monotone(teleport):
     assert best[0, 0] == pytest.approx((1 - p) ** 17, rel=1e-4)
 
 
+@pytest.mark.slow
 def test_vmappable_over_goals_and_gamma(teleport):
     env, params = teleport
     goals = jnp.array([[9, 9], [0, 1], [5, 5]])
@@ -165,6 +168,7 @@ def test_shortest_path_seed002():
     assert sp4.length >= 36 and sp4.length == int(sp4.length)
 
 
+@pytest.mark.slow
 def test_value_iteration_recovers_shortest_path_length(static20):
     """With gamma = 1, step costs 1 / sqrt(2) and no goal reward, -V*(start) is
     the shortest path length."""
@@ -189,6 +193,7 @@ def test_bad_input():
         planning.cell_model(env, params)
 
 
+@pytest.mark.slow
 def test_expected_steps_and_epsilon_greedy_policy(teleport):
     env, params = teleport
     model = planning.cell_model(env, params)
@@ -260,6 +265,7 @@ def test_value_iteration_masks_pockets_the_goal_cannot_be_reached_from():
     assert float(res.v[12]) == pytest.approx(-1.0 / (1 - 0.9), rel=1e-4)  # it collides forever
 
 
+@pytest.mark.slow
 def test_value_iteration_without_a_fixed_point_raises_or_reports():
     """Positive step rewards at gamma = 1: loops pay, values grow without
     bound. Called directly it raises; under jit it reports converged False."""
@@ -312,6 +318,7 @@ def _brute_force_best(target, fail, epsilon, horizon, start=0, goal=3):
     return dist[:, goal].max()
 
 
+@pytest.mark.slow
 def test_best_epsilon_equals_brute_force_enumeration_of_policies():
     env = GridWorld(GridSpec(height=2, width=2, n_obstacles=1, connectivity=4, motion="teleport",
                              obstacle_overlap=True))
@@ -327,6 +334,7 @@ def test_best_epsilon_equals_brute_force_enumeration_of_policies():
                 (epsilon, horizon)
 
 
+@pytest.mark.slow
 def test_best_epsilon_limits_and_dominance(teleport):
     env, params = teleport
     model = planning.cell_model(env, params)

@@ -32,6 +32,7 @@ def _march(x, y, phi, centers, radii, arena, max_range, step=1e-3):
     return max_range
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(x=st.floats(0.5, 9.5), y=st.floats(0.5, 7.5), theta=st.floats(-math.pi, math.pi), seed=st.integers(0, 10**6))
 def test_ray_distances_equal_a_ray_march(x, y, theta, seed):
@@ -76,6 +77,7 @@ def _rollout(name, length=60):
     return env, params, run
 
 
+@pytest.mark.slow
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(_ENVS)), actions=st.lists(st.integers(0, 4), min_size=60, max_size=60))
 def test_never_inside_an_obstacle_or_outside_the_arena(name, actions):
@@ -508,6 +510,7 @@ def test_registered_layouts_are_feasible_and_block_the_straight_route():
     assert env.num_states == 144 and env.num_actions == 3
 
 
+@pytest.mark.slow
 def test_feasible_layouts_are_feasible_keyed_by_index_and_train_per_agent():
     from jaxqnav.envs import feasible_layouts
     from jaxqnav.hparams import HPARAM_FIELDS
@@ -542,6 +545,7 @@ def test_feasible_layouts_are_feasible_keyed_by_index_and_train_per_agent():
         feasible_layouts(jax.random.key(3), 1, params, n_blocking=31)
 
 
+@pytest.mark.slow
 def test_record_episode_replays_the_training_episode():
     from jaxqnav.training import record_episode
 

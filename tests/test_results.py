@@ -32,6 +32,7 @@ def _sweep(teleport, out, **kw):
     return jq.sweep(env, params, GRID, num_seeds=SEEDS, num_episodes=EPISODES, out=out, workers=0, **kw)
 
 
+@pytest.mark.slow
 def test_persisted_equals_in_memory_and_resume_skips_work(teleport, reference, tmp_path):
     out = tmp_path / "s"
     ds = _sweep(teleport, out)
@@ -98,6 +99,7 @@ def test_foreign_results_without_manifest_are_refused(teleport, tmp_path):
         _sweep(teleport, out)
 
 
+@pytest.mark.slow
 def test_cli_refuses_other_config_with_exit_2(tmp_path, capsys):
     out = str(tmp_path / "c")
     assert main(["sweep", "--preset", "smoke", "--out", out, "--quiet"]) == 0
@@ -225,6 +227,7 @@ def _reference_cli(teleport):
     return jq.sweep(env, params, grid, num_seeds=SEEDS, num_episodes=EPISODES, workers=0)
 
 
+@pytest.mark.slow
 def test_two_local_processes_share_one_folder(teleport, tmp_path):
     out = tmp_path / "shared"
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1")
@@ -266,6 +269,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_jax_distributed_processes_share_one_folder(teleport, tmp_path):
     """Two processes joined by jax.distributed.initialize (CPU, a localhost
     coordinator) run `jaxqnav sweep --out DIR` with no share flags: each takes
@@ -294,6 +298,7 @@ def test_jax_distributed_processes_share_one_folder(teleport, tmp_path):
         raise AssertionError(f"vars {diffs} attrs {attrs}")
 
 
+@pytest.mark.slow
 def test_kill_9_mid_run_then_resume_is_bit_identical(teleport, tmp_path):
     out = tmp_path / "killed"
     # 96 agents in 24 chunks of 4: enough chunks that the kill lands mid-run.
@@ -400,6 +405,7 @@ def test_netcdf_runtime_error_is_a_resumable_oserror(teleport, reference, tmp_pa
     assert _sweep(teleport, out).identical(reference)
 
 
+@pytest.mark.slow
 def test_keep_q_and_kinds_and_env_params_persist(teleport, tmp_path):
     env, params = teleport
     grid = {"exploration": ["epsilon_greedy", "boltzmann"], "max_steps": [30, 60], "reward_step": [-0.01, -0.05]}

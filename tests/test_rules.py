@@ -110,6 +110,7 @@ def test_rules_differ_on_this_world(world):
             assert not np.allclose(tables[i], tables[j], atol=1e-4), (rules.RULES[i].name, rules.RULES[j].name)
 
 
+@pytest.mark.slow
 def test_rules_mixed_in_one_sweep_equal_each_run_alone(teleport):
     env, params = teleport
     kw = dict(num_seeds=3, num_episodes=12, keep_q=True, greedy_success=False, hp=jq.HParams(max_steps=40,

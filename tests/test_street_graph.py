@@ -112,6 +112,7 @@ def test_heading_picks_closest_street(heading_deg, expected_node):
     assert int(slot_jit) == int(slot)
 
 
+@pytest.mark.slow
 def test_heading_error_uniform_by_hand():
     """Heading 20 degrees with an error uniform in [-10, 10): the robot faces
     [10, 30) and takes the east street (0 deg) below 22.5, the north-east one
@@ -393,6 +394,7 @@ def _numpy_step(xy, nb, mask, node, goal, action, n_headings=36):
     return new, reward, 2 * quadrant + int(d_new < d_old), new == goal
 
 
+@pytest.mark.slow
 @settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 10_000), actions=st.lists(st.integers(0, 35), min_size=1, max_size=30))
 def test_env_matches_numpy_reference(seed, actions):

@@ -53,6 +53,7 @@ def test_seeds_differ(small):
     assert len({tuple(row) for row in returns}) == returns.shape[0]
 
 
+@pytest.mark.slow
 def test_compiles_once_across_chunks_and_horizons(teleport, monkeypatch):
     env, params = teleport
     _count_traces(monkeypatch)
@@ -81,6 +82,7 @@ def _count_traces(monkeypatch):
 ISSUE_GRID = {"alpha": [0.1, 0.5], "exploration": ["epsilon_greedy", "boltzmann"], "lam": [0.0, 0.5]}
 
 
+@pytest.mark.slow
 def test_a_mixed_ragged_sweep_and_its_resume_compile_once(teleport, monkeypatch, tmp_path):
     env, params = teleport
     _count_traces(monkeypatch)
@@ -262,6 +264,7 @@ def test_bad_workers(teleport):
             jq.sweep(env, params, grid={"alpha": [0.1]}, num_seeds=2, num_episodes=2, workers=bad)
 
 
+@pytest.mark.slow
 def test_any_scalar_env_param_can_be_swept_and_is_validated():
     from jaxqnav.sweeping import sweepable_params
 
@@ -279,6 +282,7 @@ def test_any_scalar_env_param_can_be_swept_and_is_validated():
         jq.sweep(env, params, grid={"centers": [0.0]}, num_seeds=2, num_episodes=2, hp=hp)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lam", [0.0, 0.7])
 def test_snapshots_record_the_tables_at_each_budget_of_one_run(teleport, lam):
     """One run with snapshots (3, 7, 12) gives, at each budget e, the table
@@ -358,6 +362,7 @@ def test_test_phase_without_q_and_off():
         jq.sweep(env, params, grid=grid, num_seeds=3, num_episodes=6, greedy_trials=0)
 
 
+@pytest.mark.slow
 def test_test_phase_by_monte_carlo_where_no_cell_model_applies():
     """WanderGrid (obstacles persist): greedy success by Monte Carlo, agent i's
     trials keyed by fold_in(hash32(seed key), 0xFFFFFFFE): equal to

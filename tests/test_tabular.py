@@ -177,6 +177,7 @@ def test_rewards_per_transition_and_terminal_flags():
     assert (int(obs), float(reward), bool(terminated), bool(info.success)) == (0, -1.0, False, False)
 
 
+@pytest.mark.slow
 def test_sweep_and_evaluate_learn_the_frozen_lake(frozen_lake):
     _, (env, params) = frozen_lake
     model = planning.cell_model(env, params)

@@ -55,6 +55,7 @@ def replay(env, params, alpha, gamma, epsilon, max_steps, key, num_episodes):
     return np.asarray(q), np.mean(after, axis=0), {k: np.array(v) for k, v in metrics.items()}
 
 
+@pytest.mark.slow
 def test_train_equals_step_by_step_replay(teleport):
     env, params = teleport
     hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.3, max_steps=25)
@@ -98,6 +99,7 @@ def test_seeds_differ(teleport):
     assert not np.array_equal(np.asarray(a.metrics["length"]), np.asarray(b.metrics["length"]))
 
 
+@pytest.mark.slow
 def test_agrees_with_numpy_reference():
     """256 seeds of jaxqnav and of the NumPy reference: same mean episode length
     and success rate per window of episodes (Welch tests, |t| < 4)."""
@@ -122,6 +124,7 @@ def test_agrees_with_numpy_reference():
             assert abs(stats.ttest_ind(a, b, equal_var=False).statistic) < 4, (window, a.mean(), b.mean())
 
 
+@pytest.mark.slow
 def test_default_preset_learns():
     """After 2,000 episodes >= 90 % of 256 seeds have a greedy policy that reaches
     the goal within 100 steps with probability >= 0.9 (fresh obstacles)."""
@@ -169,6 +172,7 @@ def test_bad_input(teleport):
         jq.train("TeleportGrid-10x10", params, jq.HParams(), jax.random.key(0), 10)
 
 
+@pytest.mark.slow
 def test_train_is_pure_and_transformable(teleport):
     """train() under jit and vmap (traced hyperparameters and keys) gives the
     same results as the plain calls."""
@@ -249,6 +253,7 @@ def test_q_lambda_equals_step_by_step_replay(traces, cut, decay, reset, lam):
     np.testing.assert_allclose(np.asarray(out.q), q, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_q_lambda_zero_equals_q_learning_exactly():
     for name, hp in (("TeleportGrid-10x10", jq.HParams(max_steps=60)),
                      ("PointRobot-Goal-30", jq.HParams.preset("seed000", max_steps=150))):
@@ -393,6 +398,7 @@ def test_track_memory_remembers_a_bumped_wall():
     assert 0.35 < (length == 3).mean() < 0.65  # the first move is a fair coin
 
 
+@pytest.mark.slow
 def test_track_memory_is_sweepable_and_a_cell_equals_its_run_alone():
     env, params = _static(["......", ".####.", "......"], (0, 0), (2, 5), connectivity=8)
     grid = {"track_memory": ["off", "avoid_revisits"]}
@@ -417,6 +423,7 @@ def test_track_memory_needs_cells():
 
 
 # ------------------------------------------------------------------ train_with_probe
+@pytest.mark.slow
 @pytest.mark.parametrize("extra", [{}, {"lam": 0.7}, {"track_memory": "avoid_revisits"}],
                          ids=["q_learning", "q_lambda", "track_memory"])
 def test_train_with_probe_equals_train_after_every_episode(extra):
