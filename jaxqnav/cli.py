@@ -43,10 +43,9 @@ GRID_FLAGS = ("alpha", "gamma", "epsilon", "max_steps", "temperature", "explorat
 # [set] table of NAME = [values] (as --set).
 CONFIG_KEYS = ("preset", "env", "map", "motion", "connectivity", "n_obstacles", "seeds", "episodes", "root_seed",
                "out", "memory_budget", "chunk_agents") + GRID_FLAGS + ("set",)
-OPTIMA_FILE = "optima.json"
-# Version of optima.json: a cache of another version (e.g. one whose report
-# printed a bound for track memory) is ignored and computed again.
-OPTIMA_VERSION = 2
+# the exact references' cache (jaxqnav.references)
+from .references import (CACHE_FILE as OPTIMA_FILE, CACHE_VERSION as OPTIMA_VERSION,  # noqa: E402
+                         ReferenceCache, figure_references)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -491,7 +490,7 @@ def _sweep(args) -> int:
         n_configs *= len(v)
     nc_path = os.path.join(out, "sweep.nc")
     png_path = os.path.join(out, "sweep.png")
-    optima = _Optima(env, params, os.path.join(out, OPTIMA_FILE), results_lib.stored_digest(out))
+    optima = ReferenceCache(env, params, os.path.join(out, OPTIMA_FILE), results_lib.stored_digest(out))
     if finished is not None:
         return _report_finished(args, finished, grid, optima, png_path, env_id, n_configs, seeds, episodes)
 
@@ -523,7 +522,7 @@ def _sweep(args) -> int:
     ds.attrs["command"] = metadata["command"]
     # marks sweep.nc as the finished result of the manifest beside it (see results.finished_result)
     ds.attrs["config_digest"] = results_lib.stored_digest(out) or ""
-    optima = _Optima(env, params, os.path.join(out, OPTIMA_FILE), ds.attrs["config_digest"])
+    optima = ReferenceCache(env, params, os.path.join(out, OPTIMA_FILE), ds.attrs["config_digest"])
 
     from .plotting import save_figure
     from .results import save_netcdf
@@ -577,76 +576,6 @@ def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, s
     return 0
 
 
-class _Optima:
-    """The exact references per configuration (epsilon-greedy on Q*, the
-    limit of epsilon-greedy Q-learning, and the best epsilon-greedy success,
-    a bound, None for a configuration with track memory where it is not one;
-    :func:`_references_of`) and the printed report, cached in
-    ``DIR/optima.json`` under the sweep's config digest, so
-    a finished sweep is reported without solving or summarising again (a
-    cache of another sweep, e.g. before ``--overwrite``, or of another
-    :data:`OPTIMA_VERSION` is ignored)."""
-
-    def __init__(self, env, params, path=None, digest=None):
-        self.env, self.params, self.path, self.digest = env, params, path, digest
-        self.cache, self.report, self.changed = {}, None, False
-        if path and digest and os.path.isfile(path):
-            try:
-                with open(path) as f:
-                    stored = json.load(f)
-                if (isinstance(stored, dict) and stored.get("config_digest") == digest
-                        and stored.get("version") == OPTIMA_VERSION):
-                    self.cache = dict(stored.get("optima", {}))
-                    self.report = stored.get("report")
-            except (OSError, ValueError):
-                pass
-
-    def set_report(self, lines) -> None:
-        self.report, self.changed = list(lines), True
-
-    @staticmethod
-    def key(config: dict) -> str:
-        return json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in sorted(config.items())})
-
-    def __call__(self, config: dict):
-        key = self.key(config)
-        value = self.cache.get(key, "missing")
-        if value is None:
-            return None
-        if isinstance(value, list) and len(value) == 3:  # older caches (2 numbers) are computed again
-            return (value[0], value[1]), (value[2] if _bound_holds(config, _base_hparams()) else None)
-        if self.env is None:
-            return None
-        value = _references_of(self.env, self.params, {k: (v.item() if hasattr(v, "item") else v)
-                                                         for k, v in config.items()}, _base_hparams())
-        self.cache[key] = None if value is None else [value[0][0], value[0][1], value[1]]
-        self.changed = True
-        return value
-
-    def save(self) -> None:
-        if not (self.changed and self.path and self.digest and os.path.isdir(os.path.dirname(self.path) or ".")):
-            return
-        from .results import write_atomic
-
-        content = {"config_digest": self.digest, "version": OPTIMA_VERSION, "optima": self.cache,
-                   "report": self.report}
-
-        def write(p):
-            with open(p, "w") as f:
-                json.dump(content, f, indent=1, sort_keys=True)
-
-        try:
-            write_atomic(self.path, write)
-        except OSError:
-            pass  # a cache only
-
-
-def _base_hparams():
-    from .hparams import HParams
-
-    return HParams()
-
-
 def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[str]:
     """Print (with ``echo``) and return the best configurations by final
     training success, each with its test phase (``greedy_success_mean``,
@@ -658,7 +587,7 @@ def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[st
     from .summary import final_window
 
     if optima is None and env is not None:
-        optima = _Optima(env, params)
+        optima = ReferenceCache(env, params)
     final = final_window(ds[["success", "length"]]).mean("seed")
     success, length = final["success"], final["length"]
     flat_s = success.stack(config=list(grid)).to_series()
@@ -693,54 +622,6 @@ def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[st
     return lines
 
 
-def _bound_holds(config: dict, base) -> bool:
-    """Whether the best epsilon-greedy success bounds this configuration's
-    learner (not with track memory: :func:`jaxqnav.planning.epsilon_greedy_bound_holds`)."""
-    from .planning import epsilon_greedy_bound_holds
-
-    return epsilon_greedy_bound_holds(config.get("track_memory", base.track_memory))
-
-
-def _references_of(env, params, config: dict, base):
-    """``((success, length) of epsilon-greedy on Q*, best epsilon-greedy
-    success)`` for one configuration (the second None with track memory,
-    where it is no bound), or None (no cell model, Boltzmann exploration or
-    an epsilon schedule)."""
-    from .hparams import HParams
-    from .planning import best_epsilon_greedy_success, epsilon_greedy_on_q_star, has_exact_model
-    from .sweeping import sweepable_params
-
-    hp = base.replace(**{k: v for k, v in config.items() if k in HParams.__dataclass_fields__})
-    if not has_exact_model(env, params) or hp.exploration != 0 or hp.epsilon_schedule != 0:
-        return None
-    p = params.replace(**{k: v for k, v in config.items() if k in sweepable_params(params)})
-    if not has_exact_model(env, p):
-        return None
-    limit = epsilon_greedy_on_q_star(env, p, float(hp.gamma), float(hp.epsilon), int(hp.max_steps))
-    if not _bound_holds(config, base):
-        return limit, None
-    return limit, best_epsilon_greedy_success(env, p, float(hp.epsilon), int(hp.max_steps))
-
-
-def _optima(ds, by, select, optima=None):
-    """``{"success": {value of by: epsilon-greedy on Q*}, "length": {...},
-    "bound": {value of by: best epsilon-greedy}}`` for the figure (None where
-    no exact reference is known; no bound entry for a value with track memory)."""
-    if optima is None:
-        return {"success": None, "length": None, "bound": None}
-    out = {"success": {}, "length": {}, "bound": {}}
-    for v in ds[by].values:
-        config = dict(select)
-        config[by] = v
-        config = {k: (x.item() if hasattr(x, "item") else x) for k, x in config.items()}
-        refs = optima(config)
-        if refs is not None:
-            (out["success"][config[by]], out["length"][config[by]]), bound = refs
-            if bound is not None:  # (learning_curves notes why a track-memory curve has none)
-                out["bound"][config[by]] = bound
-    return out
-
-
 def _grid_dims(ds) -> dict:
     """The swept dims of a sweep Dataset and their values."""
     return {d: list(ds[d].values) for d in ds["success"].dims if d not in ("seed", "episode")}
@@ -761,7 +642,7 @@ def _figure(ds, grid, optima=None):
     best_idx = {d: best[d].values[i] for d, i in zip(best.dims, np.unravel_index(flat, best.shape))}
     by = max(grid, key=lambda k: len(grid[k]))
     select = {d: v for d, v in best_idx.items() if d != by}
-    refs = _optima(ds, by, select, optima)
+    refs = figure_references(ds, by, select, optima)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     label = "epsilon-greedy on Q* (limit of Q-learning)"
     learning_curves(ds, "success", by=by, select=select, ax=axes[0], reference=refs["success"],
@@ -941,7 +822,7 @@ def _plot(args) -> int:
     env, params = _env_of(ds)
     from .results import stored_digest
 
-    optima = _Optima(env, params, os.path.join(folder, OPTIMA_FILE), stored_digest(folder))
+    optima = ReferenceCache(env, params, os.path.join(folder, OPTIMA_FILE), stored_digest(folder))
     import matplotlib
 
     matplotlib.use("Agg", force=False)

@@ -9,6 +9,7 @@ import pytest
 import xarray as xr
 
 from jaxqnav.cli import PRESETS, main
+from jaxqnav.references import CACHE_FILE, ReferenceCache
 
 
 @pytest.mark.slow
@@ -73,7 +74,7 @@ def test_no_bound_is_printed_drawn_or_cached_for_track_memory(tmp_path, capsys, 
     cache = json.loads((out / cli.OPTIMA_FILE).read_text())
     values = {("avoid_revisits" in k): v for k, v in cache["optima"].items()}
     assert values[True][2] is None and values[False][2] == pytest.approx(bound, abs=1e-6)
-    optima = cli._Optima(None, None, str(out / cli.OPTIMA_FILE), cache["config_digest"])
+    optima = ReferenceCache(None, None, str(out / CACHE_FILE), cache["config_digest"])
     key = next(k for k in cache["optima"] if "avoid_revisits" in k)
     optima.cache[key] = [0.5, 20.0, 0.4]
     assert optima(json.loads(key))[1] is None
