@@ -70,7 +70,9 @@ TABLES = ("mean", "final")
 
 def bootstrap_interval(values: np.ndarray, level: float = 0.95, resamples: int = 1000,
                        seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Percentile bootstrap interval of the mean over the last axis.
+    """Percentile bootstrap interval of the mean over the last axis: the
+    one-stratum case of :func:`jaxqnav.summary.stratified_bootstrap` (so one
+    bootstrap serves the heatmaps and the sweep summaries).
 
     Args:
       values: float ``[..., n]`` (NaNs propagate).
@@ -81,12 +83,11 @@ def bootstrap_interval(values: np.ndarray, level: float = 0.95, resamples: int =
     Returns:
       ``(low, high)`` arrays of shape ``values.shape[:-1]``.
     """
+    from .summary import stratified_bootstrap
+
     values = np.asarray(values, dtype=np.float64)
-    n = values.shape[-1]
-    idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
-    means = values[..., idx].mean(axis=-1)  # [..., resamples]
-    tail = (1 - level) / 2 * 100
-    return np.percentile(means, tail, axis=-1), np.percentile(means, 100 - tail, axis=-1)
+    _, low, high = stratified_bootstrap(values[..., None], "mean", reps=resamples, confidence=level, seed=seed)
+    return low, high
 
 
 def wilson_interval(successes: np.ndarray, trials: int, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
