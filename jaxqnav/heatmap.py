@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 import jax
@@ -315,10 +315,25 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
         horizons, budgets, seeds or trials, bad hyperparameters), before
         anything is trained.
     """
-    import xarray as xr
-
     hp = HParams() if hp is None else hp
     key = jax.random.key(0) if key is None else key
+    policies, horizons, budgets, budget_dim = _checked_arguments(hp, policies, table, max_steps, num_episodes,
+                                                                 num_seeds, num_trials)
+    setup = _setup(env, params, hp, key, horizons, budgets, num_seeds, num_trials, table, monte_carlo,
+                   memory_budget, backend, budget_dim)
+    maps = _Maps.empty(len(policies), len(budgets), len(horizons), num_seeds, env.spec.height, env.spec.width)
+    fill = {"optimal": _optimal_map, "random_fixed": _random_fixed_map, "random": _random_map,
+            "learned": _learned_maps}
+    for pi, policy in enumerate(policies):
+        fill[policy](setup, maps, pi)
+        if policy != "learned":  # computed once, the same at every budget
+            maps.repeat_over_budgets(pi)
+    return _heatmap_dataset(setup, maps, policies)
+
+
+def _checked_arguments(hp, policies, table, max_steps, num_episodes, num_seeds, num_trials):
+    """``(policies, horizons, budgets, budget_dim)`` after checking every
+    argument of :func:`success_heatmap` (``ValueError`` naming it)."""
     validate_hparams(hp)
     if isinstance(policies, str):
         policies = (policies,)
@@ -337,105 +352,181 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
     for name, value in (("num_seeds", num_seeds), ("num_trials", num_trials)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+    return policies, horizons, budgets, budget_dim
 
-    spec = env.spec
-    h, w = spec.height, spec.width
+
+class _Setup(NamedTuple):
+    """What every panel of one :func:`success_heatmap` call shares."""
+
+    env: object
+    params: object
+    hp: HParams
+    horizons: list
+    budgets: list
+    budget_dim: bool
+    num_seeds: int
+    num_trials: int
+    table: str
+    monte_carlo: bool
+    memory_budget: object
+    backend: str
+    goals: np.ndarray  # every goal cell [n, 2]
+    reachable: np.ndarray  # bool [n]
+    g_all: np.ndarray  # the reachable ones [G, 2]
+    exact: bool  # the exact planners apply
+    train_root: jax.Array
+    eval_root: jax.Array
+    fixed_root: jax.Array
+    start_cell: int
+    fns: tuple  # the exact planners (optimal, walker, learned) or Nones
+
+    @property
+    def rows(self):
+        return self.g_all[:, 0]
+
+    @property
+    def cols(self):
+        return self.g_all[:, 1]
+
+
+def _setup(env, params, hp, key, horizons, budgets, num_seeds, num_trials, table, monte_carlo, memory_budget,
+           backend, budget_dim) -> _Setup:
     goals, reachable = goal_cells(env, params)
-    use = np.flatnonzero(reachable)
-    g_all = goals[use]
-    n_goals, n_t, n_b = len(g_all), len(horizons), len(budgets)
     # The exact planners work on the robot's cell: a learned policy that also
     # sees its neighbours is evaluated by Monte Carlo only.
-    exact_available = planning.has_exact_model(env, params)
+    exact = planning.has_exact_model(env, params)
     train_root, eval_root, fixed_root = (jax.random.fold_in(key, i) for i in range(3))
-    shape = (len(policies), n_b, n_t, h, w)
-    success = np.full(shape, np.nan)
-    low, high, mc = np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan)
-    by_seed = np.full((n_b, n_t, num_seeds, h, w), np.nan)
-    rows, cols = g_all[:, 0], g_all[:, 1]
-    t_arr = jnp.asarray(horizons, jnp.int32)
-    start_cell = int(params.start[0]) * w + int(params.start[1])
-    optimal_fn, walker_fn, learned_fn = _exact_fns(env) if exact_available else (None, None, None)
+    return _Setup(env=env, params=params, hp=hp, horizons=horizons, budgets=budgets, budget_dim=budget_dim,
+                  num_seeds=num_seeds, num_trials=num_trials, table=table, monte_carlo=monte_carlo,
+                  memory_budget=memory_budget, backend=backend, goals=goals, reachable=reachable,
+                  g_all=goals[np.flatnonzero(reachable)], exact=exact, train_root=train_root, eval_root=eval_root,
+                  fixed_root=fixed_root, start_cell=int(params.start[0]) * env.spec.width + int(params.start[1]),
+                  fns=_exact_fns(env) if exact else (None, None, None))
 
-    for pi, policy in enumerate(policies):
-        if policy == "optimal":
-            if not exact_available:
-                continue  # no exact planner: NaN
-            vals = np.asarray(optimal_fn(params, jnp.asarray(g_all), t_arr))  # [G, T, C]
-            success[pi][:, :, rows, cols] = vals[:, :, start_cell].T
-            low[pi], high[pi] = success[pi], success[pi]
-        elif policy == "random_fixed":
-            frac = fixed_obstacle_walk(env, params, g_all, fixed_root, num_trials, horizons)  # [T, G]
-            success[pi][:, :, rows, cols] = frac
-            mc[pi] = success[pi]
-            lo, hi = wilson_interval(np.round(frac * num_trials), num_trials)
-            low[pi][:, :, rows, cols], high[pi][:, :, rows, cols] = lo, hi
-        elif policy == "random":
-            if exact_available:
-                vals = np.asarray(walker_fn(params, jnp.asarray(g_all), t_arr))
-                success[pi][:, :, rows, cols] = vals[:, :, start_cell].T
-            if monte_carlo or not exact_available:
-                q_walk = _q_random_walk(env, params)
-                tables = np.broadcast_to(q_walk, (n_goals,) + q_walk.shape)
-                keys = jax.vmap(lambda i: jax.random.fold_in(eval_root, i))(jnp.arange(n_goals))
-                for ti, horizon in enumerate(horizons):
-                    mc[pi][:, ti, rows, cols] = _monte_carlo(env, params, g_all, tables, keys, num_trials, horizon)
-            if not exact_available:
-                success[pi] = mc[pi]
-            low[pi], high[pi] = success[pi], success[pi]
-        else:  # learned
-            n_agents = n_t * n_goals * num_seeds
-            t_idx, g_idx, s_idx = np.unravel_index(np.arange(n_agents), (n_t, n_goals, num_seeds))
-            fields = {f: np.full(n_agents, getattr(hp, f)) for f in HPARAM_FIELDS}
-            fields["max_steps"] = np.asarray(horizons)[t_idx]
-            seed_keys = jax.vmap(lambda s: seed_key(train_root, s))(jnp.arange(num_seeds))
-            out = run_batch(env, params, HParams(**fields), seed_keys[jnp.asarray(s_idx)], budgets[-1],
-                            swept_params={"goal": g_all[g_idx]}, keep_q=not budget_dim,
-                            snapshots=budgets if budget_dim else None, memory_budget=memory_budget,
-                            backend=backend)
-            if budget_dim:
-                q_all = out["q_mean_snapshots" if table == "mean" else "q_snapshots"]  # [B, n_b, S, A]
-            else:
-                q_all = out["q_mean" if table == "mean" else "q"][:, None]
-            del out
-            for bi in range(n_b):
-                q = np.ascontiguousarray(q_all[:, bi])
-                per_seed = np.full((n_t, n_goals, num_seeds), np.nan)
-                if exact_available:
-                    for ti, horizon in enumerate(horizons):
-                        # agents are in (T, goal, seed) order: the tables of T as [goal, seed, S, A]
-                        tables = q[t_idx == ti].reshape((n_goals, num_seeds) + q.shape[1:])
-                        step = max(1, 4096 // num_seeds)
-                        for g0 in range(0, n_goals, step):
-                            vals = learned_fn(params, jnp.asarray(g_all[g0:g0 + step]),
-                                              jnp.asarray(tables[g0:g0 + step]), jnp.int32(horizon))
-                            per_seed[ti, g0:g0 + step] = np.asarray(vals)
-                if monte_carlo or not exact_available:
-                    per_seed_mc = np.full_like(per_seed, np.nan)
-                    eval_keys = jax.vmap(lambda s: jax.random.fold_in(eval_root, s))(jnp.asarray(s_idx))
-                    for ti, horizon in enumerate(horizons):
-                        sel = np.flatnonzero(t_idx == ti)
-                        vals = _monte_carlo(env, params, g_all[g_idx[sel]], q[sel], eval_keys[jnp.asarray(sel)],
-                                            num_trials, horizon)
-                        per_seed_mc[ti, g_idx[sel], s_idx[sel]] = vals
-                    mc[pi][bi][:, rows, cols] = per_seed_mc.mean(axis=2)
-                    if not exact_available:
-                        per_seed = per_seed_mc
-                success[pi][bi][:, rows, cols] = per_seed.mean(axis=2)
-                lo, hi = bootstrap_interval(per_seed)
-                low[pi][bi][:, rows, cols], high[pi][bi][:, rows, cols] = lo, hi
-                by_seed[bi][:, :, rows, cols] = per_seed.transpose(0, 2, 1)
-        if policy != "learned":
-            # computed once, the same at every budget
-            for arr in (success, low, high, mc):
-                arr[pi][1:] = arr[pi][0]
 
-    masked = [tuple(int(v) for v in g) for g in goals[~reachable]]
-    coords = {"policy": list(policies), "max_steps": horizons, "row": np.arange(h), "col": np.arange(w),
-              "seed": np.arange(num_seeds)}
+class _Maps(NamedTuple):
+    """The panels being filled: float ``[policy, budget, T, H, W]`` each, and
+    the learned agents' per-seed values ``[budget, T, seed, H, W]``."""
+
+    success: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    mc: np.ndarray
+    by_seed: np.ndarray
+
+    @classmethod
+    def empty(cls, n_policies, n_budgets, n_horizons, num_seeds, h, w) -> "_Maps":
+        shape = (n_policies, n_budgets, n_horizons, h, w)
+        return cls(*(np.full(shape, np.nan) for _ in range(4)),
+                   by_seed=np.full((n_budgets, n_horizons, num_seeds, h, w), np.nan))
+
+    def repeat_over_budgets(self, pi: int) -> None:
+        for arr in (self.success, self.low, self.high, self.mc):
+            arr[pi][1:] = arr[pi][0]
+
+
+def _optimal_map(setup: _Setup, maps: _Maps, pi: int) -> None:
+    """P*_T by finite-horizon DP (NaN without an exact model)."""
+    if not setup.exact:
+        return
+    vals = np.asarray(setup.fns[0](setup.params, jnp.asarray(setup.g_all),
+                                   jnp.asarray(setup.horizons, jnp.int32)))  # [G, T, C]
+    maps.success[pi][:, :, setup.rows, setup.cols] = vals[:, :, setup.start_cell].T
+    maps.low[pi], maps.high[pi] = maps.success[pi], maps.success[pi]
+
+
+def _random_fixed_map(setup: _Setup, maps: _Maps, pi: int) -> None:
+    """Algorithm 2 as written: the walker among obstacles placed once per trial (Monte Carlo, Wilson)."""
+    frac = fixed_obstacle_walk(setup.env, setup.params, setup.g_all, setup.fixed_root, setup.num_trials,
+                               setup.horizons)  # [T, G]
+    maps.success[pi][:, :, setup.rows, setup.cols] = frac
+    maps.mc[pi] = maps.success[pi]
+    lo, hi = wilson_interval(np.round(frac * setup.num_trials), setup.num_trials)
+    maps.low[pi][:, :, setup.rows, setup.cols], maps.high[pi][:, :, setup.rows, setup.cols] = lo, hi
+
+
+def _random_map(setup: _Setup, maps: _Maps, pi: int) -> None:
+    """The random walker in the env's own dynamics: exact, and by Monte Carlo."""
+    env, params, rows, cols = setup.env, setup.params, setup.rows, setup.cols
+    if setup.exact:
+        vals = np.asarray(setup.fns[1](params, jnp.asarray(setup.g_all), jnp.asarray(setup.horizons, jnp.int32)))
+        maps.success[pi][:, :, rows, cols] = vals[:, :, setup.start_cell].T
+    if setup.monte_carlo or not setup.exact:
+        q_walk = _q_random_walk(env, params)
+        n_goals = len(setup.g_all)
+        tables = np.broadcast_to(q_walk, (n_goals,) + q_walk.shape)
+        keys = jax.vmap(lambda i: jax.random.fold_in(setup.eval_root, i))(jnp.arange(n_goals))
+        for ti, horizon in enumerate(setup.horizons):
+            maps.mc[pi][:, ti, rows, cols] = _monte_carlo(env, params, setup.g_all, tables, keys, setup.num_trials,
+                                                          horizon)
+    if not setup.exact:
+        maps.success[pi] = maps.mc[pi]
+    maps.low[pi], maps.high[pi] = maps.success[pi], maps.success[pi]
+
+
+def _learned_maps(setup: _Setup, maps: _Maps, pi: int) -> None:
+    """Greedy Q-learning agents trained for each goal and T, tested on their
+    test-phase table at every budget (exact DP, and Monte Carlo), with a
+    bootstrap interval over seeds."""
+    env, params, hp, horizons = setup.env, setup.params, setup.hp, setup.horizons
+    n_goals, n_t, num_seeds = len(setup.g_all), len(horizons), setup.num_seeds
+    n_agents = n_t * n_goals * num_seeds
+    t_idx, g_idx, s_idx = np.unravel_index(np.arange(n_agents), (n_t, n_goals, num_seeds))
+    fields = {f: np.full(n_agents, getattr(hp, f)) for f in HPARAM_FIELDS}
+    fields["max_steps"] = np.asarray(horizons)[t_idx]
+    seed_keys = jax.vmap(lambda s: seed_key(setup.train_root, s))(jnp.arange(num_seeds))
+    out = run_batch(env, params, HParams(**fields), seed_keys[jnp.asarray(s_idx)], setup.budgets[-1],
+                    swept_params={"goal": setup.g_all[g_idx]}, keep_q=not setup.budget_dim,
+                    snapshots=setup.budgets if setup.budget_dim else None, memory_budget=setup.memory_budget,
+                    backend=setup.backend)
+    if setup.budget_dim:
+        q_all = out["q_mean_snapshots" if setup.table == "mean" else "q_snapshots"]  # [B, n_b, S, A]
+    else:
+        q_all = out["q_mean" if setup.table == "mean" else "q"][:, None]
+    del out
+    rows, cols = setup.rows, setup.cols
+    for bi in range(len(setup.budgets)):
+        q = np.ascontiguousarray(q_all[:, bi])
+        per_seed = np.full((n_t, n_goals, num_seeds), np.nan)
+        if setup.exact:
+            for ti, horizon in enumerate(horizons):
+                # agents are in (T, goal, seed) order: the tables of T as [goal, seed, S, A]
+                tables = q[t_idx == ti].reshape((n_goals, num_seeds) + q.shape[1:])
+                step = max(1, 4096 // num_seeds)
+                for g0 in range(0, n_goals, step):
+                    vals = setup.fns[2](params, jnp.asarray(setup.g_all[g0:g0 + step]),
+                                        jnp.asarray(tables[g0:g0 + step]), jnp.int32(horizon))
+                    per_seed[ti, g0:g0 + step] = np.asarray(vals)
+        if setup.monte_carlo or not setup.exact:
+            per_seed_mc = np.full_like(per_seed, np.nan)
+            eval_keys = jax.vmap(lambda s: jax.random.fold_in(setup.eval_root, s))(jnp.asarray(s_idx))
+            for ti, horizon in enumerate(horizons):
+                sel = np.flatnonzero(t_idx == ti)
+                vals = _monte_carlo(env, params, setup.g_all[g_idx[sel]], q[sel], eval_keys[jnp.asarray(sel)],
+                                    setup.num_trials, horizon)
+                per_seed_mc[ti, g_idx[sel], s_idx[sel]] = vals
+            maps.mc[pi][bi][:, rows, cols] = per_seed_mc.mean(axis=2)
+            if not setup.exact:
+                per_seed = per_seed_mc
+        maps.success[pi][bi][:, rows, cols] = per_seed.mean(axis=2)
+        lo, hi = bootstrap_interval(per_seed)
+        maps.low[pi][bi][:, rows, cols], maps.high[pi][bi][:, rows, cols] = lo, hi
+        maps.by_seed[bi][:, :, rows, cols] = per_seed.transpose(0, 2, 1)
+
+
+def _heatmap_dataset(setup: _Setup, maps: _Maps, policies) -> "xr.Dataset":
+    """The labeled result of :func:`success_heatmap`."""
+    import xarray as xr
+
+    env, params, hp, spec = setup.env, setup.params, setup.hp, setup.env.spec
+    h, w, budgets = spec.height, spec.width, setup.budgets
+    success, low, high, mc, by_seed = maps
+    masked = [tuple(int(v) for v in g) for g in setup.goals[~setup.reachable]]
+    coords = {"policy": list(policies), "max_steps": setup.horizons, "row": np.arange(h), "col": np.arange(w),
+              "seed": np.arange(setup.num_seeds)}
     dims = ("policy", "num_episodes", "max_steps", "row", "col")
     seed_dims = ("num_episodes", "max_steps", "seed", "row", "col")
-    if budget_dim:
+    if setup.budget_dim:
         coords["num_episodes"] = budgets
     else:
         success, low, high, mc = (a[:, 0] for a in (success, low, high, mc))
@@ -455,13 +546,13 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
             "env": getattr(env, "name", type(env).__name__),
             "env_spec": str(dataclasses.asdict(spec)),
             "start": [int(v) for v in np.asarray(params.start)],
-            "exact": int(exact_available),
+            "exact": int(setup.exact),
             "masked_unreachable_goals": str(masked),
-            "num_seeds": num_seeds, "num_episodes": budgets if budget_dim else budgets[0],
-            "num_trials": num_trials,
-            "table": table,
-            "table_meaning": ("the average of the per-episode Q-tables (seed 003's test phase)" if table == "mean"
-                              else "the last Q-table"),
+            "num_seeds": setup.num_seeds, "num_episodes": budgets if setup.budget_dim else budgets[0],
+            "num_trials": setup.num_trials,
+            "table": setup.table,
+            "table_meaning": ("the average of the per-episode Q-tables (seed 003's test phase)"
+                              if setup.table == "mean" else "the last Q-table"),
             "hparams": str({f: (np.asarray(getattr(hp, f)).item()) for f in HPARAM_FIELDS}),
             "definition": "P(reach the goal cell from the start within max_steps steps)",
             "policies_meaning": str({p: _POLICY_MEANING[p] for p in policies}),
