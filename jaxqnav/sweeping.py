@@ -34,7 +34,7 @@ import json
 import math
 import os
 import time
-from typing import Mapping, Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 import jax
@@ -581,15 +581,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     key = jax.random.key(0) if key is None else key
     n_configs = len(hps)
     n_agents = n_configs * num_seeds
-    process_index = jax.process_index() if process_index is None else process_index
-    process_count = jax.process_count() if process_count is None else process_count
-    for name, v, low in (("process_count", process_count, 1), ("process_index", process_index, 0)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-            raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
-    if process_index >= process_count:
-        raise ValueError(f"process_index: must be < process_count = {process_count}, got {process_index}")
-    if process_count > 1 and out is None:
-        raise ValueError("out: a sweep split over several processes needs an output folder (out=...)")
+    process_index, process_count = _process_share(process_index, process_count, out)
     budget = _default_budget() if memory_budget is None else int(memory_budget)
     # Flat agent arrays in (config, seed) order.
     stacked = {f: np.repeat(np.array([np.asarray(getattr(h, f)) for h in hps]), num_seeds) for f in HPARAM_FIELDS}
@@ -605,68 +597,45 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     swept_names = tuple(n for n in names if n not in HPARAM_FIELDS) + tuple(per_seed)
     resolved = resolve_backend(backend, env, HParams(**stacked), variant, swept_names)
 
-    base = HParams() if hp is None else hp
-    manifest = _build_manifest(env, params, names, values, base, key, num_seeds, num_episodes, keep_q, n_agents,
-                               chunk, per_seed, metadata,
+    manifest = _build_manifest(env, params, names, values, HParams() if hp is None else hp, key, num_seeds,
+                               num_episodes, keep_q, n_agents, chunk, per_seed, metadata,
                                _greedy_description(test_method, greedy_trials), resolved)
     store = None
     if out is not None:
         store = store_lib.SweepStore.open(os.fspath(out), manifest, overwrite=overwrite)
         manifest = store.manifest
-        chunk = int(manifest["chunk_agents"])
+        chunk = int(manifest["chunk_agents"])  # a resumed folder keeps the plan it was started with
     num_chunks = int(manifest["num_chunks"])
 
-    swept = {n: np.repeat(np.array([u[n] for u in updates], np.asarray(getattr(params, n)).dtype), num_seeds)
-             for n in names if n not in HPARAM_FIELDS}
-    for n, v in per_seed.items():  # agent i = (config i // num_seeds, seed i % num_seeds)
-        swept[n] = np.tile(v, (n_configs,) + (1,) * (v.ndim - 1))
+    swept = _swept_env_values(names, updates, per_seed, params, num_seeds, n_configs)
     keys = seed_words(key, num_seeds)[np.tile(np.arange(num_seeds), n_configs)]
     # One decision about worker processes for the whole sweep (not per chunk),
     # and one plan: sized for the largest block of any chunk, done or not, so
     # a resumed run compiles the program of an uninterrupted one.
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
     n_workers = 0 if resolved == "native" else n_workers  # the kernel threads over the cores itself
-    limits = np.full(n_agents, num_episodes, np.int32)
-
-    def size(i):
-        return min(n_agents, (i + 1) * chunk) - i * chunk
-
-    largest = max(stop - start for i in {0, num_chunks - 1}
-                  for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)))
+    chunks = [_agent_blocks(i * chunk, min(n_agents, (i + 1) * chunk)) for i in range(num_chunks)]
+    largest = max(stop - start for i in {0, num_chunks - 1} for start, stop in chunks[i])
     plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget,
                  resolved)
     # And one test-phase program: every call of it has as many agents (sized
     # from the blocks of every chunk, done or not) and takes T as a value.
-    all_blocks = [b for i in range(num_chunks) for b in _agent_blocks(i * chunk, i * chunk + size(i))]
+    all_blocks = [b for blocks in chunks for b in blocks]
     test_tile = None if test_method is None else test_phase.sweep_tile(stacked["max_steps"], swept, all_blocks)
+    run = _ChunkRun(env=env, params=params, stacked=stacked, keys=keys, swept=swept,
+                    limits=np.full(n_agents, num_episodes, np.int32), num_episodes=num_episodes, need_q=need_q,
+                    keep_q=bool(keep_q), plan=plan, n_workers=n_workers, test_method=test_method,
+                    greedy_trials=int(greedy_trials), test_tile=test_tile)
 
     mine = store_lib.my_chunks(num_chunks, process_index, process_count)
     todo = [i for i in mine if store is None or not store.is_done(i, repair=True)]
+    size = [chunks[i][-1][1] - chunks[i][0][0] for i in range(num_chunks)]
     collected = {}
-    bar = _progress_bar(sum(size(i) for i in mine), sum(size(i) for i in mine if i not in todo), progress)
-    steps, seconds = 0, 0.0
+    bar = _progress_bar(sum(size[i] for i in mine), sum(size[i] for i in mine if i not in todo), progress)
+    rate = _Rate()
     try:
         for i in todo:
-            blocks = []
-            for start, stop in _agent_blocks(i * chunk, i * chunk + size(i)):
-                t0 = time.perf_counter()
-                blocks.append(_run_planned(env, params, {f: v[start:stop] for f, v in stacked.items()},
-                                           keys[start:stop], {n: v[start:stop] for n, v in swept.items()},
-                                           limits[start:stop], num_episodes, need_q, plan, n_workers))
-                if test_method is not None:  # the test phase of this block's agents
-                    blocks[-1]["greedy_success"], blocks[-1]["greedy_success_mean"] = test_phase.greedy_success_of(
-                        blocks[-1], env, params, max_steps=stacked["max_steps"][start:stop],
-                        swept={n: v[start:stop] for n, v in swept.items()}, key_words=keys[start:stop],
-                        method=test_method, num_trials=int(greedy_trials), tile=test_tile)
-                    if not keep_q:
-                        del blocks[-1]["q"], blocks[-1]["q_mean"]
-                seconds += time.perf_counter() - t0
-                steps += int(blocks[-1]["length"].sum(dtype=np.int64))
-                bar.set_postfix_str(f"chunk {i + 1}/{num_chunks}, {steps / max(seconds, 1e-9) / 1e6:.1f} M "
-                                    "agent-steps/s", refresh=False)
-                bar.update(stop - start)
-            part = blocks[0] if len(blocks) == 1 else {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-            del blocks
+            part = _run_chunk(run, chunks[i], bar, rate, f"chunk {i + 1}/{num_chunks}")
             if store is not None:
                 store.write_chunk(i, part)
             else:
@@ -681,6 +650,83 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
               else collected[0][k] for k in collected[0]}
     del collected
     return store_lib.assemble_dataset(manifest, arrays)
+
+
+def _process_share(process_index, process_count, out) -> tuple[int, int]:
+    """This process's share of the chunks: ``(index, count)``, by default
+    ``jax.process_index()`` / ``jax.process_count()`` (checked)."""
+    process_index = jax.process_index() if process_index is None else process_index
+    process_count = jax.process_count() if process_count is None else process_count
+    for name, v, low in (("process_count", process_count, 1), ("process_index", process_index, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+            raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+    if process_index >= process_count:
+        raise ValueError(f"process_index: must be < process_count = {process_count}, got {process_index}")
+    if process_count > 1 and out is None:
+        raise ValueError("out: a sweep split over several processes needs an output folder (out=...)")
+    return int(process_index), int(process_count)
+
+
+def _swept_env_values(names, updates, per_seed, params, num_seeds, n_configs) -> dict:
+    """Per-agent env params in (config, seed) order: the grid's env keys, and
+    the per-seed values (agent ``i`` = config ``i // num_seeds``, seed ``i % num_seeds``)."""
+    swept = {n: np.repeat(np.array([u[n] for u in updates], np.asarray(getattr(params, n)).dtype), num_seeds)
+             for n in names if n not in HPARAM_FIELDS}
+    for n, v in per_seed.items():
+        swept[n] = np.tile(v, (n_configs,) + (1,) * (v.ndim - 1))
+    return swept
+
+
+class _ChunkRun(NamedTuple):
+    """Everything a chunk of a sweep runs with (the flat agent arrays, the plan, the test phase)."""
+
+    env: object
+    params: object
+    stacked: dict
+    keys: np.ndarray
+    swept: dict
+    limits: np.ndarray
+    num_episodes: int
+    need_q: bool
+    keep_q: bool
+    plan: BatchPlan
+    n_workers: int
+    test_method: str | None
+    greedy_trials: int
+    test_tile: int | None
+
+
+class _Rate:
+    """Agent-steps and seconds so far, for the progress bar."""
+
+    def __init__(self):
+        self.steps, self.seconds = 0, 0.0
+
+
+def _run_chunk(run: _ChunkRun, blocks, bar, rate: _Rate, label: str) -> dict:
+    """Train the agents of one chunk, block by block (with each block's test
+    phase), moving the progress bar; returns the chunk's arrays."""
+    parts = []
+    for start, stop in blocks:
+        t0 = time.perf_counter()
+        swept = {n: v[start:stop] for n, v in run.swept.items()}
+        part = _run_planned(run.env, run.params, {f: v[start:stop] for f, v in run.stacked.items()},
+                            run.keys[start:stop], swept, run.limits[start:stop], run.num_episodes, run.need_q,
+                            run.plan, run.n_workers)
+        if run.test_method is not None:  # the test phase of this block's agents
+            part["greedy_success"], part["greedy_success_mean"] = test_phase.greedy_success_of(
+                part, run.env, run.params, max_steps=run.stacked["max_steps"][start:stop], swept=swept,
+                key_words=run.keys[start:stop], method=run.test_method, num_trials=run.greedy_trials,
+                tile=run.test_tile)
+            if not run.keep_q:
+                del part["q"], part["q_mean"]
+        parts.append(part)
+        rate.seconds += time.perf_counter() - t0
+        rate.steps += int(part["length"].sum(dtype=np.int64))
+        bar.set_postfix_str(f"{label}, {rate.steps / max(rate.seconds, 1e-9) / 1e6:.1f} M agent-steps/s",
+                            refresh=False)
+        bar.update(stop - start)
+    return parts[0] if len(parts) == 1 else {k: np.concatenate([b[k] for b in parts]) for k in parts[0]}
 
 
 def _test_method(env, params, names, values, greedy_success: bool, greedy_trials) -> str | None:
