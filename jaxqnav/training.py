@@ -1,4 +1,9 @@
-"""One agent's Q-learning run: pure, jittable, written unbatched.
+"""One agent's training run: pure, jittable, written unbatched.
+
+Each step builds the transition, asks the agent's update rule
+(``HParams.rule``, :mod:`jaxqnav.learning.rules`) for its TD error, and applies
+the change and its bookkeeping in one place for every rule
+(:func:`_record_change`); see :mod:`jaxqnav.learning.contract`.
 
 The run is a loop over *steps*, not over episodes: an agent resets itself
 when its episode ends (goal reached or horizon T hit) and stops once it has
@@ -572,7 +577,7 @@ def _compiled_train(env, num_episodes, variant, block_steps, backend="jax"):
 
 def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
           block_steps: int = DEFAULT_BLOCK_STEPS, backend: str = "auto") -> TrainOutput:
-    """Train one tabular Q-learning agent for ``num_episodes`` episodes.
+    """Train one tabular agent (its rule: ``hp.rule``, Q-learning by default) for ``num_episodes`` episodes.
 
     Args:
       env: an environment (e.g. from :func:`jaxqnav.make`).
