@@ -62,6 +62,15 @@ def _cache_dir() -> Path:
     return Path(base) / "jaxqnav" / "kernels"
 
 
+def _flags() -> tuple[str, ...]:
+    # JAXQNAV_KERNEL_SANITIZE=1: an AddressSanitizer + UndefinedBehaviorSanitizer build (load it
+    # with libasan preloaded; experiments/kernel_sanitizers.py does)
+    if os.environ.get("JAXQNAV_KERNEL_SANITIZE") == "1":
+        return CXXFLAGS + ("-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+                           "-fno-sanitize-recover=undefined")
+    return CXXFLAGS
+
+
 def _compiler() -> str | None:
     return os.environ.get("CXX") or shutil.which("g++")
 
@@ -80,7 +89,8 @@ def _build() -> Path:
     digest = hashlib.sha256()
     for name in _SOURCES:
         digest.update((here / name).read_bytes())
-    digest.update("\0".join((cxx, version, include) + CXXFLAGS).encode())
+    flags = _flags()
+    digest.update("\0".join((cxx, version, include) + flags).encode())
     out_dir = _cache_dir()
     target = out_dir / f"grid_qlearning-{digest.hexdigest()[:16]}.so"
     if target.exists():
@@ -88,7 +98,7 @@ def _build() -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
     os.close(fd)
-    cmd = [cxx, *CXXFLAGS, f"-I{include}", str(here / _SOURCES[0]), "-o", tmp]
+    cmd = [cxx, *flags, f"-I{include}", str(here / _SOURCES[0]), "-o", tmp]
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     except (OSError, subprocess.SubprocessError) as e:

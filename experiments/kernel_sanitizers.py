@@ -1,0 +1,80 @@
+"""Run the native grid kernel once under AddressSanitizer and UndefinedBehaviorSanitizer.
+
+Builds the kernel with ``-fsanitize=address,undefined`` (``JAXQNAV_KERNEL_SANITIZE=1``), runs
+a child Python with libasan preloaded that trains small ragged batches on every supported
+world and instruction set (including a batch that is not a multiple of the lane count and
+agents with limit 0) and feeds the kernel's own checks bad sizes through the FFI, and reports
+whether the sanitizers printed anything.
+
+    python experiments/kernel_sanitizers.py
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+CHILD = r"""
+import numpy as np, jax, jax.numpy as jnp
+import jaxqnav as jq
+from jaxqnav import kernels
+from jaxqnav.hparams import hparams_as_arrays
+ok, why = kernels.available()
+assert ok, why
+print("library:", kernels.library_path())
+m = np.zeros((6, 6), bool); m[2, 1:5] = True
+worlds = {
+    "teleport distinct": jq.make("TeleportGrid-10x10"),
+    "teleport independent": jq.make("TeleportGrid-10x10", obstacle_overlap=True),
+    "teleport dense 5x5": jq.make("TeleportGrid-10x10", height=5, width=5, n_obstacles=15, move_probability=0.5),
+    "static 6x6": jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=6, width=6, obstacle_map=m),
+}
+rs = np.random.default_rng(0)
+for b in (1, 13, 37):
+    hp = hparams_as_arrays(jq.HParams(alpha=rs.choice([0.1, 0.5], b).astype(np.float32), epsilon=0.2,
+                                      max_steps=rs.choice([1, 30], b).astype(np.int32)))
+    keys = jax.random.split(jax.random.key(b), b)
+    limits = rs.integers(0, 9, b).astype(np.int32)
+    for name, (env, params) in worlds.items():
+        for isa in ("portable", "avx2", "avx512"):
+            out = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2)
+            jax.block_until_ready(out)
+        print(f"B={b} {name}: ran on every isa, {int(np.asarray(out.metrics['length']).sum())} steps")
+# the kernel's own checks (bypassing the Python validation): an error, not a crash
+call = jax.ffi.ffi_call(kernels.TARGET_NAME, (jax.ShapeDtypeStruct((4, 100, 4), jnp.float32),
+                        jax.ShapeDtypeStruct((4, 100, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32)))
+bad = dict(height=np.int64(10), width=np.int64(10), n_obstacles=np.int64(20), motion=np.int64(1), overlap=np.int64(0),
+           fma=np.int64(7), isa=np.int64(0), threads=np.int64(1))
+for label, fparams, iparams in (("short fparams", jnp.zeros((4, 7), jnp.float32), jnp.zeros((4, 4), jnp.int32)),
+                                ("goal off the grid", jnp.zeros((4, 8), jnp.float32),
+                                 jnp.tile(jnp.array([[10, 3, 0, 100]], jnp.int32), (4, 1)))):
+    try:
+        jax.block_until_ready(call(jnp.zeros((4, 2), jnp.uint32), fparams, iparams, jnp.zeros((4, 1), jnp.uint8), **bad))
+        print(label, ": NOT REFUSED")
+    except Exception as e:
+        print(label, ": refused:", str(e).splitlines()[0][:120])
+print("done")
+"""
+
+
+def main() -> int:
+    libasan = subprocess.run(["g++", "-print-file-name=libasan.so"], capture_output=True, text=True).stdout.strip()
+    libubsan = subprocess.run(["g++", "-print-file-name=libubsan.so"], capture_output=True, text=True).stdout.strip()
+    env = dict(os.environ, JAXQNAV_KERNEL_SANITIZE="1", LD_PRELOAD=f"{libasan} {libubsan}",
+               ASAN_OPTIONS="detect_leaks=0:abort_on_error=1", UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    print("command:", " ".join([os.path.basename(sys.executable)] + sys.argv))
+    print("LD_PRELOAD:", env["LD_PRELOAD"])
+    done = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True)
+    print(done.stdout)
+    reports = [line for line in done.stderr.splitlines()
+               if "AddressSanitizer" in line or "runtime error" in line or "UndefinedBehaviorSanitizer" in line]
+    if done.returncode != 0 or reports or "done" not in done.stdout:
+        print(f"FAILED (exit {done.returncode}):\n" + "\n".join(reports or done.stderr.splitlines()[-30:]))
+        return 1
+    print("no sanitizer reports")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
