@@ -90,8 +90,13 @@ def _native(name, isa="auto", threads=0):
 
 
 def _isa_ok(isa):
-    flags = open("/proc/cpuinfo").read() if isa != "portable" else ""
-    return isa == "portable" or (isa == "avx2" and " avx2" in flags) or (isa == "avx512" and " avx512f" in flags)
+    if isa == "portable":
+        return True
+    try:
+        flags = open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+    return (isa == "avx2" and " avx2" in flags) or (isa == "avx512" and " avx512f" in flags)
 
 
 @pytest.mark.parametrize("name", sorted(ENVS))
