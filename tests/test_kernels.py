@@ -196,3 +196,18 @@ def test_bad_inputs_are_value_errors():
         run(hp=hpa.replace(max_steps=jnp.zeros(4, jnp.int32)))
     with pytest.raises(ValueError, match="num_episodes"):
         run(e=0)
+
+
+def test_equal_to_train():
+    """jq.train (one agent, its own program) gives the same bits as the kernel's batch."""
+    env, params = jq.make("TeleportGrid-10x10")
+    keys = jax.random.split(jax.random.key(9), 2)
+    alphas = np.array([0.1, 0.9], np.float32)
+    hp = jq.HParams(alpha=alphas, gamma=0.95, epsilon=0.1, max_steps=60)
+    out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, np.full(2, E, np.int32),
+                                    num_episodes=E)
+    for i in range(2):
+        one = jq.train(env, params, jq.HParams(alpha=float(alphas[i]), gamma=0.95, epsilon=0.1, max_steps=60),
+                       keys[i], E)
+        ref = {"q": one.q, "q_mean": one.q_mean, **one.metrics}
+        _assert_identical(jax.tree.map(lambda x: x[i], out), {k: np.asarray(v) for k, v in ref.items()})
