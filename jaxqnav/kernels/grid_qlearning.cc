@@ -70,7 +70,7 @@ struct LaneInputs {
 
 struct Scratch {
   int32_t* map = nullptr;               // [lanes, S] static map of each lane (int32 for gathers)
-  const uint32_t* thresholds = nullptr;  // [S + 1] rng.index_thresholds(j, H*W - 2)
+  const uint32_t* thresholds = nullptr;  // [S + 2] rng.index_thresholds(j, H*W - 2)
 };
 
 }  // namespace jq
