@@ -50,7 +50,7 @@ def best_of(fn, repeat: int):
     return best, result
 
 
-def main() -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, nargs="+", default=[1024, 8192])
     ap.add_argument("--episodes", type=int, default=100)
@@ -58,7 +58,7 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=["distinct", "full"], choices=["distinct", "full"])
     ap.add_argument("--threads", type=int, default=0, help="kernel threads (0: one per core)")
     ap.add_argument("--no-jax", action="store_true", help="skip the JAX path")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     import jax
 
@@ -96,7 +96,7 @@ def main() -> None:
                 rates["kernel"] = native_len.sum(dtype=np.int64) / dt
             if not args.no_jax:
                 hps = jq.HParams(alpha=np.full(b, ALPHA, np.float32), gamma=GAMMA, epsilon=EPSILON, max_steps=HORIZON)
-                dt, ref = best_of(lambda: jq.run_batch(env, params, hps, keys, e, keep_q=True), args.repeat)
+                dt, ref = best_of(lambda: jq.run_batch(env, params, hps, keys, e, keep_q=True, backend="jax"), args.repeat)
                 rates["JAX"] = ref["length"].sum(dtype=np.int64) / dt
                 if ok:
                     assert np.array_equal(native_len, ref["length"]), "kernel and JAX path differ"
@@ -109,7 +109,8 @@ def main() -> None:
             print(f"{mode:>9} {b:>7} {cell('kernel')} {cell('JAX')} {cell('peer')} {ratio('kernel', 'JAX'):>10} "
                   f"{ratio('kernel', 'peer'):>11}", flush=True)
     print("load after:", open("/proc/loadavg").read().split()[:3])
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

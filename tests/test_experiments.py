@@ -251,3 +251,22 @@ def test_rng_battery_quick(capsys):
     assert "10 of 10 p-values in" in out and "as the trainer derives them" in out
     assert battery.main(["--quick", "--broken"]) == 1
     assert "<- outside" in capsys.readouterr().out
+
+
+def test_benchmark_default_sweep_tiny(capsys):
+    from jaxqnav import backends
+
+    if not backends.native_status()[0]:
+        pytest.skip("the native kernel is not available here")
+    bench = _load("benchmark_default_sweep")
+    assert bench.main(["--seeds", "2", "--episodes", "3", "--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "command:" in out and "machine:" in out and out.count("same bits: True") == 2
+
+
+def test_benchmark_kernel_tiny(capsys):
+    pytest.importorskip("numba", reason="the kernel benchmark's peer needs numba (pip install '.[bench]')")
+    bench = _load("benchmark_kernel")
+    assert bench.main(["--batch", "64", "--episodes", "3", "--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "command:" in out and "machine:" in out and "distinct" in out and "full" in out
