@@ -7,9 +7,12 @@ supports (:func:`unsupported` names the first field that is not):
 
 * ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles) or ``"teleport"``
   (``TeleportGrid-10x10``: the layout re-drawn with probability ``move_probability`` after
-  every step), ``connectivity=4``, ``observation="cell"``, ``obstacle_sampling="full"``,
-  ``walls=False``, distinct (``obstacle_overlap=False``, at most 256 obstacles) or
-  independent (``True``) obstacles;
+  every step), ``connectivity=4``, ``observation="cell"``, ``walls=False``;
+  ``obstacle_sampling="full"`` with distinct (``obstacle_overlap=False``, at most 256
+  obstacles) or independent (``True``) obstacles, or ``obstacle_sampling="marginal"``
+  (teleport only: one word per step says whether the target is blocked, compared with
+  ``round(blocked_probability * 2**32)`` as the JAX path does; either ``obstacle_overlap``,
+  which sets that probability, and any number of obstacles);
 * epsilon-greedy with a constant epsilon and jaxqnav's random tie-breaking, a constant Q
   init (``q_init_low == q_init_high``), ``lam = 0``, ``track_memory="off"``;
 * the averaged table (``q_mean``), the packed episode metrics, auto-reset, truncation at
@@ -46,6 +49,7 @@ _SOURCES = ("grid_qlearning.cc", "grid_qlearning_lanes.inc")
 CXXFLAGS = ("-O3", "-std=c++17", "-fPIC", "-shared", "-ffp-contract=off", "-pthread", "-Wno-psabi")
 ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
 _MOTIONS = {"static": 0, "teleport": 1}
+_SAMPLINGS = {"full": 0, "marginal": 1}
 # XLA:CPU's fused multiply-adds in the JAX step (bit 1: TD target, 2: Q update, 4: the
 # average's correction; see grid_qlearning.cc). Found by comparing with the JAX path: all
 # three are contracted (any other choice differs in the last bits within a few episodes).
@@ -169,11 +173,13 @@ def unsupported(env, hp) -> str | None:
         return f"connectivity: the native kernel supports 4, got {spec.connectivity}"
     if spec.observation != "cell":
         return f"observation: the native kernel supports 'cell', got {spec.observation!r}"
-    if spec.obstacle_sampling != "full":
-        return f"obstacle_sampling: the native kernel supports 'full', got {spec.obstacle_sampling!r}"
+    if spec.obstacle_sampling not in _SAMPLINGS:
+        return (f"obstacle_sampling: the native kernel supports {sorted(_SAMPLINGS)}, "
+                f"got {spec.obstacle_sampling!r}")
     if spec.walls:
         return "walls: the native kernel does not support walls with moving obstacles"
-    if spec.motion == "teleport" and not spec.obstacle_overlap and spec.n_obstacles > 256:
+    if spec.motion == "teleport" and spec.obstacle_sampling == "full" and not spec.obstacle_overlap \
+            and spec.n_obstacles > 256:
         return f"n_obstacles: at most 256 distinct obstacles in the native kernel, got {spec.n_obstacles}"
     from ..learning.rules import RULE_KINDS
 
@@ -314,6 +320,14 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     else:
         omap = jnp.zeros((n, 1), jnp.uint8)
 
+    blocked_threshold = 0
+    if spec.obstacle_sampling == "marginal":
+        # GridWorld._move_robot's threshold on the step's word 0, computed the same way
+        from ..envs.grid import blocked_probability
+
+        p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
+        blocked_threshold = int(np.uint32(round(p_blocked * 2**32)))
+
     call = jax.ffi.ffi_call(
         TARGET_NAME,
         (jax.ShapeDtypeStruct((n, s, a), jnp.float32), jax.ShapeDtypeStruct((n, s, a), jnp.float32),
@@ -323,5 +337,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     q, q_mean, packed = call(words, fparams, iparams, omap, height=np.int64(h), width=np.int64(w),
                           n_obstacles=np.int64(spec.n_obstacles), motion=np.int64(_MOTIONS[spec.motion]),
                           overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
-                          isa=np.int64(ISAS[isa]), threads=np.int64(threads))
+                          isa=np.int64(ISAS[isa]), threads=np.int64(threads),
+                          sampling=np.int64(_SAMPLINGS[spec.obstacle_sampling]),
+                          blocked_threshold=np.int64(blocked_threshold))
     return TrainOutput(q=q, q_mean=q_mean, metrics=unpack_metrics(packed))

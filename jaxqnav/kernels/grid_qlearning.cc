@@ -2,8 +2,8 @@
 // JAX through XLA's FFI (jax.ffi.ffi_call; see jaxqnav/kernels/__init__.py).
 //
 // It runs what jaxqnav.training.run_agents runs for the configuration it supports (static
-// maps and teleporting obstacles, 4-connectivity, full sampling, distinct or independent
-// obstacles, epsilon-greedy with a constant epsilon, constant Q init, lambda 0, no track
+// maps and teleporting obstacles, 4-connectivity, full or marginal sampling, distinct or
+// independent obstacles, epsilon-greedy with a constant epsilon, constant Q init, lambda 0, no track
 // memory, the averaged table's correction and the packed [E, 4] metrics), reading the same
 // hash32 words and doing the same float32 operations in the same order, so its results are
 // bit-identical (tests/test_kernels.py). Lanes are agents: a group of 16 (AVX-512), 8 (AVX2)
@@ -43,6 +43,10 @@ constexpr int kStatic = 0;
 constexpr int kTeleport = 1;
 constexpr int kMaxDistinct = 256;  // distinct teleport layouts: at most this many obstacles
 
+// GridSpec.obstacle_sampling (teleport): every obstacle drawn, or only "is the target blocked"
+constexpr int kFull = 0;
+constexpr int kMarginal = 1;
+
 // Which multiply-adds are fused (one rounding), as XLA:CPU compiles the JAX step:
 // the TD target r + discount * max Q(s'), the update q + alpha * td, the correction
 // lag - change * episode.
@@ -54,6 +58,8 @@ enum Isa { kAuto = 0, kPortable = 1, kAvx2 = 2, kAvx512 = 3 };
 
 struct Config {
   int height, width, n_obstacles, motion, overlap, num_episodes, fma;
+  int sampling;                // kFull or kMarginal (teleport only)
+  uint32_t blocked_threshold;  // marginal: a target is blocked when the step's word 0 is below this
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
@@ -228,14 +234,21 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
                                     ffi::ResultBuffer<ffi::F32> q, ffi::ResultBuffer<ffi::F32> q_mean,
                                     ffi::ResultBuffer<ffi::S32> metrics, int64_t height, int64_t width,
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
-                                    int64_t isa, int64_t threads) {
+                                    int64_t isa, int64_t threads, int64_t sampling,
+                                    int64_t blocked_threshold) {
   if (height < 2 || width < 2 || height * width > 65535)
     return ffi::Error::InvalidArgument("grid_qlearning: height, width out of range");
   const int64_t S = height * width, A = 4;
   if (motion != kStatic && motion != kTeleport)
     return ffi::Error::InvalidArgument("grid_qlearning: motion must be 0 (static) or 1 (teleport)");
+  if (sampling != kFull && sampling != kMarginal)
+    return ffi::Error::InvalidArgument("grid_qlearning: sampling must be 0 (full) or 1 (marginal)");
+  if (sampling == kMarginal && motion != kTeleport)
+    return ffi::Error::InvalidArgument("grid_qlearning: marginal sampling needs motion 1 (teleport)");
+  if (blocked_threshold < 0 || blocked_threshold > (int64_t)UINT32_MAX)
+    return ffi::Error::InvalidArgument("grid_qlearning: blocked_threshold out of range");
   if (n_obstacles < 0 || n_obstacles >= S - 2 || (motion == kStatic && n_obstacles != 0) ||
-      (motion == kTeleport && !overlap && n_obstacles > kMaxDistinct))
+      (motion == kTeleport && sampling == kFull && !overlap && n_obstacles > kMaxDistinct))
     return ffi::Error::InvalidArgument("grid_qlearning: n_obstacles out of range");
   if (isa < kAuto || isa > kAvx512) return ffi::Error::InvalidArgument("grid_qlearning: isa out of range");
   if (keys.dimensions().size() < 1 || keys.dimensions().back() != 2)
@@ -258,7 +271,8 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
       return ffi::Error::InvalidArgument("grid_qlearning: max_steps, limit, start or goal out of range");
   }
   Problem p;
-  p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma};
+  p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
+                 (int)sampling, (uint32_t)blocked_threshold};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
@@ -295,7 +309,9 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("overlap")
                                   .Attr<int64_t>("fma")
                                   .Attr<int64_t>("isa")
-                                  .Attr<int64_t>("threads"));
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("sampling")            // 0 full, 1 marginal
+                                  .Attr<int64_t>("blocked_threshold"));  // marginal: uint32 threshold
 
 // Which instruction set "auto" picks on this CPU (3 AVX-512, 2 AVX2, 1 portable), for reports.
 extern "C" int jaxqnav_grid_qlearning_isa() { return jq::choose_isa(jq::kAuto); }

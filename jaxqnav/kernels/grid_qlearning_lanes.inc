@@ -262,13 +262,23 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     VI off = (trow < zero) | (trow >= splat_i(cfg.height)) | (tcol < zero) | (tcol >= splat_i(cfg.width));
     trow = vmax_i(vmin_i(trow, splat_i(cfg.height - 1)), zero);
     tcol = vmax_i(vmin_i(tcol, splat_i(cfg.width - 1)), zero);
-    VI collision = off | occupied(cfg, scratch, lane_map, trow * cfg.width + tcol, lk0, lk1, anchor, goal);
+    VI tc = trow * cfg.width + tcol;
+    VI collision;
+    if (cfg.sampling == kMarginal) {
+      // marginal sampling: no layout; the target (clipped onto the grid) is blocked when word 0
+      // of the step key is below round(blocked_probability * 2**32), the goal never
+      VU word = stream_word(ev0, ev1, 0);
+      VI hit = (VI)(word < splat_u(cfg.blocked_threshold)) & (tc != goal);
+      collision = off | hit;
+    } else {
+      collision = off | occupied(cfg, scratch, lane_map, tc, lk0, lk1, anchor, goal);
+    }
     VI nrow = collision ? row : trow;
     VI ncol = collision ? col : tcol;
     VI ncell = nrow * cfg.width + ncol;
     VI success = ncell == goal;
     VF reward = collision ? r_coll : r_step + (success ? r_goal : splat_f(0.0f));
-    if (cfg.motion == kTeleport) {
+    if (cfg.motion == kTeleport && cfg.sampling == kFull) {
       VU coin = stream_word(ev0, ev1, K);
       VI redraw = uniform_unit(coin) < move_p;
       lk0 = redraw ? ev0 : lk0;
