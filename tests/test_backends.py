@@ -30,6 +30,8 @@ def _same(a: dict, b: dict):
 @pytest.mark.parametrize("name, overrides", [
     ("TeleportGrid-10x10", {}),
     ("TeleportGrid-10x10", dict(obstacle_overlap=True)),
+    ("TeleportGrid-10x10", dict(obstacle_sampling="marginal")),
+    ("TeleportGrid-10x10", dict(obstacle_sampling="marginal", obstacle_overlap=True)),
     ("StaticGrid-20x20", dict(connectivity=4)),
 ])
 def test_train_is_the_same_bits_on_both_backends(name, overrides):
@@ -82,6 +84,8 @@ def test_auto_picks_the_kernel_only_where_it_runs(teleport):
                HParams(epsilon_schedule="linear")):
         assert backends.resolve_backend("auto", env, hp, variant_of(hp)) == "jax"
     assert backends.resolve_backend("jax", env, HParams(), variant) == "jax"
+    marginal, _ = jq.make("TeleportGrid-10x10", obstacle_sampling="marginal")
+    assert backends.resolve_backend("auto", marginal, HParams(), variant) == expected
     robot, _ = jq.make("PointRobot-Goal-30")
     assert backends.resolve_backend("auto", robot, HParams(), variant) == "jax"
 

@@ -41,7 +41,19 @@ ENVS = {
     # 15 distinct obstacles among 23 cells: long chains in the kernel's Floyd membership test
     "teleport_dense": lambda: jq.make("TeleportGrid-10x10", height=5, width=5, n_obstacles=15),
     "static_map": _static_env,
+    # marginal sampling: one word per step against round(blocked_probability * 2**32), whose
+    # probability differs with obstacle_overlap (K / n distinct, 1 - (1 - 1/n)**K independent)
+    "marginal_distinct": lambda: jq.make("TeleportGrid-10x10", obstacle_sampling="marginal"),
+    "marginal_overlap": lambda: jq.make("TeleportGrid-10x10", obstacle_sampling="marginal",
+                                        obstacle_overlap=True),
+    # a small dense world: 15 of 23 cells blocked with probability 15/23
+    "marginal_dense": lambda: jq.make("TeleportGrid-10x10", height=5, width=5, n_obstacles=15,
+                                      obstacle_sampling="marginal"),
+    # more than the 256 distinct obstacles full sampling allows (no layout is drawn)
+    "marginal_many": lambda: jq.make("TeleportGrid-10x10", height=18, width=18, n_obstacles=300,
+                                     obstacle_sampling="marginal", start=(0, 0), goal=(17, 17)),
 }
+MARGINAL = sorted(name for name in ENVS if name.startswith("marginal"))
 
 
 def _batch(seed=0, n=B):
@@ -108,8 +120,23 @@ def test_equal_to_jax_path(name):
 def test_every_instruction_set_equal(isa):
     if not _isa_ok(isa):
         pytest.skip(f"this CPU lacks {isa}")
-    for name in ("teleport_distinct", "static_map"):
+    for name in ("teleport_distinct", "static_map", "marginal_distinct", "marginal_overlap", "marginal_dense"):
         _assert_identical(_native(name, isa=isa, threads=1), _reference(name))
+
+
+def test_marginal_is_supported_and_its_threshold_is_the_jax_paths():
+    """unsupported() lets marginal sampling through (either overlap, any K), and the two
+    overlap values give different thresholds (so the equality tests above tell them apart)."""
+    from jaxqnav.envs.grid import blocked_probability
+
+    hp = hparams_as_arrays(_batch(n=4)[0])
+    for name in MARGINAL:
+        assert kernels.unsupported(ENVS[name]()[0], hp) is None, name
+    distinct, overlap = (blocked_probability(10, 10, 20, o) for o in (False, True))
+    assert round(distinct * 2**32) != round(overlap * 2**32)
+    # the marginal batch collides (the kernel draws blocked targets) at about the expected rate
+    ref = _reference("marginal_dense")
+    assert np.asarray(ref["collisions"]).sum() > 0
 
 
 def test_swept_goals_equal():
@@ -151,7 +178,7 @@ def test_jit_and_vmap():
 
 @pytest.mark.parametrize("override, field", [
     (dict(connectivity=8), "connectivity"),
-    (dict(obstacle_sampling="marginal", obstacle_overlap=True), "obstacle_sampling"),
+    (dict(motion="wander"), "motion"),
     (dict(observation="cell+neighbours"), "observation"),
 ])
 def test_unsupported_env_is_a_value_error(override, field):
@@ -198,9 +225,11 @@ def test_bad_inputs_are_value_errors():
         run(e=0)
 
 
-def test_equal_to_train():
+@pytest.mark.parametrize("overrides", [{}, dict(obstacle_sampling="marginal"),
+                                       dict(obstacle_sampling="marginal", obstacle_overlap=True)])
+def test_equal_to_train(overrides):
     """jq.train (one agent, its own program) gives the same bits as the kernel's batch."""
-    env, params = jq.make("TeleportGrid-10x10")
+    env, params = jq.make("TeleportGrid-10x10", **overrides)
     keys = jax.random.split(jax.random.key(9), 2)
     alphas = np.array([0.1, 0.9], np.float32)
     hp = jq.HParams(alpha=alphas, gamma=0.95, epsilon=0.1, max_steps=60)
