@@ -3,7 +3,8 @@
 Each equality test trains a small ragged batch (40 agents x 30 episodes, per-agent alpha,
 gamma, epsilon, horizon and episode limit, some limits 0) with ``jq.run_batch`` (the JAX
 trainer, ``training.run_agents``) and with ``run_agents_native``, and compares the float32
-bits of Q and the averaged table and every packed metric exactly.
+bits of Q and the averaged table and every packed metric exactly. The references name
+``backend="jax"``: the default ``"auto"`` runs the kernel itself wherever it is supported.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ def _reference(name):
     if name not in _REFS:
         env, params = ENVS[name]()
         hp, keys, limits = _batch()
-        _REFS[name] = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0)
+        _REFS[name] = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0, backend="jax")
     return _REFS[name]
 
 
@@ -143,7 +144,8 @@ def test_swept_goals_equal():
     env, params = jq.make("TeleportGrid-10x10", obstacle_overlap=True)
     hp, keys, limits = _batch(seed=5, n=24)
     goals = np.array([[9, 9], [0, 9], [5, 4], [9, 0]] * 6, np.int32)
-    ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, swept_params={"goal": goals}, workers=0)
+    ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, swept_params={"goal": goals}, workers=0,
+                       backend="jax")
     out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E,
                                     swept_params={"goal": goals})
     _assert_identical(out, ref)
@@ -237,6 +239,6 @@ def test_equal_to_train(overrides):
                                     num_episodes=E)
     for i in range(2):
         one = jq.train(env, params, jq.HParams(alpha=float(alphas[i]), gamma=0.95, epsilon=0.1, max_steps=60),
-                       keys[i], E)
+                       keys[i], E, backend="jax")
         ref = {"q": one.q, "q_mean": one.q_mean, **one.metrics}
         _assert_identical(jax.tree.map(lambda x: x[i], out), {k: np.asarray(v) for k, v in ref.items()})
