@@ -56,11 +56,16 @@ def replay(env, params, alpha, gamma, epsilon, max_steps, key, num_episodes):
 
 
 @pytest.mark.slow
-def test_train_equals_step_by_step_replay(teleport):
+@pytest.mark.parametrize("backend", ["jax", "native"])
+def test_train_equals_step_by_step_replay(teleport, backend):
+    from jaxqnav.backends import native_status
+
+    if backend == "native" and not native_status()[0]:
+        pytest.skip(f"native kernel unavailable: {native_status()[1]}")
     env, params = teleport
     hp = jq.HParams(alpha=0.5, gamma=0.9, epsilon=0.3, max_steps=25)
     key = jax.random.key(3)
-    out = jq.train(env, params, hp, key, num_episodes=6)
+    out = jq.train(env, params, hp, key, num_episodes=6, backend=backend)
     q, q_mean, metrics = replay(env, params, 0.5, 0.9, 0.3, 25, key, 6)
     for k in ("length", "success", "collisions"):
         assert np.array_equal(np.asarray(out.metrics[k]), metrics[k]), k
