@@ -11,20 +11,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import subprocess
 import sys
 import time
 
-
-def machine() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        model = next((line.split(":", 1)[1].strip() for line in out.splitlines() if line.startswith("Model name")),
-                     platform.processor())
-    except OSError:
-        model = platform.processor()
-    return f"{model}, {os.cpu_count()} logical CPUs"
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchmark_kernel import machine  # noqa: E402  (one machine line for the benchmarks)
 
 
 def main(argv=None) -> int:
