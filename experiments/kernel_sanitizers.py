@@ -29,6 +29,8 @@ worlds = {
     "teleport independent": jq.make("TeleportGrid-10x10", obstacle_overlap=True),
     "teleport dense 5x5": jq.make("TeleportGrid-10x10", height=5, width=5, n_obstacles=15, move_probability=0.5),
     "static 6x6": jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=6, width=6, obstacle_map=m),
+    "marginal distinct": jq.make("TeleportGrid-10x10", obstacle_sampling="marginal"),
+    "marginal independent": jq.make("TeleportGrid-10x10", obstacle_sampling="marginal", obstacle_overlap=True),
 }
 rs = np.random.default_rng(0)
 for b in (1, 13, 37):
@@ -45,7 +47,7 @@ for b in (1, 13, 37):
 call = jax.ffi.ffi_call(kernels.TARGET_NAME, (jax.ShapeDtypeStruct((4, 100, 4), jnp.float32),
                         jax.ShapeDtypeStruct((4, 100, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32)))
 bad = dict(height=np.int64(10), width=np.int64(10), n_obstacles=np.int64(20), motion=np.int64(1), overlap=np.int64(0),
-           fma=np.int64(7), isa=np.int64(0), threads=np.int64(1))
+           fma=np.int64(7), isa=np.int64(0), threads=np.int64(1), sampling=np.int64(0), blocked_threshold=np.int64(0))
 for label, fparams, iparams in (("short fparams", jnp.zeros((4, 7), jnp.float32), jnp.zeros((4, 4), jnp.int32)),
                                 ("goal off the grid", jnp.zeros((4, 8), jnp.float32),
                                  jnp.tile(jnp.array([[10, 3, 0, 100]], jnp.int32), (4, 1)))):
