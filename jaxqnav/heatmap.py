@@ -328,7 +328,19 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
         fill[policy](setup, maps, pi)
         if policy != "learned":  # computed once, the same at every budget
             maps.repeat_over_budgets(pi)
-    return _heatmap_dataset(setup, maps, policies)
+    ds = _heatmap_dataset(setup, maps, policies)
+    ds.attrs["training_backend"] = _learned_backend(setup) if "learned" in policies else "none"
+    return ds
+
+
+def _learned_backend(setup: _Setup) -> str:
+    """The trainer :func:`_learned_maps` runs on (``run_batch`` resolves the same way)."""
+    from .backends import resolve_backend
+    from .hparams import variant_of
+
+    hp = HParams(**{f: np.asarray(getattr(setup.hp, f)) for f in HPARAM_FIELDS})
+    variant = variant_of(hp)._replace(snapshots=tuple(setup.budgets) if setup.budget_dim else ())
+    return resolve_backend(setup.backend, setup.env, hp, variant, ("goal",))
 
 
 def _checked_arguments(hp, policies, table, max_steps, num_episodes, num_seeds, num_trials):

@@ -73,6 +73,9 @@ def test_sweep_and_heatmap_are_the_same_bits_and_say_which_backend_ran(tmp_path)
     h1 = jq.success_heatmap(env, params, key=jax.random.key(2), backend="jax", **hm)
     h2 = jq.success_heatmap(env, params, key=jax.random.key(2), backend="native", **hm)
     assert np.array_equal(h1["success"].values, h2["success"].values, equal_nan=True)
+    assert (h1.attrs["training_backend"], h2.attrs["training_backend"]) == ("jax", "native")
+    budgets = jq.success_heatmap(env, params, key=jax.random.key(2), **{**hm, "num_episodes": [3, 6]})
+    assert budgets.attrs["training_backend"] == "jax"  # snapshots stay on the JAX path
 
 
 def test_auto_picks_the_kernel_only_where_it_runs(teleport):
