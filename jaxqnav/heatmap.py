@@ -58,7 +58,8 @@ from . import planning, rng
 from .envs.maps import reachable_cells
 from .evaluation import _evaluate_impl, greedy_policy
 from .greedy_success import greedy_success_probability
-from .hparams import HPARAM_FIELDS, HParams, validate_hparams
+from .backends import resolve_backend
+from .hparams import HPARAM_FIELDS, HParams, validate_hparams, variant_of
 from .sweeping import run_batch, seed_key
 
 __all__ = ["POLICIES", "TABLES", "success_heatmap", "bootstrap_interval", "wilson_interval", "goal_cells",
@@ -322,25 +323,17 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
     setup = _setup(env, params, hp, key, horizons, budgets, num_seeds, num_trials, table, monte_carlo,
                    memory_budget, backend, budget_dim)
     maps = _Maps.empty(len(policies), len(budgets), len(horizons), num_seeds, env.spec.height, env.spec.width)
-    fill = {"optimal": _optimal_map, "random_fixed": _random_fixed_map, "random": _random_map,
-            "learned": _learned_maps}
+    fill = {"optimal": _optimal_map, "random_fixed": _random_fixed_map, "random": _random_map}
+    trained_on = "none"  # the learned agents' trainer, when there are any
     for pi, policy in enumerate(policies):
-        fill[policy](setup, maps, pi)
-        if policy != "learned":  # computed once, the same at every budget
-            maps.repeat_over_budgets(pi)
+        if policy == "learned":
+            trained_on = _learned_maps(setup, maps, pi)
+        else:
+            fill[policy](setup, maps, pi)
+            maps.repeat_over_budgets(pi)  # computed once, the same at every budget
     ds = _heatmap_dataset(setup, maps, policies)
-    ds.attrs["training_backend"] = _learned_backend(setup) if "learned" in policies else "none"
+    ds.attrs["training_backend"] = trained_on
     return ds
-
-
-def _learned_backend(setup: _Setup) -> str:
-    """The trainer :func:`_learned_maps` runs on (``run_batch`` resolves the same way)."""
-    from .backends import resolve_backend
-    from .hparams import variant_of
-
-    hp = HParams(**{f: np.asarray(getattr(setup.hp, f)) for f in HPARAM_FIELDS})
-    variant = variant_of(hp)._replace(snapshots=tuple(setup.budgets) if setup.budget_dim else ())
-    return resolve_backend(setup.backend, setup.env, hp, variant, ("goal",))
 
 
 def _checked_arguments(hp, policies, table, max_steps, num_episodes, num_seeds, num_trials):
@@ -476,10 +469,10 @@ def _random_map(setup: _Setup, maps: _Maps, pi: int) -> None:
     maps.low[pi], maps.high[pi] = maps.success[pi], maps.success[pi]
 
 
-def _learned_maps(setup: _Setup, maps: _Maps, pi: int) -> None:
+def _learned_maps(setup: _Setup, maps: _Maps, pi: int) -> str:
     """Greedy Q-learning agents trained for each goal and T, tested on their
     test-phase table at every budget (exact DP, and Monte Carlo), with a
-    bootstrap interval over seeds."""
+    bootstrap interval over seeds. Returns the trainer they ran on."""
     env, params, hp, horizons = setup.env, setup.params, setup.hp, setup.horizons
     n_goals, n_t, num_seeds = len(setup.g_all), len(horizons), setup.num_seeds
     n_agents = n_t * n_goals * num_seeds
@@ -487,10 +480,15 @@ def _learned_maps(setup: _Setup, maps: _Maps, pi: int) -> None:
     fields = {f: np.full(n_agents, getattr(hp, f)) for f in HPARAM_FIELDS}
     fields["max_steps"] = np.asarray(horizons)[t_idx]
     seed_keys = jax.vmap(lambda s: seed_key(setup.train_root, s))(jnp.arange(num_seeds))
-    out = run_batch(env, params, HParams(**fields), seed_keys[jnp.asarray(s_idx)], setup.budgets[-1],
+    agents_hp = HParams(**fields)
+    snapshots = setup.budgets if setup.budget_dim else None
+    # resolved here so that the Dataset can say which trainer ran; run_batch
+    # then gets "jax" or "native" (and agrees with it)
+    trained_on = resolve_backend(setup.backend, env, agents_hp,
+                                 variant_of(agents_hp)._replace(snapshots=tuple(snapshots or ())), ("goal",))
+    out = run_batch(env, params, agents_hp, seed_keys[jnp.asarray(s_idx)], setup.budgets[-1],
                     swept_params={"goal": setup.g_all[g_idx]}, keep_q=not setup.budget_dim,
-                    snapshots=setup.budgets if setup.budget_dim else None, memory_budget=setup.memory_budget,
-                    backend=setup.backend)
+                    snapshots=snapshots, memory_budget=setup.memory_budget, backend=trained_on)
     if setup.budget_dim:
         q_all = out["q_mean_snapshots" if setup.table == "mean" else "q_snapshots"]  # [B, n_b, S, A]
     else:
@@ -524,6 +522,7 @@ def _learned_maps(setup: _Setup, maps: _Maps, pi: int) -> None:
         lo, hi = bootstrap_interval(per_seed)
         maps.low[pi][bi][:, rows, cols], maps.high[pi][bi][:, rows, cols] = lo, hi
         maps.by_seed[bi][:, :, rows, cols] = per_seed.transpose(0, 2, 1)
+    return trained_on
 
 
 def _heatmap_dataset(setup: _Setup, maps: _Maps, policies) -> "xr.Dataset":

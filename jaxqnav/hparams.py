@@ -211,7 +211,9 @@ def validate_hparams(hp: HParams) -> None:
 
 
 def _check_rule_options(hp: HParams) -> None:
-    """Refuse eligibility traces and track memory with a rule that has neither."""
+    """Refuse eligibility traces with a rule that has none, and track memory
+    with a rule that reads the behaviour policy's next action or
+    probabilities (the trainer draws those without the track)."""
     rule, lam, memory = np.broadcast_arrays(np.asarray(hp.rule), _values("lam", hp.lam), np.asarray(hp.track_memory))
     for code, r in enumerate(RULES):
         mine = rule == code
@@ -219,9 +221,9 @@ def _check_rule_options(hp: HParams) -> None:
             raise ValueError(f"lam: {float(lam[mine & (lam > 0)].ravel()[0])} needs eligibility traces, which rule "
                              f"{r.name!r} does not use (Watkins' Q(lambda) is rule 'q_learning' with lam > 0); "
                              f"use lam=0 with {r.name!r}")
-        if code != RULE_KINDS["q_learning"] and np.any(mine & (memory == TRACK_MEMORY["avoid_revisits"])):
+        if r.reads and np.any(mine & (memory == TRACK_MEMORY["avoid_revisits"])):
             raise ValueError(f"track_memory: 'avoid_revisits' is implemented for rule 'q_learning' only, "
-                             f"not {r.name!r}")
+                             f"not {r.name!r} (it reads the behaviour policy in s', drawn without the track)")
 
 
 def hparams_as_arrays(hp: HParams) -> HParams:

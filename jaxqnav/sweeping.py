@@ -364,8 +364,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
         np.asarray(keys, np.uint32)
 
     resolved = resolve_backend(backend, env, HParams(**stacked), variant, tuple(swept))
-    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
-    n_workers = 0 if resolved == "native" else n_workers  # the kernel threads over the cores itself
+    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"], resolved)
     plan = _plan(env, params, num_episodes, variant, n_agents, n_workers, tile, devices, block_steps, budget,
                  resolved)
     return _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan, n_workers)
@@ -374,16 +373,13 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
 def _plan(env, params, num_episodes, variant, max_block, n_workers, tile, devices, block_steps, budget,
           backend="jax") -> BatchPlan:
     """The plan of calls of at most ``max_block`` agents, in this process or
-    shared among ``n_workers`` single-device workers (the native kernel runs
-    in this process: it uses every core itself)."""
-    if backend == "native":
-        return plan_batch(env, params, num_episodes, variant, max_agents=max_block, tile=tile, devices=1,
-                          block_steps=block_steps, budget=budget, backend="native")
+    shared among ``n_workers`` single-device workers (never for the native
+    kernel: :func:`_choose_workers`)."""
     if n_workers:
         return plan_batch(env, params, num_episodes, variant, max_agents=math.ceil(max_block / n_workers),
                           tile=tile, devices=1, block_steps=block_steps, budget=budget // n_workers)
     return plan_batch(env, params, num_episodes, variant, max_agents=max_block, tile=tile, devices=devices,
-                      block_steps=block_steps, budget=budget)
+                      block_steps=block_steps, budget=budget, backend=backend)
 
 
 def _run_planned(env, params, stacked, key_words, swept, limits, num_episodes, keep_q, plan: BatchPlan,
@@ -433,7 +429,14 @@ def validate_snapshots(snapshots, num_episodes: int, name: str = "snapshots") ->
 _WORKER_MIN_STEPS = 3e8
 
 
-def _choose_workers(workers, n_agents, num_episodes, max_steps) -> int:
+def _choose_workers(workers, n_agents, num_episodes, max_steps, backend: str = "jax") -> int:
+    """Worker processes for a batch (``workers`` checked whatever the backend;
+    0 for the native kernel, which threads over the cores itself)."""
+    n = _requested_workers(workers, n_agents, num_episodes, max_steps)
+    return 0 if backend == "native" else n
+
+
+def _requested_workers(workers, n_agents, num_episodes, max_steps) -> int:
     if workers is None or workers == 0:
         return 0
     if isinstance(workers, str):
@@ -612,8 +615,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     # One decision about worker processes for the whole sweep (not per chunk),
     # and one plan: sized for the largest block of any chunk, done or not, so
     # a resumed run compiles the program of an uninterrupted one.
-    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"])
-    n_workers = 0 if resolved == "native" else n_workers  # the kernel threads over the cores itself
+    n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"], resolved)
     chunks = [_agent_blocks(i * chunk, min(n_agents, (i + 1) * chunk)) for i in range(num_chunks)]
     largest = max(stop - start for i in {0, num_chunks - 1} for start, stop in chunks[i])
     plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget,

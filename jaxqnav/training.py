@@ -197,42 +197,51 @@ def _track_visit(env, env_state, visited, restart, tried=None, collision=None):
     return visited.at[here].set(True)
 
 
-def _action_from_words(words, q_values, hp: HParams, episode, variant: Variant, allowed=None):
-    actions = {}
+def _scheduled(hp: HParams, episode, variant: Variant) -> dict:
+    """``{exploration code: epsilon or temperature}`` at ``episode`` (schedules
+    applied), for the kinds that may occur."""
+    out = {}
     if explore.EPSILON_GREEDY in variant.exploration:
-        epsilon = schedule_value(hp.epsilon_schedule, hp.epsilon, hp.epsilon_end, hp.epsilon_decay,
-                                 hp.epsilon_decay_episodes, episode, variant.epsilon_schedule)
-        actions[explore.EPSILON_GREEDY] = explore.epsilon_greedy_action(words, q_values, epsilon, allowed)
+        out[explore.EPSILON_GREEDY] = schedule_value(hp.epsilon_schedule, hp.epsilon, hp.epsilon_end,
+                                                     hp.epsilon_decay, hp.epsilon_decay_episodes, episode,
+                                                     variant.epsilon_schedule)
     if explore.BOLTZMANN in variant.exploration:
-        tau = schedule_value(hp.temperature_schedule, hp.temperature, hp.temperature_end,
-                             hp.temperature_decay, hp.temperature_decay_episodes, episode,
-                             variant.temperature_schedule)
-        actions[explore.BOLTZMANN] = explore.boltzmann_action(words[1], q_values, tau, allowed)
-    codes = sorted(actions)
-    action = actions[codes[-1]]
+        out[explore.BOLTZMANN] = schedule_value(hp.temperature_schedule, hp.temperature, hp.temperature_end,
+                                                hp.temperature_decay, hp.temperature_decay_episodes, episode,
+                                                variant.temperature_schedule)
+    return out
+
+
+def _by_kind(hp: HParams, per_kind: dict):
+    """The value of the agent's exploration kind among ``{code: value}``."""
+    codes = sorted(per_kind)
+    out = per_kind[codes[-1]]
     for code in codes[:-1]:
-        action = jnp.where(hp.exploration == code, actions[code], action)
-    return action
+        out = jnp.where(hp.exploration == code, per_kind[code], out)
+    return out
+
+
+def _action_from_words(words, q_values, hp: HParams, episode, variant: Variant, allowed=None):
+    value = _scheduled(hp, episode, variant)
+    actions = {}
+    if explore.EPSILON_GREEDY in value:
+        actions[explore.EPSILON_GREEDY] = explore.epsilon_greedy_action(words, q_values, value[explore.EPSILON_GREEDY],
+                                                                        allowed)
+    if explore.BOLTZMANN in value:
+        actions[explore.BOLTZMANN] = explore.boltzmann_action(words[1], q_values, value[explore.BOLTZMANN], allowed)
+    return _by_kind(hp, actions)
 
 
 def _policy_probabilities(q_values, hp: HParams, episode, variant: Variant):
     """float32 ``[A]``: the distribution :func:`_action_from_words` draws from
     (no track memory: the rules that read it refuse it)."""
+    value = _scheduled(hp, episode, variant)
     probs = {}
-    if explore.EPSILON_GREEDY in variant.exploration:
-        epsilon = schedule_value(hp.epsilon_schedule, hp.epsilon, hp.epsilon_end, hp.epsilon_decay,
-                                 hp.epsilon_decay_episodes, episode, variant.epsilon_schedule)
-        probs[explore.EPSILON_GREEDY] = explore.epsilon_greedy_probabilities(q_values, epsilon)
-    if explore.BOLTZMANN in variant.exploration:
-        tau = schedule_value(hp.temperature_schedule, hp.temperature, hp.temperature_end,
-                             hp.temperature_decay, hp.temperature_decay_episodes, episode,
-                             variant.temperature_schedule)
-        probs[explore.BOLTZMANN] = explore.boltzmann_probabilities(q_values, tau)
-    codes = sorted(probs)
-    out = probs[codes[-1]]
-    for code in codes[:-1]:
-        out = jnp.where(hp.exploration == code, probs[code], out)
-    return out
+    if explore.EPSILON_GREEDY in value:
+        probs[explore.EPSILON_GREEDY] = explore.epsilon_greedy_probabilities(q_values, value[explore.EPSILON_GREEDY])
+    if explore.BOLTZMANN in value:
+        probs[explore.BOLTZMANN] = explore.boltzmann_probabilities(q_values, value[explore.BOLTZMANN])
+    return _by_kind(hp, probs)
 
 
 def select_action(key, q_values, hp: HParams, episode, variant: Variant = Variant()):

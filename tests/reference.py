@@ -250,6 +250,24 @@ def np_schedule(kind, init, end, decay, decay_episodes, count) -> float:
     raise ValueError(kind)
 
 
+def np_exploration_values(exploration, epsilon, temperature, schedule, e):
+    """``(epsilon, temperature)`` at episode ``e``: the schedule ``(kind, end,
+    decay, decay_episodes)`` applied to the exploration kind's own value."""
+    kind, end, decay, decay_episodes = schedule
+    if exploration == "epsilon_greedy":
+        return np_schedule(kind, epsilon, end, decay, decay_episodes, e), temperature
+    return epsilon, np_schedule(kind, temperature, end, decay, decay_episodes, e)
+
+
+def np_behaviour_action(episode_key, t, row, exploration, epsilon, temperature) -> int:
+    """The action at step ``t`` of the episode with key ``episode_key``: words
+    0-1 of ``fold(episode_key, 2t + 1)``, epsilon-greedy or Boltzmann."""
+    words = np_words(*np_fold(*episode_key, 2 * t + 1), 2)
+    if exploration == "epsilon_greedy":
+        return np_epsilon_greedy(words, row, np.float32(epsilon))
+    return np_boltzmann(words[1], row, np.float32(temperature))[0]
+
+
 # --------------------------------------------------------- Watkins' Q(lambda)
 def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam, max_steps, exploration,
                      epsilon=0.1, temperature=1.0, schedule=("constant", None, None, None), traces="replacing",
@@ -299,17 +317,12 @@ def watkins_q_lambda(env: RefGrid, key_words, num_episodes, *, alpha, gamma, lam
     q = np.full((n_states, n_actions), np.float32(q_init), np.float32)
     f32 = np.float32
     trace_decay = f32(lam) if decay == "lambda" else f32(gamma * lam)
-    kind, end, decay, decay_episodes = schedule
     lengths, returns = [], []
     trace = np.zeros_like(q)
 
     def choose(s, row, e, t):
-        words = np_words(*np_fold(*episode_key, 2 * t + 1), 2)
-        if exploration == "epsilon_greedy":
-            eps = np_schedule(kind, epsilon, end, decay, decay_episodes, e)
-            return np_epsilon_greedy(words, row, f32(eps))
-        tau = np_schedule(kind, temperature, end, decay, decay_episodes, e)
-        return np_boltzmann(words[1], row, f32(tau))[0]
+        return np_behaviour_action(episode_key, t, row, exploration,
+                                   *np_exploration_values(exploration, epsilon, temperature, schedule, e))
 
     for e in range(num_episodes):
         episode_key = np_fold(*key_words, e)
@@ -513,20 +526,13 @@ def one_step_td(env, key_words, num_episodes, *, rule, alpha, gamma, max_steps, 
     n_states, n_actions = env.h * env.w, len(env.moves)
     q = np.full((n_states, n_actions), np.float32(q_init), np.float32)
     f32 = np.float32
-    kind, end, decay, decay_episodes = schedule
     lengths, returns, successes = [], [], []
 
     def params_of(e):
-        if exploration == "epsilon_greedy":
-            return np_schedule(kind, epsilon, end, decay, decay_episodes, e), temperature
-        return epsilon, np_schedule(kind, temperature, end, decay, decay_episodes, e)
+        return np_exploration_values(exploration, epsilon, temperature, schedule, e)
 
     def choose(row, e, t):
-        words = np_words(*np_fold(*episode_key, 2 * t + 1), 2)
-        eps, tau = params_of(e)
-        if exploration == "epsilon_greedy":
-            return np_epsilon_greedy(words, row, f32(eps))
-        return np_boltzmann(words[1], row, f32(tau))[0]
+        return np_behaviour_action(episode_key, t, row, exploration, *params_of(e))
 
     for e in range(num_episodes):
         episode_key = np_fold(*key_words, e)

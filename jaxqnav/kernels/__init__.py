@@ -163,6 +163,7 @@ def unsupported(env, hp) -> str | None:
     from ..envs.grid import GridWorld
     from ..hparams import SCHEDULE_KINDS, TRACK_MEMORY
     from ..learning.exploration import EPSILON_GREEDY
+    from ..learning.rules import RULE_KINDS
 
     if not isinstance(env, GridWorld):
         return f"env: the native kernel runs GridWorld only, got {type(env).__name__}"
@@ -181,8 +182,6 @@ def unsupported(env, hp) -> str | None:
     if spec.motion == "teleport" and spec.obstacle_sampling == "full" and not spec.obstacle_overlap \
             and spec.n_obstacles > 256:
         return f"n_obstacles: at most 256 distinct obstacles in the native kernel, got {spec.n_obstacles}"
-    from ..learning.rules import RULE_KINDS
-
     checks = (
         ("rule", lambda v: np.all(v == RULE_KINDS["q_learning"]), "'q_learning'"),
         ("exploration", lambda v: np.all(v == EPSILON_GREEDY), "'epsilon_greedy'"),
