@@ -226,13 +226,19 @@ def _check_rule_options(hp: HParams) -> None:
                              f"not {r.name!r} (it reads the behaviour policy in s', drawn without the track)")
 
 
+def _working_dtype(field: str):
+    return np.int32 if field in _INT_FIELDS or field in CODE_FIELDS else np.float32
+
+
 def hparams_as_arrays(hp: HParams) -> HParams:
     """``hp`` with every field a jnp array of its working dtype (float32 or int32)."""
-    values = {}
-    for field in HPARAM_FIELDS:
-        dtype = jnp.int32 if field in _INT_FIELDS or field in CODE_FIELDS else jnp.float32
-        values[field] = jnp.asarray(getattr(hp, field), dtype=dtype)
-    return HParams(**values)
+    return HParams(**{f: jnp.asarray(getattr(hp, f), dtype=_working_dtype(f)) for f in HPARAM_FIELDS})
+
+
+def hparams_as_host_arrays(hp: HParams) -> HParams:
+    """``hp`` with every field a NumPy array of its working dtype (the host copy that
+    :func:`hparams_as_arrays` makes on the device; one ``jax.device_put`` moves it)."""
+    return HParams(**{f: np.asarray(getattr(hp, f), dtype=_working_dtype(f)) for f in HPARAM_FIELDS})
 
 
 class Variant(NamedTuple):

@@ -35,7 +35,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from ._devices import compiler_options
 from . import rng
-from .hparams import HPARAM_FIELDS, HParams, Variant, hparams_as_arrays
+from .hparams import HPARAM_FIELDS, HParams, Variant, hparams_as_arrays, hparams_as_host_arrays
 from .training import METRIC_FIELDS, MIN_BATCH, finish, init_agent, run_agents
 
 __all__ = ["BatchPlan", "plan_batch", "run_local", "device_batch", "compiled_runner", "bytes_per_agent"]
@@ -110,8 +110,13 @@ def device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_epis
     if backend == "native":
         from .kernels import run_agents_native
 
+        # Without the average the tables are not returned at all: every caller
+        # that reads them (run_local with keep_q) tracks the average
+        # (Variant.q_mean), so the kernel learns in cache-resident tables of its
+        # own and writes only the metrics.
         return run_agents_native(env, shared_params, hp, jax.random.key_data(keys), limits,
-                                 num_episodes=num_episodes, swept_params=swept_params, checked=True)
+                                 num_episodes=num_episodes, swept_params=swept_params, checked=True,
+                                 q_mean=variant.q_mean, keep_q=variant.q_mean)
 
     def one_tile(args):
         return run_agents(env, shared_params, *args, num_episodes=num_episodes, variant=variant,
@@ -163,6 +168,16 @@ def bytes_per_agent(env, num_episodes: int, keep_q: bool = True, *, params=None,
     variant = variant._replace(q_mean=bool(keep_q) or bool(variant.snapshots))
     if params is None:
         params = env.default_params()
+    leaves, treedef = jax.tree.flatten(params)
+    shapes = tuple((tuple(np.shape(x)), np.result_type(x).str) for x in leaves)
+    return _bytes_per_agent(env, int(num_episodes), bool(keep_q), treedef, shapes, variant)
+
+
+@functools.lru_cache(maxsize=256)
+def _bytes_per_agent(env, num_episodes, keep_q, treedef, shapes, variant) -> int:
+    # the shapes of params alone decide the answer, so it is computed once per
+    # (env, episodes, keep_q, params' shapes, variant): a sweep asks several times
+    params = jax.tree.unflatten(treedef, [jax.ShapeDtypeStruct(s, np.dtype(d)) for s, d in shapes])
     hp = hparams_as_arrays(HParams())
     key = rng.words_key(jnp.uint32(0), jnp.uint32(0))
     state = jax.eval_shape(lambda p, h, k: init_agent(env, p, h, k, num_episodes, variant), params, hp, key)
@@ -171,7 +186,7 @@ def bytes_per_agent(env, num_episodes: int, keep_q: bool = True, *, params=None,
     def nbytes(tree):
         return sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
 
-    inputs = nbytes(hp) + 8 + 4 + nbytes(jax.tree.map(np.asarray, params))
+    inputs = nbytes(hp) + 8 + 4 + nbytes(params)
     table = env.num_states * env.num_actions * 4
     host = num_episodes * (4 + 4 + 1 + 4) + (2 * table if keep_q else 0) + 2 * len(variant.snapshots) * table
     return inputs + 2 * nbytes(state) + nbytes(out) + host
@@ -190,6 +205,8 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         raise ValueError(f"plan: {n_dev} devices planned, this process has {len(jax.local_devices())}")
 
     snapshots = plan.variant.snapshots
+    if keep_q and not plan.variant.q_mean:
+        raise ValueError("plan: keep_q needs a variant that tracks the averaged table (Variant.q_mean)")
     runner, sharding = compiled_runner(env, num_episodes, plan.variant, plan.block_steps, tile, n_dev, plan.backend)
     results = {k: np.zeros((n_agents, num_episodes), dtype=d) for k, d in
                (("return", np.float32), ("length", np.int32), ("success", bool), ("collisions", np.int32))}
@@ -210,10 +227,10 @@ def run_local(env, params, stacked, key_words, swept, limits, num_episodes, keep
         # Deal tiles round-robin to devices: device d gets tiles d, d + n_dev, ...
         deal = np.concatenate([np.arange(chunk).reshape(-1, tile)[d::n_dev] for d in range(n_dev)]).reshape(-1)
         dealt, active = padded[deal], active[deal]
-        hp_chunk = hparams_as_arrays(HParams(**{f: stacked[f][dealt] for f in HPARAM_FIELDS}))
-        swept_chunk = {n: jnp.asarray(v[dealt]) for n, v in swept.items()}
+        hp_chunk = hparams_as_host_arrays(HParams(**{f: stacked[f][dealt] for f in HPARAM_FIELDS}))
+        swept_chunk = {n: np.ascontiguousarray(v[dealt]) for n, v in swept.items()}
         keys_chunk = np.ascontiguousarray(key_words[dealt])
-        limits_chunk = jnp.asarray(np.where(active, limits[dealt], 0))
+        limits_chunk = np.where(active, limits[dealt], 0).astype(np.int32)
         args = jax.device_put((swept_chunk, hp_chunk, keys_chunk, limits_chunk), sharding)
         out = runner(params, *args)
         target = dealt[active]

@@ -478,13 +478,20 @@ def _progress_bar(total: int, initial: int, progress):
 # never smaller than PROGRESS_MIN_AGENTS, which keeps the calls efficient).
 PROGRESS_BLOCKS = 8
 PROGRESS_MIN_AGENTS = 8192
+# The native kernel steps an agent several times faster than the JAX path and
+# pays a few milliseconds per call around it, so its blocks are larger: about as
+# long in time as the JAX path's (measured: 112 calls of 8,930 agents, E = 2,
+# spent 30 % of a 1M-agent sweep outside the kernel).
+NATIVE_PROGRESS_MIN_AGENTS = 65536
 
 
-def _agent_blocks(start: int, stop: int) -> list[tuple[int, int]]:
+def _agent_blocks(start: int, stop: int, backend: str = "jax") -> list[tuple[int, int]]:
     """``[start, stop)`` cut into at most ``PROGRESS_BLOCKS`` near-equal
-    blocks of at least ``PROGRESS_MIN_AGENTS`` agents (one block if smaller)."""
+    blocks of at least ``PROGRESS_MIN_AGENTS`` agents (``NATIVE_PROGRESS_MIN_AGENTS``
+    for the native kernel; one block if smaller)."""
     n = stop - start
-    count = max(1, min(PROGRESS_BLOCKS, n // PROGRESS_MIN_AGENTS))
+    least = NATIVE_PROGRESS_MIN_AGENTS if backend == "native" else PROGRESS_MIN_AGENTS
+    count = max(1, min(PROGRESS_BLOCKS, n // least))
     edges = start + (np.arange(count + 1) * n) // count
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
@@ -616,7 +623,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     # and one plan: sized for the largest block of any chunk, done or not, so
     # a resumed run compiles the program of an uninterrupted one.
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"], resolved)
-    chunks = [_agent_blocks(i * chunk, min(n_agents, (i + 1) * chunk)) for i in range(num_chunks)]
+    chunks = [_agent_blocks(i * chunk, min(n_agents, (i + 1) * chunk), resolved) for i in range(num_chunks)]
     largest = max(stop - start for i in {0, num_chunks - 1} for start, stop in chunks[i])
     plan = _plan(env, params, num_episodes, variant, largest, n_workers, tile, devices, block_steps, budget,
                  resolved)

@@ -53,6 +53,11 @@ def test_run_batch_with_ragged_limits_and_swept_goals_is_the_same_bits():
         [[5, 5], [0, 5], [5, 0], [3, 3], [5, 5], [2, 4], [4, 2]])}, workers=0)
     _same(jq.run_batch(env, params, hp, keys, 12, backend="jax", **kw),
           jq.run_batch(env, params, hp, keys, 12, backend="native", **kw))
+    # without the tables (the kernel then learns in tables of its own and returns only the metrics)
+    a = jq.run_batch(env, params, hp, keys, 12, backend="jax", keep_q=False, **kw)
+    b = jq.run_batch(env, params, hp, keys, 12, backend="native", keep_q=False, **kw)
+    assert set(a) == set(b) and "q" not in b
+    _same(a, b)
 
 
 @needs_native

@@ -125,6 +125,26 @@ def test_every_instruction_set_equal(isa):
         _assert_identical(_native(name, isa=isa, threads=1), _reference(name))
 
 
+@pytest.mark.parametrize("name", ["teleport_overlap", "static_map", "marginal_distinct"])
+def test_without_the_average_or_the_tables_the_rest_is_equal(name):
+    """q_mean=False skips the average's correction (q_mean NaN, as training.finish gives
+    without it) and keep_q=False also the tables (None): Q and the metrics are unchanged."""
+    env, params = ENVS[name]()
+    hp, keys, limits = _batch()
+    run = lambda **kw: kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits,
+                                                 num_episodes=E, **kw)
+    ref = _reference(name)
+    no_mean, metrics_only = run(q_mean=False), run(q_mean=False, keep_q=False)
+    np.testing.assert_array_equal(_bits(no_mean.q), _bits(ref["q"]))
+    assert np.isnan(np.asarray(no_mean.q_mean)).all()
+    assert metrics_only.q is None and metrics_only.q_mean is None
+    for out in (no_mean, metrics_only):
+        for m in METRICS:
+            np.testing.assert_array_equal(_bits(out.metrics[m]), _bits(ref[m]), err_msg=m)
+    with pytest.raises(ValueError, match="q_mean: the averaged table needs keep_q=True"):
+        run(keep_q=False)
+
+
 def test_marginal_is_supported_and_its_threshold_is_the_jax_paths():
     """unsupported() lets marginal sampling through (either overlap, any K), and the two
     overlap values give different thresholds (so the equality tests above tell them apart)."""

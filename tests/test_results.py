@@ -445,11 +445,17 @@ def test_agent_blocks_cover_a_chunk():
     assert len(blocks) == 3 and blocks[0][0] == 10 and blocks[-1][1] == 10 + 3 * PROGRESS_MIN_AGENTS + 5
     assert all(a[1] == b[0] for a, b in zip(blocks, blocks[1:]))
     assert len(_agent_blocks(0, 10**6)) == 8
+    # the native kernel's blocks are larger (it pays per call what the JAX path does, for faster steps)
+    from jaxqnav.sweeping import NATIVE_PROGRESS_MIN_AGENTS
+
+    assert _agent_blocks(0, 3 * PROGRESS_MIN_AGENTS, "native") == [(0, 3 * PROGRESS_MIN_AGENTS)]
+    assert len(_agent_blocks(0, 2 * NATIVE_PROGRESS_MIN_AGENTS + 1, "native")) == 2
 
 
 def test_blocks_inside_a_chunk_do_not_change_results(teleport, reference, tmp_path, monkeypatch):
     from jaxqnav import sweeping as sweep_module
     monkeypatch.setattr(sweep_module, "PROGRESS_MIN_AGENTS", 7)  # chunks of 20 run as blocks of 10
+    monkeypatch.setattr(sweep_module, "NATIVE_PROGRESS_MIN_AGENTS", 7)  # on either backend
     assert _sweep(teleport, tmp_path / "s").identical(reference)
 
 

@@ -112,6 +112,7 @@ def test_blocks_inside_chunks_share_one_plan(teleport, monkeypatch):
 
     monkeypatch.setattr(sweeping, "_run_planned", spy)
     monkeypatch.setattr(sweeping, "PROGRESS_MIN_AGENTS", 5)  # chunks 23, 23, 14 run as 4, 4, 2 blocks
+    monkeypatch.setattr(sweeping, "NATIVE_PROGRESS_MIN_AGENTS", 5)  # (the native kernel's, under "auto")
     jq.sweep(env, params, {"alpha": [0.1, 0.2, 0.3]}, num_seeds=20, num_episodes=2, chunk_agents=23,
              hp=jq.HParams(max_steps=5), workers=0)
     assert len(plans) == 10 and len(set(plans)) == 1

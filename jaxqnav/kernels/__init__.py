@@ -226,7 +226,8 @@ def _per_agent(name, value, n, dtype, tail=()):
 
 
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
-                      isa: str = "auto", threads: int = 0, checked: bool = False):
+                      isa: str = "auto", threads: int = 0, checked: bool = False, q_mean: bool = True,
+                      keep_q: bool = True):
     """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
     :class:`~jaxqnav.training.TrainOutput`, bit for bit; no snapshots).
 
@@ -245,6 +246,12 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
       checked: the caller has checked the configuration with :func:`unsupported` on
         the concrete batch (the trainer and the runner do, before they compile), so
         the code-path fields of ``hp`` may be traced here.
+      q_mean: track the averaged table (``Variant.q_mean``); without it the kernel
+        skips the correction's gather and scatter per step and ``q_mean`` is NaN,
+        as on the JAX path.
+      keep_q: return the tables; without them (``q_mean`` must then be False) each
+        kernel thread learns in a table of its own that stays in cache, the output's
+        ``q`` and ``q_mean`` are None and only the metrics come back.
 
     Returns:
       :class:`~jaxqnav.training.TrainOutput` with leading axis ``B``.
@@ -327,16 +334,24 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
         blocked_threshold = int(np.uint32(round(p_blocked * 2**32)))
 
+    if q_mean and not keep_q:
+        raise ValueError("q_mean: the averaged table needs keep_q=True")
+    q_shape = (n, s, a) if keep_q else (0,)  # [0]: the kernel does not return the table
+    mean_shape = (n, s, a) if q_mean else (0,)  # [0]: the kernel does not track the average
     call = jax.ffi.ffi_call(
         TARGET_NAME,
-        (jax.ShapeDtypeStruct((n, s, a), jnp.float32), jax.ShapeDtypeStruct((n, s, a), jnp.float32),
+        (jax.ShapeDtypeStruct(q_shape, jnp.float32), jax.ShapeDtypeStruct(mean_shape, jnp.float32),
          jax.ShapeDtypeStruct((n, e, 4), jnp.int32)),
         vmap_method="broadcast_all",
     )
-    q, q_mean, packed = call(words, fparams, iparams, omap, height=np.int64(h), width=np.int64(w),
+    q, mean, packed = call(words, fparams, iparams, omap, height=np.int64(h), width=np.int64(w),
                           n_obstacles=np.int64(spec.n_obstacles), motion=np.int64(_MOTIONS[spec.motion]),
                           overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
                           isa=np.int64(ISAS[isa]), threads=np.int64(threads),
                           sampling=np.int64(_SAMPLINGS[spec.obstacle_sampling]),
                           blocked_threshold=np.int64(blocked_threshold))
-    return TrainOutput(q=q, q_mean=q_mean, metrics=unpack_metrics(packed))
+    if not keep_q:
+        q = mean = None
+    elif not q_mean:
+        mean = jnp.full_like(q, jnp.nan)  # not tracked (Variant.q_mean False), as training.finish
+    return TrainOutput(q=q, q_mean=mean, metrics=unpack_metrics(packed))

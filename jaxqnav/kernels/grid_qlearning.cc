@@ -60,6 +60,8 @@ struct Config {
   int height, width, n_obstacles, motion, overlap, num_episodes, fma;
   int sampling;                // kFull or kMarginal (teleport only)
   uint32_t blocked_threshold;  // marginal: a target is blocked when the step's word 0 is below this
+  int track_mean;              // the averaged table's correction is kept (q_mean returned)
+  int keep_q;                  // the tables are returned (else each thread learns in its scratch)
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
@@ -134,8 +136,8 @@ struct Problem {
   const float* fparams;     // [N, kFloatParams]
   const int32_t* iparams;   // [N, kIntParams]
   const uint8_t* map;       // [N, S] (static) or unused
-  float* q;                 // [N, S, A]
-  float* lag;               // [N, S, A]: the correction, then q_mean
+  float* q;                 // [N, S, A] (nullptr: not returned)
+  float* lag;               // [N, S, A]: the correction, then q_mean (nullptr: not tracked)
   int32_t* metrics;         // [N, E, 4]
   std::vector<uint32_t> thresholds;
 };
@@ -172,11 +174,12 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   Scratch scratch;
   scratch.map = map.data();
   scratch.thresholds = p.thresholds.data();
-  const bool full = n == lanes;
+  const bool full = n == lanes && p.cfg.keep_q;  // the lanes' tables are the outputs' rows
   float* q = full ? p.q + first * S * A : tq.data();
-  float* lag = full ? p.lag + first * S * A : tlag.data();
-  int32_t* met = full ? p.metrics + first * E * 4 : tmet.data();
-  std::memset(lag, 0, sizeof(float) * (size_t)lanes * S * A);
+  const bool mean = p.cfg.track_mean;
+  float* lag = !mean ? nullptr : full ? p.lag + first * S * A : tlag.data();
+  int32_t* met = n == lanes ? p.metrics + first * E * 4 : tmet.data();
+  if (mean) std::memset(lag, 0, sizeof(float) * (size_t)lanes * S * A);
   std::memset(met, 0, sizeof(int32_t) * (size_t)lanes * E * 4);
   switch (isa) {
     case kAvx512: avx512::run_group(p.cfg, in, q, lag, met, scratch); break;
@@ -185,17 +188,17 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   }
   // training.finish: q_mean = q + lag / max(limit, 1), which XLA:CPU compiles as one fused
   // multiply-add with the reciprocal, fma(lag, 1 / max(limit, 1), q) (matched bit for bit)
-  for (int l = 0; l < n; ++l) {
+  for (int l = 0; mean && l < n; ++l) {
     const float recip = 1.0f / (float)std::max(in.limit[l], 1);
     float* ql = q + (size_t)l * S * A;
     float* ml = lag + (size_t)l * S * A;
     for (int i = 0; i < S * A; ++i) ml[i] = std::fma(ml[i], recip, ql[i]);
   }
-  if (!full) {
+  if (!full && p.cfg.keep_q) {
     std::memcpy(p.q + first * S * A, q, sizeof(float) * (size_t)n * S * A);
-    std::memcpy(p.lag + first * S * A, lag, sizeof(float) * (size_t)n * S * A);
-    std::memcpy(p.metrics + first * E * 4, met, sizeof(int32_t) * (size_t)n * E * 4);
+    if (mean) std::memcpy(p.lag + first * S * A, lag, sizeof(float) * (size_t)n * S * A);
   }
+  if (n != lanes) std::memcpy(p.metrics + first * E * 4, met, sizeof(int32_t) * (size_t)n * E * 4);
 }
 
 static void run_all(const Problem& p, int isa, int threads) {
@@ -206,7 +209,7 @@ static void run_all(const Problem& p, int isa, int threads) {
   threads = (int)std::max<int64_t>(1, std::min<int64_t>(threads, groups));
   std::atomic<int64_t> next{0};
   auto worker = [&]() {
-    std::vector<float> tq((size_t)lanes * S * A), tlag((size_t)lanes * S * A);
+    std::vector<float> tq((size_t)lanes * S * A), tlag(p.cfg.track_mean ? (size_t)lanes * S * A : 0);
     std::vector<int32_t> tmet((size_t)lanes * E * 4);
     std::vector<int32_t> map(p.cfg.motion == kStatic ? (size_t)lanes * S : 1);
     for (int64_t g; (g = next.fetch_add(1)) < groups;) run_one_group(p, isa, g, tq, tlag, tmet, map);
@@ -254,14 +257,16 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   if (keys.dimensions().size() < 1 || keys.dimensions().back() != 2)
     return ffi::Error::InvalidArgument("grid_qlearning: keys must be [..., 2]");
   const int64_t N = (int64_t)keys.element_count() / 2;
-  auto qd = q->dimensions(), md = metrics->dimensions();
+  auto md = metrics->dimensions();
   if (md.size() < 2 || md.back() != 4)
     return ffi::Error::InvalidArgument("grid_qlearning: metrics must be [..., E, 4]");
   const int64_t E = md[md.size() - 2];
   if ((int64_t)fparams.element_count() != N * kFloatParams || (int64_t)iparams.element_count() != N * kIntParams ||
-      (int64_t)q->element_count() != N * S * A || (int64_t)q_mean->element_count() != N * S * A ||
+      ((int64_t)q->element_count() != N * S * A && q->element_count() != 0) ||
+      ((int64_t)q_mean->element_count() != N * S * A && q_mean->element_count() != 0) ||
+      (q->element_count() == 0 && q_mean->element_count() != 0) ||
       (int64_t)metrics->element_count() != N * E * 4 ||
-      (motion == kStatic && (int64_t)map.element_count() != N * S) || qd.size() < 2)
+      (motion == kStatic && (int64_t)map.element_count() != N * S))
     return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
   if (N == 0) return ffi::Error::Success();
   const int32_t* ip = iparams.typed_data();
@@ -272,14 +277,15 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   }
   Problem p;
   p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
-                 (int)sampling, (uint32_t)blocked_threshold};
+                 (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
+                 q->element_count() != 0};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
   p.iparams = ip;
   p.map = map.typed_data();
-  p.q = q->typed_data();
-  p.lag = q_mean->typed_data();  // holds the correction until finish
+  p.q = p.cfg.keep_q ? q->typed_data() : nullptr;
+  p.lag = p.cfg.track_mean ? q_mean->typed_data() : nullptr;  // holds the correction until finish
   p.metrics = metrics->typed_data();
   p.thresholds = index_thresholds((uint32_t)(S - 2), (int)S + 2);
   int chosen = choose_isa((int)isa);
@@ -299,8 +305,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Arg<ffi::Buffer<ffi::F32>>()  // fparams [N, 8]
                                   .Arg<ffi::Buffer<ffi::S32>>()  // iparams [N, 4]
                                   .Arg<ffi::Buffer<ffi::U8>>()   // map [N, S] (static) or [N, 1]
-                                  .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A]
-                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A], or [0]: not returned
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A], or [0]: not tracked
                                   .Ret<ffi::Buffer<ffi::S32>>()  // metrics [N, E, 4]
                                   .Attr<int64_t>("height")
                                   .Attr<int64_t>("width")

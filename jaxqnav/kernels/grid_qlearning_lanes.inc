@@ -94,6 +94,35 @@ static JQ_INLINE VI gather_i(const int32_t* base, VI idx) {
 #endif
 }
 
+// The four action values of each lane's row: out[a][l] = base[idx[l] + a] (a row is 16
+// contiguous bytes, A = 4). With AVX-512 the 16 rows are read with 16 128-bit loads and
+// transposed in registers (4 two-source permutes and 4 128-bit shuffles), which is faster than
+// four 16-element gathers; the values are the same.
+static JQ_INLINE void load_rows4(const float* base, VI idx, VF out[4]) {
+#if defined(JQ_ISA_AVX512)
+  __m512 z[4];
+  for (int g = 0; g < 4; ++g) {
+    __m512 v = _mm512_castps128_ps512(_mm_loadu_ps(base + idx[4 * g]));
+    v = _mm512_insertf32x4(v, _mm_loadu_ps(base + idx[4 * g + 1]), 1);
+    v = _mm512_insertf32x4(v, _mm_loadu_ps(base + idx[4 * g + 2]), 2);
+    z[g] = _mm512_insertf32x4(v, _mm_loadu_ps(base + idx[4 * g + 3]), 3);
+  }
+  // z[g][4 j + a] = row(4 g + j)[a]. Step 1: lo = actions 0, 1 of lanes 0-7 (or 8-15), as
+  // [a0 of 8 lanes, a1 of 8 lanes]; hi = actions 2, 3 likewise.
+  const __m512i lo_idx = _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 1, 5, 9, 13, 17, 21, 25, 29);
+  const __m512i hi_idx = _mm512_setr_epi32(2, 6, 10, 14, 18, 22, 26, 30, 3, 7, 11, 15, 19, 23, 27, 31);
+  __m512 lo01 = _mm512_permutex2var_ps(z[0], lo_idx, z[1]), hi01 = _mm512_permutex2var_ps(z[0], hi_idx, z[1]);
+  __m512 lo23 = _mm512_permutex2var_ps(z[2], lo_idx, z[3]), hi23 = _mm512_permutex2var_ps(z[2], hi_idx, z[3]);
+  // Step 2: the first (or second) 256 bits of each, lanes 0-7 then 8-15.
+  out[0] = (VF)_mm512_shuffle_f32x4(lo01, lo23, 0x44);
+  out[1] = (VF)_mm512_shuffle_f32x4(lo01, lo23, 0xEE);
+  out[2] = (VF)_mm512_shuffle_f32x4(hi01, hi23, 0x44);
+  out[3] = (VF)_mm512_shuffle_f32x4(hi01, hi23, 0xEE);
+#else
+  for (int a = 0; a < 4; ++a) out[a] = gather_f(base, idx + a);
+#endif
+}
+
 static JQ_INLINE void scatter_f(float* base, VI idx, VF value, VI mask) {
 #if defined(JQ_ISA_AVX512)
   __mmask16 m = _mm512_cmpneq_epi32_mask((__m512i)mask, _mm512_setzero_si512());
@@ -175,8 +204,9 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
 
 // ------------------------------------------------------------------ the group
 // Runs JQ_W agents (lanes) to the end of their episode limits. `in` holds each lane's inputs
-// (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back,
-// metrics their [E, 4] rows, all already zeroed except for what is written here.
+// (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back
+// (lag nullptr when cfg.track_mean is 0), metrics their [E, 4] rows, all already zeroed
+// except for what is written here.
 static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* lag, int32_t* metrics,
                       Scratch& scratch) {
   const int S = cfg.height * cfg.width, A = 4, E = cfg.num_episodes, K = cfg.n_obstacles;
@@ -221,7 +251,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
   VI episode = splat_i(0), time = splat_i(0), collisions = splat_i(0);
   VF ep_return = splat_f(0.0f);
   VF qrow[4];
-  for (int a = 0; a < 4; ++a) qrow[a] = gather_f(q, lane_q + cell * A + a);
+  load_rows4(q, lane_q + cell * A, qrow);
 
   const VI zero = splat_i(0);
   for (;;) {
@@ -288,7 +318,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
 
     // Q-learning and the average table's correction
     VF next[4];
-    for (int a = 0; a < 4; ++a) next[a] = gather_f(q, lane_q + ncell * A + a);
+    load_rows4(q, lane_q + ncell * A, next);
     VF best_next = vmax(vmax(vmax(next[0], next[1]), next[2]), next[3]);
     VF discount = gamma * (1.0f - (success ? splat_f(1.0f) : splat_f(0.0f)));
     VF q_sa = qrow[0];
@@ -298,13 +328,15 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
     VF new_q = active ? updated : q_sa;
     VI index = lane_q + cell * A + action;
-    VF lag_sa = gather_f(lag, index);
-    VF change = new_q - q_sa;
-    VF ep_f = __builtin_convertvector(episode, VF);
-    VF lagged = (cfg.fma & kFmaLag) ? fmadd(-change, ep_f, lag_sa) : lag_sa - change * ep_f;
-    VF new_lag = active ? lagged : lag_sa;
+    if (cfg.track_mean) {
+      VF lag_sa = gather_f(lag, index);
+      VF change = new_q - q_sa;
+      VF ep_f = __builtin_convertvector(episode, VF);
+      VF lagged = (cfg.fma & kFmaLag) ? fmadd(-change, ep_f, lag_sa) : lag_sa - change * ep_f;
+      VF new_lag = active ? lagged : lag_sa;
+      scatter_f(lag, index, new_lag, active);
+    }
     scatter_f(q, index, new_q, active);
-    scatter_f(lag, index, new_lag, active);
 
     // the episode's metrics
     ep_return = ep_return + reward;
@@ -343,7 +375,9 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
         lk1 = done ? nk1 : lk1;
         anchor = done ? start : anchor;
       }
-      for (int a = 0; a < 4; ++a) qrow[a] = done ? gather_f(q, lane_q + start * A + a) : qrow[a];
+      VF fresh[4];
+      load_rows4(q, lane_q + start * A, fresh);
+      for (int a = 0; a < 4; ++a) qrow[a] = done ? fresh[a] : qrow[a];
     } else {
       time = time1;
       cell = ncell;
