@@ -300,6 +300,31 @@ def part_curves(peers, args) -> bool:
     return ok
 
 
+_KERNEL_LIMITS: dict = {}
+
+
+def kernel_word_limit(n_words: int, quick: bool) -> float:
+    """Agent-steps/s at which the native kernel's own SIMD code produces ``n_words`` words per
+    agent-step (``jaxqnav.kernels.word_rate``: the same words and XOR fold as ``word_limit``'s
+    JAX loop, 65,536 agents on every core); 0 where the kernel is unavailable."""
+    if n_words not in _KERNEL_LIMITS:
+        from jaxqnav import kernels
+
+        ok, _ = kernels.available()
+        _KERNEL_LIMITS[n_words] = (0.0 if not ok else
+                                   kernels.word_rate(n_words, agents=4096 if quick else 65536,
+                                                     steps=4 if quick else None))
+    return _KERNEL_LIMITS[n_words]
+
+
+def _kernel_columns(backend: str, rate: float, kernel_limit: float) -> tuple[str, str]:
+    """A row's kernel-limit columns: the kernel's word limit and the rate's share of it
+    (native rows only)."""
+    if backend != "native" or kernel_limit <= 0:
+        return "-", "-"
+    return f"{kernel_limit / 1e6:.1f}", _share(rate, kernel_limit).strip()
+
+
 def _share(rate: float, limit: float) -> str:
     return f"{rate / limit:>7.1%}" if limit > 0 else "      -"
 
@@ -324,14 +349,18 @@ def part_batch(peers, args):
     batches = [QUICK_B] if args.quick else [int(b) for b in args.batch.split(",")]
     print("\n== TeleportGrid-10x10 (K = 20, T 100): jq.sweep vs the numba peer ==")
     print("limit: agent-steps/s at which JAX alone produces the step's words (K + 3 full, 3 marginal); "
-          "'share' = jaxqnav / limit; backend: jq.sweep(backend=...), the JAX path or the native kernel "
-          "(the same bits; measured where the kernel supports the world)")
+          "'share' = jaxqnav / limit; kernel limit: the same words drawn by the native kernel's own SIMD code "
+          "(jaxqnav.kernels.word_rate), and k-share = jaxqnav / kernel limit (native rows); backend: "
+          "jq.sweep(backend=...), the JAX path or the native kernel (the same bits; measured where the kernel "
+          "supports the world)")
     header = (f"{'obstacles':>9} {'backend':>7} {'B':>9} {'E':>5} {'jaxqnav M/s':>11} {'share':>7} {'peer M/s':>9} "
-              f"{'ratio':>6} {'limit M/s':>9} {'compile+1st s':>13} {'RSS B/agent':>11}")
+              f"{'ratio':>6} {'limit M/s':>9} {'kernel limit M/s':>16} {'k-share':>7} {'compile+1st s':>13} "
+              f"{'RSS B/agent':>11}")
     print(header)
     rows = []
     for mode in ("full", "marginal"):
         limit = word_limit(words_per_step(mode, 20), args.quick)
+        klimit = kernel_word_limit(words_per_step(mode, 20), args.quick)
         for b in batches:
             episodes = QUICK_E if args.quick else episodes_for(b, 60, args.steps)
             peer_rate, _ = peer_run(peers, 10, mode, b, episodes)
@@ -340,9 +369,11 @@ def part_batch(peers, args):
                 ours = measure(dict(env="TeleportGrid", size=10, mode=mode, batch=b, episodes=episodes,
                                     workers=workers, backend=backend), in_process=args.quick)
                 rows.append((mode, backend, b, ours["rate"], peer_rate))
+                kl, ks = _kernel_columns(backend, ours["rate"], klimit)
                 print(f"{mode:>9} {backend:>7} {b:>9,} {episodes:>5} {ours['rate'] / 1e6:>11.2f} "
                       f"{_share(ours['rate'], limit)} {peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} "
-                      f"{limit / 1e6:>9.1f} {ours['warmup']:>13.1f} {ours['rss_per_agent']:>11,.0f}", flush=True)
+                      f"{limit / 1e6:>9.1f} {kl:>16} {ks:>7} {ours['warmup']:>13.1f} "
+                      f"{ours['rss_per_agent']:>11,.0f}", flush=True)
     return rows
 
 
@@ -354,13 +385,14 @@ def part_worlds(peers, args):
     print("bytes/agent: peak RSS of the measuring process minus RSS after import, over B (outputs "
           "included), and runner.bytes_per_agent (the planner's bound); Q = the agent's Q-table")
     print(f"{'H=W':>4} {'K':>5} {'obstacles':>9} {'backend':>7} {'E':>4} {'jaxqnav M/s':>11} {'share':>7} "
-          f"{'peer M/s':>9} {'ratio':>6} {'RSS B/agent':>11} {'bound B/agent':>13} {'Q bytes':>8} {'RSS/Q':>6} "
-          f"{'bound/Q':>7}")
+          f"{'peer M/s':>9} {'ratio':>6} {'kernel limit M/s':>16} {'k-share':>7} {'RSS B/agent':>11} "
+          f"{'bound B/agent':>13} {'Q bytes':>8} {'RSS/Q':>6} {'bound/Q':>7}")
     rows = []
     for size in sizes:
         k = n_obstacles(size)
         for mode in ("full", "marginal"):
             limit = word_limit(words_per_step(mode, k), args.quick)
+            klimit = kernel_word_limit(words_per_step(mode, k), args.quick)
             mean_length = min(horizon(size), 6.0 * size)
             episodes = QUICK_E if args.quick else episodes_for(batch, mean_length, args.world_steps)
             peer_rate, _ = peer_run(peers, size, mode, batch, episodes)
@@ -373,9 +405,10 @@ def part_worlds(peers, args):
                           f"{peer_rate / 1e6:>9.2f} {'-':>6}  jaxqnav: compile + two calls did not finish in "
                           f"{args.time_limit:.0f} s", flush=True)
                     continue
+                kl, ks = _kernel_columns(backend, ours["rate"], klimit)
                 print(f"{size:>4} {k:>5} {mode:>9} {backend:>7} {episodes:>4} {ours['rate'] / 1e6:>11.2f} "
                       f"{_share(ours['rate'], limit)} {peer_rate / 1e6:>9.2f} {ours['rate'] / peer_rate:>6.2f} "
-                      f"{ours['rss_per_agent']:>11,.0f} {ours['bound_per_agent']:>13,} {ours['q_bytes']:>8,} "
+                      f"{kl:>16} {ks:>7} {ours['rss_per_agent']:>11,.0f} {ours['bound_per_agent']:>13,} {ours['q_bytes']:>8,} "
                       f"{ours['rss_per_agent'] / ours['q_bytes']:>6.2f} "
                       f"{ours['bound_per_agent'] / ours['q_bytes']:>7.2f}", flush=True)
     return rows

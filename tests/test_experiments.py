@@ -31,7 +31,8 @@ def test_benchmark_throughput_quick(capsys):
     assert "full: jaxqnav/peer" in out and "marginal: jaxqnav/peer" in out
     # distinct is compared once jaxqnav's Grid has obstacle_overlap, and said to be unchecked until then
     assert out.count(": agree") == 3 or (out.count(": agree") == 2 and "distinct: NOT COMPARED" in out)
-    for part in ("jq.sweep vs the numba peer", "larger worlds", "PointRobot-Goal-30", "limit M/s", "bound/Q"):
+    for part in ("jq.sweep vs the numba peer", "larger worlds", "PointRobot-Goal-30", "limit M/s", "bound/Q",
+                 "kernel limit M/s", "k-share"):
         assert part in out
     # the same-work check can fail: a full-mode peer with 40 obstacles instead of 20 is caught
     assert bench.main(["--quick", "--parts", "curves", "--broken-peer"]) == 1

@@ -262,3 +262,30 @@ def test_equal_to_train(overrides):
                        keys[i], E, backend="jax")
         ref = {"q": one.q, "q_mean": one.q_mean, **one.metrics}
         _assert_identical(jax.tree.map(lambda x: x[i], out), {k: np.asarray(v) for k, v in ref.items()})
+
+
+@pytest.mark.parametrize("isa", ["portable", "avx2", "avx512"])
+def test_word_probe_draws_the_trainers_words(isa):
+    """The kernel's word limit times the words it says: the probe's fold equals the XOR of
+    jaxqnav.rng.stream_word(k0 + step, k1, i) over agents, steps and words (k0 = agent *
+    2654435761, k1 = 12345), computed by the JAX path; and word_rate checks its arguments."""
+    import ctypes
+
+    if not _isa_ok(isa):
+        pytest.skip(f"this CPU lacks {isa}")
+    agents, steps, n_words = 37, 3, 5  # 37: a group with lanes past the last agent is folded too
+    probe = kernels._load()["lib"].jaxqnav_word_probe
+    probe.restype = ctypes.c_uint32
+    probe.argtypes = (ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_int, ctypes.c_int)
+    got = probe(agents, steps, n_words, 2, kernels.ISAS[isa])
+    lanes = {"portable": 4, "avx2": 8, "avx512": 16}[isa]
+    padded = -(-agents // lanes) * lanes  # the probe's lanes: whole groups
+    k0 = jnp.arange(padded, dtype=jnp.uint32) * jnp.uint32(2654435761)
+    words = jq.rng.stream_word((k0[:, None, None] + jnp.arange(steps, dtype=jnp.uint32)[None, :, None]),
+                               jnp.uint32(12345), jnp.arange(n_words, dtype=jnp.uint32)[None, None, :])
+    expected = np.bitwise_xor.reduce(np.asarray(words).reshape(-1)) | 1
+    assert got == expected
+    assert probe(0, steps, n_words, 1, 0) == 0  # refused
+    assert kernels.word_rate(3, agents=64, steps=2) > 0
+    with pytest.raises(ValueError, match="n_words: an integer >= 1"):
+        kernels.word_rate(0)

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 
 from .. import rng
 
-__all__ = ["available", "run_agents_native", "unsupported", "library_path", "native_isa", "ISAS",
+__all__ = ["available", "run_agents_native", "unsupported", "library_path", "native_isa", "word_rate", "ISAS",
            "TARGET_NAME", "CXXFLAGS"]
 
 TARGET_NAME = "jaxqnav_grid_qlearning"
@@ -148,6 +148,41 @@ def native_isa() -> str | None:
         return None
     code = st["lib"].jaxqnav_grid_qlearning_isa()
     return {v: k for k, v in ISAS.items()}[code]
+
+
+def word_rate(n_words: int, *, agents: int = 65536, steps: int | None = None, threads: int = 0,
+              isa: str = "auto") -> float:
+    """The kernel's word limit: agent-steps per second at which the kernel's own SIMD code
+    produces ``n_words`` hash32 words per agent-step (``stream_word(k0 + step, k1, i)``, the
+    trainer's word function, XOR-folded so that none is dead code), for ``agents`` agents on
+    ``threads`` threads (0: one per core). The benchmark's counterpart of the JAX path's
+    word limit (``experiments/benchmark_throughput.py``); a trained step needs these words and
+    more, so a trainer's rate over this limit is the share of its time the words would take
+    if nothing else cost anything.
+
+    Raises:
+      ValueError: bad arguments, or the kernel unavailable (with the reason).
+    """
+    import time
+
+    for name, v, least in (("n_words", n_words, 1), ("agents", agents, 1), ("threads", threads, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+            raise ValueError(f"{name}: an integer >= {least}, got {v!r}")
+    if isa not in ISAS:
+        raise ValueError(f"isa: one of {sorted(ISAS)}, got {isa!r}")
+    ok, why = available()
+    if not ok:
+        raise ValueError(f"the native kernel is not available: {why}")
+    probe = _state["lib"].jaxqnav_word_probe
+    probe.restype = ctypes.c_uint32
+    probe.argtypes = (ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_int, ctypes.c_int)
+    if steps is None:  # about 2e9 words: a second or two
+        steps = max(2, int(2e9 / (agents * n_words)))
+    probe(agents, 2, n_words, threads, ISAS[isa])  # start the threads' caches
+    t0 = time.perf_counter()
+    if probe(agents, steps, n_words, threads, ISAS[isa]) == 0:
+        raise ValueError("the word probe refused its arguments")
+    return agents * steps / (time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------ support check

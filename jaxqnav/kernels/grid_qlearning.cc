@@ -319,5 +319,36 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("sampling")            // 0 full, 1 marginal
                                   .Attr<int64_t>("blocked_threshold"));  // marginal: uint32 threshold
 
+// The kernel's word limit: `agents` lanes x `steps` agent-steps of `n_words` words each, in
+// groups of lanes shared among `threads` threads (0: one per core) with the instruction set
+// `isa` (0 auto); returns the folded words (a checksum), or 0 for bad arguments. Timed by
+// jaxqnav.kernels.word_rate.
+extern "C" uint32_t jaxqnav_word_probe(int64_t agents, int64_t steps, int n_words, int threads, int isa) {
+  if (agents < 1 || steps < 1 || n_words < 1 || threads < 0 || isa < jq::kAuto || isa > jq::kAvx512) return 0;
+  const int chosen = jq::choose_isa(isa);
+  const int lanes = jq::lanes_of(chosen);
+  const int64_t groups = (agents + lanes - 1) / lanes;
+  if (threads == 0) threads = (int)std::max(1u, std::thread::hardware_concurrency());
+  threads = (int)std::max<int64_t>(1, std::min<int64_t>(threads, groups));
+  std::atomic<int64_t> next{0};
+  std::atomic<uint32_t> folded{0};
+  auto worker = [&]() {
+    uint32_t acc = 0;
+    for (int64_t g; (g = next.fetch_add(1)) < groups;) {
+      switch (chosen) {
+        case jq::kAvx512: acc ^= jq::avx512::word_probe(g * lanes, steps, n_words); break;
+        case jq::kAvx2: acc ^= jq::avx2::word_probe(g * lanes, steps, n_words); break;
+        default: acc ^= jq::portable::word_probe(g * lanes, steps, n_words); break;
+      }
+    }
+    folded.fetch_xor(acc);
+  };
+  std::vector<std::thread> pool;
+  for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  return folded.load() | 1u;
+}
+
 // Which instruction set "auto" picks on this CPU (3 AVX-512, 2 AVX2, 1 portable), for reports.
 extern "C" int jaxqnav_grid_qlearning_isa() { return jq::choose_isa(jq::kAuto); }

@@ -175,6 +175,7 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
     // draws before i*, so x walks down a chain of at most K links (usually 0-2). Same words,
     // same answer as the JAX path's K x K comparisons.
     VI t[kMaxDistinct];
+#pragma GCC unroll 4
     for (int i = 0; i < k; ++i) t[i] = uniform_index(stream_word(lk0, lk1, i), splat_u(n - k + i + 1));
     VI lane;
     for (int l = 0; l < JQ_W; ++l) lane[l] = l;
@@ -182,9 +183,15 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
     VI x = ((tc != anchor) & (tc != goal)) ? j : splat_i(-1);  // -1: never taken
     VI last = splat_i(k - 1);  // draws 0..last may have taken x
     VI live = splat_i(-1);
-    for (;;) {
+    for (bool first = true;; first = false) {
       VI found = splat_i(0);
-      for (int i = 0; i < k; ++i) found = found | ((t[i] == x) & (splat_i(i) <= last));
+      if (first) {  // every draw may have taken x
+#pragma GCC unroll 4
+        for (int i = 0; i < k; ++i) found = found | (t[i] == x);
+      } else {
+#pragma GCC unroll 4
+        for (int i = 0; i < k; ++i) found = found | ((t[i] == x) & (splat_i(i) <= last));
+      }
       hit = hit | (live & found);
       live = live & ~found & (x >= first_late);
       if (!any(live)) break;
@@ -197,6 +204,7 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
     // _layout_hits: the range of words that map to index j, tested against every word
     VU lower = (VU)gather_i((const int32_t*)scratch.thresholds, j);
     VU width = (VU)gather_i((const int32_t*)scratch.thresholds, j + 1) - lower;
+#pragma GCC unroll 4
     for (int i = 0; i < k; ++i) hit = hit | (VI)((stream_word(lk0, lk1, i) - lower) < width);
   }
   return hit & (tc != anchor) & (tc != goal);
@@ -385,4 +393,23 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       col = ncol;
     }
   }
+}
+
+// ------------------------------------------------------------- the word limit
+// The kernel's own rate of producing hash32 words (the benchmark's "kernel word limit"):
+// `steps` agent-steps for each of the JQ_W lanes starting at agent `first`, each drawing
+// `n_words` words stream_word(k0 + step, k1, i) as the trainer's step does (k0 = agent *
+// 2654435761, k1 = 12345, as benchmark_throughput.word_limit's JAX loop) and XOR-folding them
+// into a carried word, returned folded over the lanes so that nothing is dead code.
+static uint32_t word_probe(int64_t first, int64_t steps, int n_words) {
+  VU k0, k1 = splat_u(12345u), acc = splat_u(0u);
+  for (int l = 0; l < JQ_W; ++l) k0[l] = (uint32_t)(first + l) * 2654435761u;
+  for (int64_t t = 0; t < steps; ++t) {
+    VU kt = k0 + (uint32_t)t;
+#pragma GCC unroll 4
+    for (int i = 0; i < n_words; ++i) acc = acc ^ stream_word(kt, k1, (uint32_t)i);
+  }
+  uint32_t out = 0;
+  for (int l = 0; l < JQ_W; ++l) out ^= acc[l];
+  return out;
 }
