@@ -116,7 +116,8 @@ def device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_epis
         # own and writes only the metrics.
         return run_agents_native(env, shared_params, hp, jax.random.key_data(keys), limits,
                                  num_episodes=num_episodes, swept_params=swept_params, checked=True,
-                                 q_mean=variant.q_mean, keep_q=variant.q_mean)
+                                 q_mean=variant.q_mean, keep_q=variant.q_mean,
+                                 epsilon_schedules=variant.epsilon_schedule)
 
     def one_tile(args):
         return run_agents(env, shared_params, *args, num_episodes=num_episodes, variant=variant,
@@ -169,7 +170,8 @@ def bytes_per_agent(env, num_episodes: int, keep_q: bool = True, *, params=None,
     if params is None:
         params = env.default_params()
     leaves, treedef = jax.tree.flatten(params)
-    shapes = tuple((tuple(np.shape(x)), np.result_type(x).str) for x in leaves)
+    shapes = tuple((tuple(np.shape(x)), (np.dtype(x.dtype) if hasattr(x, 'dtype') else np.asarray(x).dtype).str)
+                   for x in leaves)
     return _bytes_per_agent(env, int(num_episodes), bool(keep_q), treedef, shapes, variant)
 
 

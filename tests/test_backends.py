@@ -40,6 +40,10 @@ def test_train_is_the_same_bits_on_both_backends(name, overrides):
     a = jq.train(env, params, hp, jax.random.key(4), 25, backend="jax")
     b = jq.train(env, params, hp, jax.random.key(4), 25, backend="native")
     _same({"q": a.q, "q_mean": a.q_mean, **a.metrics}, {"q": b.q, "q_mean": b.q_mean, **b.metrics})
+    hp = hp.replace(epsilon=0.9, epsilon_schedule="exponential", epsilon_decay=0.9, epsilon_end=0.05)
+    a = jq.train(env, params, hp, jax.random.key(4), 25, backend="jax")
+    b = jq.train(env, params, hp, jax.random.key(4), 25, backend="native")
+    _same({"q": a.q, "q_mean": a.q_mean, **a.metrics}, {"q": b.q, "q_mean": b.q_mean, **b.metrics})
 
 
 @needs_native
@@ -89,8 +93,11 @@ def test_auto_picks_the_kernel_only_where_it_runs(teleport):
     expected = "native" if NATIVE else "jax"
     assert backends.resolve_backend("auto", env, HParams(), variant) == expected
     for hp in (HParams(rule="sarsa"), HParams(exploration="boltzmann"), HParams(lam=0.5),
-               HParams(epsilon_schedule="linear")):
+               HParams(q_init_low=0.0, q_init_high=1.0)):
         assert backends.resolve_backend("auto", env, hp, variant_of(hp)) == "jax"
+    # epsilon schedules run on the kernel (their per-episode values come from the JAX path)
+    scheduled = HParams(epsilon_schedule="linear", epsilon_end=0.01, epsilon_decay_episodes=50)
+    assert backends.resolve_backend("auto", env, scheduled, variant_of(scheduled)) == expected
     assert backends.resolve_backend("jax", env, HParams(), variant) == "jax"
     marginal, _ = jq.make("TeleportGrid-10x10", obstacle_sampling="marginal")
     assert backends.resolve_backend("auto", marginal, HParams(), variant) == expected

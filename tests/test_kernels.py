@@ -145,6 +145,34 @@ def test_without_the_average_or_the_tables_the_rest_is_equal(name):
         run(keep_q=False)
 
 
+def _scheduled_batch(kinds, seed=11, n=B):
+    hp, keys, limits = _batch(seed=seed, n=n)
+    rs = np.random.default_rng(seed)
+    return hp.replace(epsilon=rs.choice([0.3, 0.9, 1.0], n).astype(np.float32),
+                      epsilon_schedule=np.array(kinds * (n // len(kinds)) + kinds[:n % len(kinds)]),
+                      epsilon_end=rs.choice([0.0, 0.05, 0.2], n).astype(np.float32),
+                      epsilon_decay=rs.choice([0.5, 0.8, 0.93, 0.999], n).astype(np.float32),
+                      epsilon_decay_episodes=rs.choice([1, 7, 20, 100], n).astype(np.int32)), keys, limits
+
+
+@pytest.mark.parametrize("kinds", [["exponential"], ["linear"], ["constant", "exponential", "linear"]])
+@pytest.mark.parametrize("name", ["teleport_distinct", "static_map", "marginal_overlap"])
+def test_epsilon_schedules_equal(name, kinds):
+    """Epsilon decaying per episode (exponential: max(end, init * decay ** episode); linear:
+    init to end over decay_episodes), alone and mixed in one batch, gives the JAX path's bits."""
+    from jaxqnav.learning.schedules import SCHEDULE_KINDS
+
+    env, params = ENVS[name]()
+    hp, keys, limits = _scheduled_batch([SCHEDULE_KINDS[k] for k in kinds])
+    ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0, backend="jax")
+    out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E)
+    _assert_identical(out, ref)
+    # the schedule matters: the same batch with constant epsilon differs
+    flat = kernels.run_agents_native(env, params, hparams_as_arrays(hp.replace(epsilon_schedule=0)), keys, limits,
+                                     num_episodes=E)
+    assert not np.array_equal(np.asarray(flat.metrics["length"]), np.asarray(ref["length"]))
+
+
 def test_marginal_is_supported_and_its_threshold_is_the_jax_paths():
     """unsupported() lets marginal sampling through (either overlap, any K), and the two
     overlap values give different thresholds (so the equality tests above tell them apart)."""
@@ -212,7 +240,6 @@ def test_unsupported_env_is_a_value_error(override, field):
 
 @pytest.mark.parametrize("change, field", [
     (dict(exploration="boltzmann"), "exploration"),
-    (dict(epsilon_schedule="exponential"), "epsilon_schedule"),
     (dict(lam=0.5), "lam"),
     (dict(q_init_low=0.0, q_init_high=1.0), "q_init_high"),
     (dict(track_memory="avoid_revisits"), "track_memory"),

@@ -13,7 +13,9 @@ supports (:func:`unsupported` names the first field that is not):
   (teleport only: one word per step says whether the target is blocked, compared with
   ``round(blocked_probability * 2**32)`` as the JAX path does; either ``obstacle_overlap``,
   which sets that probability, and any number of obstacles);
-* epsilon-greedy with a constant epsilon and jaxqnav's random tie-breaking, a constant Q
+* epsilon-greedy with a constant epsilon or any epsilon schedule (its value per episode is
+  computed before the kernel runs by the JAX path's own ``schedule_value``, the same bits),
+  jaxqnav's random tie-breaking, a constant Q
   init (``q_init_low == q_init_high``), ``lam = 0``, ``track_memory="off"``;
 * the averaged table (``q_mean``), the packed episode metrics, auto-reset, truncation at
   ``max_steps`` and per-agent episode limits (no snapshots).
@@ -220,7 +222,8 @@ def unsupported(env, hp) -> str | None:
     checks = (
         ("rule", lambda v: np.all(v == RULE_KINDS["q_learning"]), "'q_learning'"),
         ("exploration", lambda v: np.all(v == EPSILON_GREEDY), "'epsilon_greedy'"),
-        ("epsilon_schedule", lambda v: np.all(v == SCHEDULE_KINDS["constant"]), "'constant'"),
+        ("epsilon_schedule", lambda v: np.all(np.isin(v, list(SCHEDULE_KINDS.values()))),
+         f"{sorted(SCHEDULE_KINDS)}"),
         ("track_memory", lambda v: np.all(v == TRACK_MEMORY["off"]), "'off'"),
         ("lam", lambda v: np.all(v == 0), "0"),
     )
@@ -262,7 +265,7 @@ def _per_agent(name, value, n, dtype, tail=()):
 
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
                       isa: str = "auto", threads: int = 0, checked: bool = False, q_mean: bool = True,
-                      keep_q: bool = True):
+                      keep_q: bool = True, epsilon_schedules: tuple | None = None):
     """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
     :class:`~jaxqnav.training.TrainOutput`, bit for bit; no snapshots).
 
@@ -284,6 +287,11 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
       q_mean: track the averaged table (``Variant.q_mean``); without it the kernel
         skips the correction's gather and scatter per step and ``q_mean`` is NaN,
         as on the JAX path.
+      epsilon_schedules: the epsilon schedule codes that may occur (``Variant.epsilon_schedule``;
+        None: those of ``hp.epsilon_schedule``, every kind when it is traced). Unless only
+        ``constant`` occurs, each agent's epsilon per episode is computed here with
+        :func:`jaxqnav.learning.schedules.schedule_value`, as the JAX path computes it at
+        each step, and passed to the kernel as a ``[B, E]`` table.
       keep_q: return the tables; without them (``q_mean`` must then be False) each
         kernel thread learns in a table of its own that stays in cache, the output's
         ``q`` and ``q_mean`` are None and only the metrics come back.
@@ -361,6 +369,23 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     else:
         omap = jnp.zeros((n, 1), jnp.uint8)
 
+    from ..learning.schedules import CONSTANT, SCHEDULE_KINDS, schedule_value
+
+    if epsilon_schedules is None:
+        codes = _concrete(hp.epsilon_schedule)
+        epsilon_schedules = tuple(SCHEDULE_KINDS.values()) if codes is None else tuple(np.unique(codes).tolist())
+    epsilon_schedules = tuple(sorted(set(int(c) for c in epsilon_schedules)))
+    if epsilon_schedules == (CONSTANT,):
+        eps_table = jnp.zeros((0,), jnp.float32)  # [0]: epsilon is fparams' constant
+    else:
+        episodes = jnp.arange(e, dtype=jnp.int32)
+        fields = ("epsilon_schedule", "epsilon", "epsilon_end", "epsilon_decay", "epsilon_decay_episodes")
+        dtypes = (jnp.int32, jnp.float32, jnp.float32, jnp.float32, jnp.int32)
+        per_agent = [_per_agent(f, getattr(hp, f), n, d) for f, d in zip(fields, dtypes)]
+        one = lambda kind, init, end, decay, length: jax.vmap(
+            lambda count: schedule_value(kind, init, end, decay, length, count, epsilon_schedules))(episodes)
+        eps_table = jax.vmap(one)(*per_agent).astype(jnp.float32)
+
     blocked_threshold = 0
     if spec.obstacle_sampling == "marginal":
         # GridWorld._move_robot's threshold on the step's word 0, computed the same way
@@ -379,7 +404,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
          jax.ShapeDtypeStruct((n, e, 4), jnp.int32)),
         vmap_method="broadcast_all",
     )
-    q, mean, packed = call(words, fparams, iparams, omap, height=np.int64(h), width=np.int64(w),
+    q, mean, packed = call(words, fparams, iparams, omap, eps_table, height=np.int64(h), width=np.int64(w),
                           n_obstacles=np.int64(spec.n_obstacles), motion=np.int64(_MOTIONS[spec.motion]),
                           overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
                           isa=np.int64(ISAS[isa]), threads=np.int64(threads),

@@ -3,7 +3,8 @@
 //
 // It runs what jaxqnav.training.run_agents runs for the configuration it supports (static
 // maps and teleporting obstacles, 4-connectivity, full or marginal sampling, distinct or
-// independent obstacles, epsilon-greedy with a constant epsilon, constant Q init, lambda 0, no track
+// independent obstacles, epsilon-greedy with a constant or scheduled epsilon (the schedule's
+// per-episode values computed by the JAX path's schedule_value), constant Q init, lambda 0, no track
 // memory, the averaged table's correction and the packed [E, 4] metrics), reading the same
 // hash32 words and doing the same float32 operations in the same order, so its results are
 // bit-identical (tests/test_kernels.py). Lanes are agents: a group of 16 (AVX-512), 8 (AVX2)
@@ -62,6 +63,7 @@ struct Config {
   uint32_t blocked_threshold;  // marginal: a target is blocked when the step's word 0 is below this
   int track_mean;              // the averaged table's correction is kept (q_mean returned)
   int keep_q;                  // the tables are returned (else each thread learns in its scratch)
+  int eps_table;               // epsilon per episode from a [N, E] table (a schedule), else constant
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
@@ -78,6 +80,7 @@ struct LaneInputs {
 
 struct Scratch {
   int32_t* map = nullptr;               // [lanes, S] static map of each lane (int32 for gathers)
+  float* epsilon = nullptr;             // [lanes, E] each lane's epsilon per episode (cfg.eps_table)
   const uint32_t* thresholds = nullptr;  // [S + 2] rng.index_thresholds(j, H*W - 2)
 };
 
@@ -136,6 +139,7 @@ struct Problem {
   const float* fparams;     // [N, kFloatParams]
   const int32_t* iparams;   // [N, kIntParams]
   const uint8_t* map;       // [N, S] (static) or unused
+  const float* eps;         // [N, E] epsilon per episode (cfg.eps_table) or unused
   float* q;                 // [N, S, A] (nullptr: not returned)
   float* lag;               // [N, S, A]: the correction, then q_mean (nullptr: not tracked)
   int32_t* metrics;         // [N, E, 4]
@@ -143,7 +147,8 @@ struct Problem {
 };
 
 static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<float>& tq,
-                          std::vector<float>& tlag, std::vector<int32_t>& tmet, std::vector<int32_t>& map) {
+                          std::vector<float>& tlag, std::vector<int32_t>& tmet, std::vector<int32_t>& map,
+                          std::vector<float>& eps) {
   const int lanes = lanes_of(isa);
   const int S = p.cfg.height * p.cfg.width, A = 4, E = p.cfg.num_episodes;
   const int64_t first = group * lanes;
@@ -170,9 +175,11 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
     in.goal[l] = i[3];
     if (p.cfg.motion == kStatic)
       for (int c = 0; c < S; ++c) map[(size_t)l * S + c] = p.map[a * S + c];
+    if (p.cfg.eps_table) std::memcpy(eps.data() + (size_t)l * E, p.eps + a * E, sizeof(float) * E);
   }
   Scratch scratch;
   scratch.map = map.data();
+  scratch.epsilon = eps.data();
   scratch.thresholds = p.thresholds.data();
   const bool full = n == lanes && p.cfg.keep_q;  // the lanes' tables are the outputs' rows
   float* q = full ? p.q + first * S * A : tq.data();
@@ -212,7 +219,8 @@ static void run_all(const Problem& p, int isa, int threads) {
     std::vector<float> tq((size_t)lanes * S * A), tlag(p.cfg.track_mean ? (size_t)lanes * S * A : 0);
     std::vector<int32_t> tmet((size_t)lanes * E * 4);
     std::vector<int32_t> map(p.cfg.motion == kStatic ? (size_t)lanes * S : 1);
-    for (int64_t g; (g = next.fetch_add(1)) < groups;) run_one_group(p, isa, g, tq, tlag, tmet, map);
+    std::vector<float> eps(p.cfg.eps_table ? (size_t)lanes * E : 1);
+    for (int64_t g; (g = next.fetch_add(1)) < groups;) run_one_group(p, isa, g, tq, tlag, tmet, map, eps);
   };
   if (threads == 1) {
     worker();
@@ -234,6 +242,7 @@ static std::vector<uint32_t> index_thresholds(uint32_t n, int count) {
 
 static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi::F32> fparams,
                                     ffi::Buffer<ffi::S32> iparams, ffi::Buffer<ffi::U8> map,
+                                    ffi::Buffer<ffi::F32> epsilon,
                                     ffi::ResultBuffer<ffi::F32> q, ffi::ResultBuffer<ffi::F32> q_mean,
                                     ffi::ResultBuffer<ffi::S32> metrics, int64_t height, int64_t width,
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
@@ -266,7 +275,8 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
       ((int64_t)q_mean->element_count() != N * S * A && q_mean->element_count() != 0) ||
       (q->element_count() == 0 && q_mean->element_count() != 0) ||
       (int64_t)metrics->element_count() != N * E * 4 ||
-      (motion == kStatic && (int64_t)map.element_count() != N * S))
+      (motion == kStatic && (int64_t)map.element_count() != N * S) ||
+      ((int64_t)epsilon.element_count() != N * E && epsilon.element_count() != 0))
     return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
   if (N == 0) return ffi::Error::Success();
   const int32_t* ip = iparams.typed_data();
@@ -278,12 +288,13 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   Problem p;
   p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
                  (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
-                 q->element_count() != 0};
+                 q->element_count() != 0, epsilon.element_count() != 0};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
   p.iparams = ip;
   p.map = map.typed_data();
+  p.eps = epsilon.typed_data();
   p.q = p.cfg.keep_q ? q->typed_data() : nullptr;
   p.lag = p.cfg.track_mean ? q_mean->typed_data() : nullptr;  // holds the correction until finish
   p.metrics = metrics->typed_data();
@@ -305,6 +316,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Arg<ffi::Buffer<ffi::F32>>()  // fparams [N, 8]
                                   .Arg<ffi::Buffer<ffi::S32>>()  // iparams [N, 4]
                                   .Arg<ffi::Buffer<ffi::U8>>()   // map [N, S] (static) or [N, 1]
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // epsilon [N, E] (a schedule) or [0]
                                   .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A], or [0]: not returned
                                   .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A], or [0]: not tracked
                                   .Ret<ffi::Buffer<ffi::S32>>()  // metrics [N, E, 4]

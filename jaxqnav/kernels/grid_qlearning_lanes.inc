@@ -258,6 +258,9 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
   }
   VI episode = splat_i(0), time = splat_i(0), collisions = splat_i(0);
   VF ep_return = splat_f(0.0f);
+  VI lane_eps;  // each lane's row of the epsilon table (cfg.eps_table)
+  for (int l = 0; l < JQ_W; ++l) lane_eps[l] = l * E;
+  if (cfg.eps_table) epsilon = gather_f(scratch.epsilon, lane_eps);
   VF qrow[4];
   load_rows4(q, lane_q + cell * A, qrow);
 
@@ -374,6 +377,8 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       ek0 = done ? nk0 : ek0;
       ek1 = done ? nk1 : ek1;
       episode = episode - done;
+      if (cfg.eps_table)  // the next episode's epsilon (a finished lane keeps its last)
+        epsilon = done ? gather_f(scratch.epsilon, lane_eps + vmin_i(episode, splat_i(E - 1))) : epsilon;
       // the automatic reset (GridWorld.step_autoreset: the fresh layout of the next episode)
       cell = done ? start : ncell;
       row = done ? start_row : nrow;
