@@ -93,11 +93,13 @@ def test_auto_picks_the_kernel_only_where_it_runs(teleport):
     expected = "native" if NATIVE else "jax"
     assert backends.resolve_backend("auto", env, HParams(), variant) == expected
     for hp in (HParams(rule="sarsa"), HParams(exploration="boltzmann"), HParams(lam=0.5),
-               HParams(q_init_low=0.0, q_init_high=1.0)):
+               HParams(rule="expected_sarsa")):
         assert backends.resolve_backend("auto", env, hp, variant_of(hp)) == "jax"
-    # epsilon schedules run on the kernel (their per-episode values come from the JAX path)
-    scheduled = HParams(epsilon_schedule="linear", epsilon_end=0.01, epsilon_decay_episodes=50)
-    assert backends.resolve_backend("auto", env, scheduled, variant_of(scheduled)) == expected
+    # epsilon schedules (their per-episode values come from the JAX path) and a random Q init
+    # run on the kernel
+    for hp in (HParams(epsilon_schedule="linear", epsilon_end=0.01, epsilon_decay_episodes=50),
+               HParams(q_init_low=0.0, q_init_high=1.0)):
+        assert backends.resolve_backend("auto", env, hp, variant_of(hp)) == expected
     assert backends.resolve_backend("jax", env, HParams(), variant) == "jax"
     marginal, _ = jq.make("TeleportGrid-10x10", obstacle_sampling="marginal")
     assert backends.resolve_backend("auto", marginal, HParams(), variant) == expected

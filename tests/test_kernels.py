@@ -173,6 +173,24 @@ def test_epsilon_schedules_equal(name, kinds):
     assert not np.array_equal(np.asarray(flat.metrics["length"]), np.asarray(ref["length"]))
 
 
+@pytest.mark.parametrize("name", ["teleport_overlap", "static_map", "marginal_distinct"])
+def test_random_q_init_equal(name):
+    """Q drawn uniformly in [q_init_low, q_init_high) per agent (some agents with low == high
+    in the same batch) gives the JAX path's bits, the initial tables included (limit 0)."""
+    env, params = ENVS[name]()
+    hp, keys, limits = _batch(seed=4)
+    rs = np.random.default_rng(4)
+    # spans and lows with full mantissas, so that the rounding of low + span * u is tested
+    low = rs.choice([-1.1, 0.0, 0.37], B).astype(np.float32)
+    span = rs.choice([0.0, 0.3, 2.1], B).astype(np.float32)
+    span[0] = 2.1
+    hp = hp.replace(q_init_low=low, q_init_high=low + span)
+    ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0, backend="jax")
+    out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E)
+    _assert_identical(out, ref)
+    assert np.asarray(ref["q"])[0].std() > 0  # agent 0 (limit 0) keeps a random table
+
+
 def test_marginal_is_supported_and_its_threshold_is_the_jax_paths():
     """unsupported() lets marginal sampling through (either overlap, any K), and the two
     overlap values give different thresholds (so the equality tests above tell them apart)."""
@@ -241,7 +259,6 @@ def test_unsupported_env_is_a_value_error(override, field):
 @pytest.mark.parametrize("change, field", [
     (dict(exploration="boltzmann"), "exploration"),
     (dict(lam=0.5), "lam"),
-    (dict(q_init_low=0.0, q_init_high=1.0), "q_init_high"),
     (dict(track_memory="avoid_revisits"), "track_memory"),
 ])
 def test_unsupported_hparams_is_a_value_error(change, field):

@@ -1,4 +1,4 @@
-"""Native CPU kernels called from JAX through XLA's FFI (first slice of issue 25).
+"""Native CPU kernels called from JAX through XLA's FFI.
 
 :func:`run_agents_native` runs a batch of tabular Q-learning agents on a grid world with the
 C++ kernel ``grid_qlearning.cc`` and returns what :func:`jaxqnav.training.run_agents` returns
@@ -15,8 +15,8 @@ supports (:func:`unsupported` names the first field that is not):
   which sets that probability, and any number of obstacles);
 * epsilon-greedy with a constant epsilon or any epsilon schedule (its value per episode is
   computed before the kernel runs by the JAX path's own ``schedule_value``, the same bits),
-  jaxqnav's random tie-breaking, a constant Q
-  init (``q_init_low == q_init_high``), ``lam = 0``, ``track_memory="off"``;
+  jaxqnav's random tie-breaking, a constant or random (``q_init_low < q_init_high``) Q init,
+  ``lam = 0``, ``track_memory="off"``;
 * the averaged table (``q_mean``), the packed episode metrics, auto-reset, truncation at
   ``max_steps`` and per-agent episode limits (no snapshots).
 
@@ -53,9 +53,10 @@ ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
 _MOTIONS = {"static": 0, "teleport": 1}
 _SAMPLINGS = {"full": 0, "marginal": 1}
 # XLA:CPU's fused multiply-adds in the JAX step (bit 1: TD target, 2: Q update, 4: the
-# average's correction; see grid_qlearning.cc). Found by comparing with the JAX path: all
-# three are contracted (any other choice differs in the last bits within a few episodes).
-_FMA = 7
+# average's correction, 8: the random Q init low + (high - low) * u; see grid_qlearning.cc).
+# Found by comparing with the JAX path: all four are contracted (any other choice differs in
+# the last bits within a few episodes; the init in the first table, tests/test_kernels.py).
+_FMA = 15
 
 _lock = threading.Lock()
 _state: dict = {}
@@ -233,11 +234,6 @@ def unsupported(env, hp) -> str | None:
             return f"{field}: must be concrete (not traced) for the native kernel: it selects the code path"
         if not ok(value):
             return f"{field}: the native kernel supports {wanted} only"
-    low, high = _concrete(hp.q_init_low), _concrete(hp.q_init_high)
-    if low is None or high is None:
-        return "q_init_low, q_init_high: must be concrete (not traced) for the native kernel"
-    if np.any(np.broadcast_arrays(low, high)[0] != np.broadcast_arrays(low, high)[1]):
-        return "q_init_high: the native kernel supports a constant Q init (q_init_low == q_init_high) only"
     return None
 
 
@@ -265,7 +261,8 @@ def _per_agent(name, value, n, dtype, tail=()):
 
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
                       isa: str = "auto", threads: int = 0, checked: bool = False, q_mean: bool = True,
-                      keep_q: bool = True, epsilon_schedules: tuple | None = None):
+                      keep_q: bool = True, epsilon_schedules: tuple | None = None,
+                      random_q_init: bool | None = None):
     """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
     :class:`~jaxqnav.training.TrainOutput`, bit for bit; no snapshots).
 
@@ -292,6 +289,10 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         ``constant`` occurs, each agent's epsilon per episode is computed here with
         :func:`jaxqnav.learning.schedules.schedule_value`, as the JAX path computes it at
         each step, and passed to the kernel as a ``[B, E]`` table.
+      random_q_init: draw the initial table uniformly in ``[q_init_low, q_init_high)`` as
+        :func:`jaxqnav.training.init_agent` does (``Variant.random_q_init``; None: where
+        ``q_init_low != q_init_high`` for some agent, always when they are traced); else
+        every entry is ``q_init_low``.
       keep_q: return the tables; without them (``q_mean`` must then be False) each
         kernel thread learns in a table of its own that stays in cache, the output's
         ``q`` and ``q_mean`` are None and only the metrics come back.
@@ -356,7 +357,8 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
             raise ValueError(f"{name}: off the grid")
     fields = [("alpha", hp.alpha), ("gamma", hp.gamma), ("epsilon", hp.epsilon), ("q_init_low", hp.q_init_low),
               ("reward_goal", p["reward_goal"]), ("reward_collision", p["reward_collision"]),
-              ("reward_step", p["reward_step"]), ("move_probability", p["move_probability"])]
+              ("reward_step", p["reward_step"]), ("move_probability", p["move_probability"]),
+              ("q_init_high", hp.q_init_high)]
     fparams = jnp.stack([_per_agent(name, v, n, jnp.float32) for name, v in fields], axis=-1)
     max_steps = _per_agent("max_steps", hp.max_steps, n, jnp.int32)
     ms = _concrete(max_steps)
@@ -386,6 +388,10 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
             lambda count: schedule_value(kind, init, end, decay, length, count, epsilon_schedules))(episodes)
         eps_table = jax.vmap(one)(*per_agent).astype(jnp.float32)
 
+    if random_q_init is None:
+        low, high = _concrete(hp.q_init_low), _concrete(hp.q_init_high)
+        random_q_init = low is None or high is None or bool(np.any(np.asarray(low) != np.asarray(high)))
+
     blocked_threshold = 0
     if spec.obstacle_sampling == "marginal":
         # GridWorld._move_robot's threshold on the step's word 0, computed the same way
@@ -409,7 +415,8 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
                           overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
                           isa=np.int64(ISAS[isa]), threads=np.int64(threads),
                           sampling=np.int64(_SAMPLINGS[spec.obstacle_sampling]),
-                          blocked_threshold=np.int64(blocked_threshold))
+                          blocked_threshold=np.int64(blocked_threshold),
+                          random_init=np.int64(bool(random_q_init)))
     if not keep_q:
         q = mean = None
     elif not q_mean:

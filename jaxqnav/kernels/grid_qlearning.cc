@@ -54,6 +54,7 @@ constexpr int kMarginal = 1;
 constexpr int kFmaTd = 1;
 constexpr int kFmaQ = 2;
 constexpr int kFmaLag = 4;
+constexpr int kFmaInit = 8;  // the random Q init low + (high - low) * u
 
 enum Isa { kAuto = 0, kPortable = 1, kAvx2 = 2, kAvx512 = 3 };
 
@@ -64,10 +65,12 @@ struct Config {
   int track_mean;              // the averaged table's correction is kept (q_mean returned)
   int keep_q;                  // the tables are returned (else each thread learns in its scratch)
   int eps_table;               // epsilon per episode from a [N, E] table (a schedule), else constant
+  int random_init;             // Q init uniform in [q_init_low, q_init_high) (training.init_agent)
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
-constexpr int kFloatParams = 8;  // alpha, gamma, epsilon, q_init, reward_goal, reward_collision, reward_step, move_p
+// alpha, gamma, epsilon, q_init (low), reward_goal, reward_collision, reward_step, move_p, q_init_high
+constexpr int kFloatParams = 9;
 constexpr int kIntParams = 4;    // max_steps, limit, start cell, goal cell
 constexpr int kMaxLanes = 16;
 
@@ -76,6 +79,7 @@ struct LaneInputs {
   int32_t limit[kMaxLanes], max_steps[kMaxLanes], start[kMaxLanes], goal[kMaxLanes];
   float alpha[kMaxLanes], gamma[kMaxLanes], epsilon[kMaxLanes], q_init[kMaxLanes];
   float reward_goal[kMaxLanes], reward_collision[kMaxLanes], reward_step[kMaxLanes], move_probability[kMaxLanes];
+  float q_init_high[kMaxLanes];
 };
 
 struct Scratch {
@@ -169,6 +173,7 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
     in.reward_collision[l] = f[5];
     in.reward_step[l] = f[6];
     in.move_probability[l] = f[7];
+    in.q_init_high[l] = f[8];
     in.max_steps[l] = i[0];
     in.limit[l] = l < n ? i[1] : 0;
     in.start[l] = i[2];
@@ -247,7 +252,7 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
                                     ffi::ResultBuffer<ffi::S32> metrics, int64_t height, int64_t width,
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
                                     int64_t isa, int64_t threads, int64_t sampling,
-                                    int64_t blocked_threshold) {
+                                    int64_t blocked_threshold, int64_t random_init) {
   if (height < 2 || width < 2 || height * width > 65535)
     return ffi::Error::InvalidArgument("grid_qlearning: height, width out of range");
   const int64_t S = height * width, A = 4;
@@ -288,7 +293,7 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   Problem p;
   p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
                  (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
-                 q->element_count() != 0, epsilon.element_count() != 0};
+                 q->element_count() != 0, epsilon.element_count() != 0, (int)(random_init != 0)};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
@@ -329,7 +334,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("isa")
                                   .Attr<int64_t>("threads")
                                   .Attr<int64_t>("sampling")            // 0 full, 1 marginal
-                                  .Attr<int64_t>("blocked_threshold"));  // marginal: uint32 threshold
+                                  .Attr<int64_t>("blocked_threshold")  // marginal: uint32 threshold
+                                  .Attr<int64_t>("random_init"));       // Q init uniform in [low, high)
 
 // The kernel's word limit: `agents` lanes x `steps` agent-steps of `n_words` words each, in
 // groups of lanes shared among `threads` threads (0: one per core) with the instruction set

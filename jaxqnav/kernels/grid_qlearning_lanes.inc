@@ -240,9 +240,30 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     move_p[l] = in.move_probability[l];
     lane_q[l] = l * S * A;
     lane_map[l] = l * S;
-    float q0 = in.q_init[l];
-    for (int i = 0; i < S * A; ++i) q[l * S * A + i] = q0;
+    if (!cfg.random_init) {
+      float q0 = in.q_init[l];
+      for (int i = 0; i < S * A; ++i) q[l * S * A + i] = q0;
+    }
     // lag stays 0 (zeroed by the caller)
+  }
+  if (cfg.random_init) {
+    // training.init_agent: words 0..S*A-1 of the key fold_in(agent key, 0xFFFFFFFF), entry i
+    // = low + (high - low) * uniform_unit(word i); here JQ_W entries of one lane at a time
+    VU ik0, ik1;
+    fold_words(ak0, ak1, splat_u(0xFFFFFFFFu), &ik0, &ik1);
+    VU iota;
+    for (int l = 0; l < JQ_W; ++l) iota[l] = l;
+    for (int l = 0; l < JQ_W; ++l) {
+      const VU k0 = splat_u(ik0[l]), k1 = splat_u(ik1[l]);
+      const VF low = splat_f(in.q_init[l]), span = splat_f(in.q_init_high[l] - in.q_init[l]);
+      float* ql = q + (size_t)l * S * A;
+      for (int i0 = 0; i0 < S * A; i0 += JQ_W) {
+        VF u = uniform_unit(keyed_mix32(k0 + (iota + (uint32_t)i0) * kWeyl, k1));
+        VF v = (cfg.fma & kFmaInit) ? fmadd(span, u, low) : low + span * u;
+        const int m = std::min(JQ_W, S * A - i0);
+        std::memcpy(ql + i0, &v, sizeof(float) * m);
+      }
+    }
   }
 
   // init_agent
