@@ -33,6 +33,7 @@ def _same(a: dict, b: dict):
     ("TeleportGrid-10x10", dict(obstacle_sampling="marginal")),
     ("TeleportGrid-10x10", dict(obstacle_sampling="marginal", obstacle_overlap=True)),
     ("StaticGrid-20x20", dict(connectivity=4)),
+    ("StaticGrid-20x20", {}),  # seed 002's world: 8-connected
 ])
 def test_train_is_the_same_bits_on_both_backends(name, overrides):
     env, params = jq.make(name, **overrides)
@@ -111,7 +112,7 @@ def test_auto_picks_the_kernel_only_where_it_runs(teleport):
     (dict(rule="sarsa"), {}, "rule: the native kernel implements 'q_learning' only"),
     (dict(exploration="boltzmann"), {}, "exploration: the native kernel supports 'epsilon_greedy' only"),
     (dict(lam=0.5), {}, "lam: the native kernel supports 0 only"),
-    ({}, dict(connectivity=8), "connectivity: the native kernel supports 4"),
+    ({}, dict(motion="wander"), "motion: the native kernel supports \\['static', 'teleport'\\]"),
 ])
 def test_native_where_it_cannot_run_is_a_one_line_error(hp, overrides, message):
     env, params = jq.make("TeleportGrid-10x10", **overrides)

@@ -25,13 +25,22 @@ B, E = 40, 30
 METRICS = ("return", "length", "success", "collisions")
 
 
-def _static_env():
+def _wall_map():
     m = np.zeros((8, 8), bool)
     m[2, 1:6] = True
     m[5, 3:8] = True
     m[6, 1] = True
-    return jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=8, width=8, obstacle_map=m,
-                   start=(0, 0), goal=(7, 7))
+    return m
+
+
+def _static_env(**kw):
+    return jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=8, width=8, obstacle_map=_wall_map(),
+                   start=(0, 0), goal=(7, 7), **kw)
+
+
+def _walled_env(**kw):
+    return jq.make("TeleportGrid-10x10", height=8, width=8, n_obstacles=6, walls=True, obstacle_map=_wall_map(),
+                   start=(0, 0), goal=(7, 7), **kw)
 
 
 ENVS = {
@@ -53,6 +62,20 @@ ENVS = {
     # more than the 256 distinct obstacles full sampling allows (no layout is drawn)
     "marginal_many": lambda: jq.make("TeleportGrid-10x10", height=18, width=18, n_obstacles=300,
                                      obstacle_sampling="marginal", start=(0, 0), goal=(17, 17)),
+    # 8-connectivity (seed 002): the diagonals, both diagonal rules, a diagonal move's own reward
+    "teleport8_distinct": lambda: jq.make("TeleportGrid-10x10", connectivity=8),
+    "teleport8_overlap_no_cut": lambda: jq.make("TeleportGrid-10x10", connectivity=8, obstacle_overlap=True,
+                                                diagonal_rule="no_corner_cutting"),
+    "teleport8_dense_no_cut": lambda: jq.make("TeleportGrid-10x10", height=6, width=6, n_obstacles=12,
+                                              connectivity=8, diagonal_rule="no_corner_cutting",
+                                              reward_diagonal_step=-0.3),
+    "static8_no_cut": lambda: _static_env(connectivity=8, diagonal_rule="no_corner_cutting"),
+    "static8_cut": lambda: _static_env(connectivity=8, reward_diagonal_step=-2.0),
+    "marginal8": lambda: jq.make("TeleportGrid-10x10", connectivity=8, obstacle_sampling="marginal"),
+    # a text map's fixed walls beside teleporting obstacles (GridSpec.walls), 4 and 8 connected
+    "teleport_walls": lambda: _walled_env(),
+    "teleport8_walls_no_cut": lambda: _walled_env(connectivity=8, diagonal_rule="no_corner_cutting"),
+    "marginal_walls": lambda: _walled_env(obstacle_sampling="marginal"),
 }
 MARGINAL = sorted(name for name in ENVS if name.startswith("marginal"))
 
@@ -121,7 +144,8 @@ def test_equal_to_jax_path(name):
 def test_every_instruction_set_equal(isa):
     if not _isa_ok(isa):
         pytest.skip(f"this CPU lacks {isa}")
-    for name in ("teleport_distinct", "static_map", "marginal_distinct", "marginal_overlap", "marginal_dense"):
+    for name in ("teleport_distinct", "static_map", "marginal_distinct", "marginal_overlap", "marginal_dense",
+                 "teleport8_dense_no_cut", "teleport_walls"):
         _assert_identical(_native(name, isa=isa, threads=1), _reference(name))
 
 
@@ -245,7 +269,6 @@ def test_jit_and_vmap():
 
 
 @pytest.mark.parametrize("override, field", [
-    (dict(connectivity=8), "connectivity"),
     (dict(motion="wander"), "motion"),
     (dict(observation="cell+neighbours"), "observation"),
 ])

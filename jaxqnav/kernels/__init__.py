@@ -7,7 +7,8 @@ supports (:func:`unsupported` names the first field that is not):
 
 * ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles) or ``"teleport"``
   (``TeleportGrid-10x10``: the layout re-drawn with probability ``move_probability`` after
-  every step), ``connectivity=4``, ``observation="cell"``, ``walls=False``;
+  every step), ``connectivity`` 4 or 8 with either ``diagonal_rule``, ``observation="cell"``,
+  the fixed walls of a text map beside teleporting obstacles (``walls=True``);
   ``obstacle_sampling="full"`` with distinct (``obstacle_overlap=False``, at most 256
   obstacles) or independent (``True``) obstacles, or ``obstacle_sampling="marginal"``
   (teleport only: one word per step says whether the target is blocked, compared with
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import shutil
 import subprocess
@@ -208,15 +210,11 @@ def unsupported(env, hp) -> str | None:
     spec = env.spec
     if spec.motion not in _MOTIONS:
         return f"motion: the native kernel supports {sorted(_MOTIONS)}, got {spec.motion!r}"
-    if spec.connectivity != 4:
-        return f"connectivity: the native kernel supports 4, got {spec.connectivity}"
     if spec.observation != "cell":
         return f"observation: the native kernel supports 'cell', got {spec.observation!r}"
     if spec.obstacle_sampling not in _SAMPLINGS:
         return (f"obstacle_sampling: the native kernel supports {sorted(_SAMPLINGS)}, "
                 f"got {spec.obstacle_sampling!r}")
-    if spec.walls:
-        return "walls: the native kernel does not support walls with moving obstacles"
     if spec.motion == "teleport" and spec.obstacle_sampling == "full" and not spec.obstacle_overlap \
             and spec.n_obstacles > 256:
         return f"n_obstacles: at most 256 distinct obstacles in the native kernel, got {spec.n_obstacles}"
@@ -239,7 +237,7 @@ def unsupported(env, hp) -> str | None:
 
 # ------------------------------------------------------------------------- call
 _PARAM_FIELDS = ("start", "goal", "obstacle_map", "reward_goal", "reward_collision", "reward_step",
-                 "move_probability")
+                 "reward_diagonal_step", "move_probability")
 
 
 def _per_agent(name, value, n, dtype, tail=()):
@@ -359,13 +357,17 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
               ("reward_goal", p["reward_goal"]), ("reward_collision", p["reward_collision"]),
               ("reward_step", p["reward_step"]), ("move_probability", p["move_probability"]),
               ("q_init_high", hp.q_init_high)]
-    fparams = jnp.stack([_per_agent(name, v, n, jnp.float32) for name, v in fields], axis=-1)
+    columns = [_per_agent(name, v, n, jnp.float32) for name, v in fields]
+    # grid.diagonal_step_reward per agent: reward_diagonal_step, or sqrt(2) * reward_step when NaN
+    diagonal = _per_agent("reward_diagonal_step", p["reward_diagonal_step"], n, jnp.float32)
+    columns.append(jnp.where(jnp.isnan(diagonal), jnp.float32(math.sqrt(2.0)) * columns[6], diagonal))
+    fparams = jnp.stack(columns, axis=-1)
     max_steps = _per_agent("max_steps", hp.max_steps, n, jnp.int32)
     ms = _concrete(max_steps)
     if ms is not None and ms.min() < 1:
         raise ValueError("max_steps: must be >= 1")
     iparams = jnp.stack([max_steps, limits, start_cell, goal_cell], axis=-1)
-    if spec.motion == "static":
+    if spec.motion == "static" or spec.walls:
         omap = _per_agent("obstacle_map", jnp.asarray(p["obstacle_map"]).astype(jnp.uint8).reshape(
             np.shape(p["obstacle_map"])[:-2] + (h * w,)), n, jnp.uint8, (h * w,))
     else:
@@ -416,7 +418,9 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
                           isa=np.int64(ISAS[isa]), threads=np.int64(threads),
                           sampling=np.int64(_SAMPLINGS[spec.obstacle_sampling]),
                           blocked_threshold=np.int64(blocked_threshold),
-                          random_init=np.int64(bool(random_q_init)))
+                          random_init=np.int64(bool(random_q_init)), n_actions=np.int64(a),
+                          no_corner_cutting=np.int64(spec.diagonal_rule == "no_corner_cutting"),
+                          walls=np.int64(bool(spec.walls) and spec.motion != "static"))
     if not keep_q:
         q = mean = None
     elif not q_mean:

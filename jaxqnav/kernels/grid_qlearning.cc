@@ -66,11 +66,15 @@ struct Config {
   int keep_q;                  // the tables are returned (else each thread learns in its scratch)
   int eps_table;               // epsilon per episode from a [N, E] table (a schedule), else constant
   int random_init;             // Q init uniform in [q_init_low, q_init_high) (training.init_agent)
+  int n_actions;               // 4, or 8 (connectivity 8: the diagonals)
+  int no_corner_cutting;       // diagonal_rule "no_corner_cutting" (8 actions)
+  int walls;                   // GridSpec.walls: the map's fixed walls beside teleporting obstacles
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
-// alpha, gamma, epsilon, q_init (low), reward_goal, reward_collision, reward_step, move_p, q_init_high
-constexpr int kFloatParams = 9;
+// alpha, gamma, epsilon, q_init (low), reward_goal, reward_collision, reward_step, move_p,
+// q_init_high, the diagonal move's reward (grid.diagonal_step_reward)
+constexpr int kFloatParams = 10;
 constexpr int kIntParams = 4;    // max_steps, limit, start cell, goal cell
 constexpr int kMaxLanes = 16;
 
@@ -79,7 +83,7 @@ struct LaneInputs {
   int32_t limit[kMaxLanes], max_steps[kMaxLanes], start[kMaxLanes], goal[kMaxLanes];
   float alpha[kMaxLanes], gamma[kMaxLanes], epsilon[kMaxLanes], q_init[kMaxLanes];
   float reward_goal[kMaxLanes], reward_collision[kMaxLanes], reward_step[kMaxLanes], move_probability[kMaxLanes];
-  float q_init_high[kMaxLanes];
+  float q_init_high[kMaxLanes], reward_diagonal[kMaxLanes];
 };
 
 struct Scratch {
@@ -142,7 +146,7 @@ struct Problem {
   const uint32_t* keys;     // [N, 2]
   const float* fparams;     // [N, kFloatParams]
   const int32_t* iparams;   // [N, kIntParams]
-  const uint8_t* map;       // [N, S] (static) or unused
+  const uint8_t* map;       // [N, S] (static, or the walls) or unused
   const float* eps;         // [N, E] epsilon per episode (cfg.eps_table) or unused
   float* q;                 // [N, S, A] (nullptr: not returned)
   float* lag;               // [N, S, A]: the correction, then q_mean (nullptr: not tracked)
@@ -154,7 +158,7 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
                           std::vector<float>& tlag, std::vector<int32_t>& tmet, std::vector<int32_t>& map,
                           std::vector<float>& eps) {
   const int lanes = lanes_of(isa);
-  const int S = p.cfg.height * p.cfg.width, A = 4, E = p.cfg.num_episodes;
+  const int S = p.cfg.height * p.cfg.width, A = p.cfg.n_actions, E = p.cfg.num_episodes;
   const int64_t first = group * lanes;
   const int n = (int)std::min<int64_t>(lanes, p.n_agents - first);
   LaneInputs in;
@@ -174,11 +178,12 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
     in.reward_step[l] = f[6];
     in.move_probability[l] = f[7];
     in.q_init_high[l] = f[8];
+    in.reward_diagonal[l] = f[9];
     in.max_steps[l] = i[0];
     in.limit[l] = l < n ? i[1] : 0;
     in.start[l] = i[2];
     in.goal[l] = i[3];
-    if (p.cfg.motion == kStatic)
+    if (p.cfg.motion == kStatic || p.cfg.walls)
       for (int c = 0; c < S; ++c) map[(size_t)l * S + c] = p.map[a * S + c];
     if (p.cfg.eps_table) std::memcpy(eps.data() + (size_t)l * E, p.eps + a * E, sizeof(float) * E);
   }
@@ -193,10 +198,18 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   int32_t* met = n == lanes ? p.metrics + first * E * 4 : tmet.data();
   if (mean) std::memset(lag, 0, sizeof(float) * (size_t)lanes * S * A);
   std::memset(met, 0, sizeof(int32_t) * (size_t)lanes * E * 4);
+  const bool eight = A == 8;
   switch (isa) {
-    case kAvx512: avx512::run_group(p.cfg, in, q, lag, met, scratch); break;
-    case kAvx2: avx2::run_group(p.cfg, in, q, lag, met, scratch); break;
-    default: portable::run_group(p.cfg, in, q, lag, met, scratch); break;
+    case kAvx512:
+      eight ? avx512::run_group<8>(p.cfg, in, q, lag, met, scratch) : avx512::run_group<4>(p.cfg, in, q, lag, met, scratch);
+      break;
+    case kAvx2:
+      eight ? avx2::run_group<8>(p.cfg, in, q, lag, met, scratch) : avx2::run_group<4>(p.cfg, in, q, lag, met, scratch);
+      break;
+    default:
+      eight ? portable::run_group<8>(p.cfg, in, q, lag, met, scratch)
+            : portable::run_group<4>(p.cfg, in, q, lag, met, scratch);
+      break;
   }
   // training.finish: q_mean = q + lag / max(limit, 1), which XLA:CPU compiles as one fused
   // multiply-add with the reciprocal, fma(lag, 1 / max(limit, 1), q) (matched bit for bit)
@@ -215,7 +228,7 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
 
 static void run_all(const Problem& p, int isa, int threads) {
   const int lanes = lanes_of(isa);
-  const int S = p.cfg.height * p.cfg.width, A = 4, E = p.cfg.num_episodes;
+  const int S = p.cfg.height * p.cfg.width, A = p.cfg.n_actions, E = p.cfg.num_episodes;
   const int64_t groups = (p.n_agents + lanes - 1) / lanes;
   if (threads <= 0) threads = (int)std::max(1u, std::thread::hardware_concurrency());
   threads = (int)std::max<int64_t>(1, std::min<int64_t>(threads, groups));
@@ -223,7 +236,7 @@ static void run_all(const Problem& p, int isa, int threads) {
   auto worker = [&]() {
     std::vector<float> tq((size_t)lanes * S * A), tlag(p.cfg.track_mean ? (size_t)lanes * S * A : 0);
     std::vector<int32_t> tmet((size_t)lanes * E * 4);
-    std::vector<int32_t> map(p.cfg.motion == kStatic ? (size_t)lanes * S : 1);
+    std::vector<int32_t> map(p.cfg.motion == kStatic || p.cfg.walls ? (size_t)lanes * S : 1);
     std::vector<float> eps(p.cfg.eps_table ? (size_t)lanes * E : 1);
     for (int64_t g; (g = next.fetch_add(1)) < groups;) run_one_group(p, isa, g, tq, tlag, tmet, map, eps);
   };
@@ -252,10 +265,17 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
                                     ffi::ResultBuffer<ffi::S32> metrics, int64_t height, int64_t width,
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
                                     int64_t isa, int64_t threads, int64_t sampling,
-                                    int64_t blocked_threshold, int64_t random_init) {
+                                    int64_t blocked_threshold, int64_t random_init, int64_t n_actions,
+                                    int64_t no_corner_cutting, int64_t walls) {
   if (height < 2 || width < 2 || height * width > 65535)
     return ffi::Error::InvalidArgument("grid_qlearning: height, width out of range");
-  const int64_t S = height * width, A = 4;
+  if (n_actions != 4 && n_actions != 8)
+    return ffi::Error::InvalidArgument("grid_qlearning: n_actions must be 4 or 8");
+  if (no_corner_cutting && (n_actions != 8 || sampling != kFull))
+    return ffi::Error::InvalidArgument("grid_qlearning: no_corner_cutting needs 8 actions and full sampling");
+  if (walls && motion != kTeleport)
+    return ffi::Error::InvalidArgument("grid_qlearning: walls are for teleporting obstacles (a static map has its own)");
+  const int64_t S = height * width, A = n_actions;
   if (motion != kStatic && motion != kTeleport)
     return ffi::Error::InvalidArgument("grid_qlearning: motion must be 0 (static) or 1 (teleport)");
   if (sampling != kFull && sampling != kMarginal)
@@ -280,7 +300,7 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
       ((int64_t)q_mean->element_count() != N * S * A && q_mean->element_count() != 0) ||
       (q->element_count() == 0 && q_mean->element_count() != 0) ||
       (int64_t)metrics->element_count() != N * E * 4 ||
-      (motion == kStatic && (int64_t)map.element_count() != N * S) ||
+      ((motion == kStatic || walls) && (int64_t)map.element_count() != N * S) ||
       ((int64_t)epsilon.element_count() != N * E && epsilon.element_count() != 0))
     return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
   if (N == 0) return ffi::Error::Success();
@@ -293,7 +313,8 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   Problem p;
   p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
                  (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
-                 q->element_count() != 0, epsilon.element_count() != 0, (int)(random_init != 0)};
+                 q->element_count() != 0, epsilon.element_count() != 0, (int)(random_init != 0),
+                 (int)n_actions, (int)(no_corner_cutting != 0), (int)(walls != 0)};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
@@ -320,7 +341,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Arg<ffi::Buffer<ffi::U32>>()  // keys [N, 2]
                                   .Arg<ffi::Buffer<ffi::F32>>()  // fparams [N, 8]
                                   .Arg<ffi::Buffer<ffi::S32>>()  // iparams [N, 4]
-                                  .Arg<ffi::Buffer<ffi::U8>>()   // map [N, S] (static) or [N, 1]
+                                  .Arg<ffi::Buffer<ffi::U8>>()   // map [N, S] (static, walls) or [N, 1]
                                   .Arg<ffi::Buffer<ffi::F32>>()  // epsilon [N, E] (a schedule) or [0]
                                   .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A], or [0]: not returned
                                   .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A], or [0]: not tracked
@@ -335,7 +356,10 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("threads")
                                   .Attr<int64_t>("sampling")            // 0 full, 1 marginal
                                   .Attr<int64_t>("blocked_threshold")  // marginal: uint32 threshold
-                                  .Attr<int64_t>("random_init"));       // Q init uniform in [low, high)
+                                  .Attr<int64_t>("random_init")         // Q init uniform in [low, high)
+                                  .Attr<int64_t>("n_actions")           // 4 or 8
+                                  .Attr<int64_t>("no_corner_cutting")   // diagonal_rule (8 actions)
+                                  .Attr<int64_t>("walls"));             // GridSpec.walls (teleport)
 
 // The kernel's word limit: `agents` lanes x `steps` agent-steps of `n_words` words each, in
 // groups of lanes shared among `threads` threads (0: one per core) with the instruction set

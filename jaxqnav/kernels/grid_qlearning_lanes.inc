@@ -123,6 +123,23 @@ static JQ_INLINE void load_rows4(const float* base, VI idx, VF out[4]) {
 #endif
 }
 
+// The NA action values of each lane's row (the 4-action rows with load_rows4, else gathers).
+template <int NA>
+static JQ_INLINE void load_rows(const float* base, VI idx, VF (&out)[NA]) {
+  if constexpr (NA == 4) {
+    load_rows4(base, idx, out);
+  } else {
+    for (int a = 0; a < NA; ++a) out[a] = gather_f(base, idx + a);
+  }
+}
+
+template <int NA>
+static JQ_INLINE VF row_max(const VF (&v)[NA]) {
+  VF best = v[0];
+  for (int a = 1; a < NA; ++a) best = best > v[a] ? best : v[a];  // exact: the order does not matter
+  return best;
+}
+
 static JQ_INLINE void scatter_f(float* base, VI idx, VF value, VI mask) {
 #if defined(JQ_ISA_AVX512)
   __mmask16 m = _mm512_cmpneq_epi32_mask((__m512i)mask, _mm512_setzero_si512());
@@ -151,21 +168,21 @@ static JQ_INLINE VI vmin_i(VI a, VI b) { return a < b ? a : b; }
 static JQ_INLINE VI vmax_i(VI a, VI b) { return a > b ? a : b; }
 
 // ---------------------------------------------------------------- envs/grid.py
-// Whether the (on-grid) cell `tc` holds an obstacle now: GridWorld._blocked_moves' test for
-// one target. The JAX path computes it for every action's target after each step and keeps
-// the bitmask; only the chosen action's bit is ever read (observation "cell", no track
-// memory), and the layout it reads (key, anchor) is still the state's at the next step, so
-// the kernel tests that one target there instead: the same words, the same answer.
-static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_map, VI tc, VU lk0, VU lk1, VI anchor,
-                          VI goal) {
-  if (cfg.motion == kStatic) return gather_i(scratch.map, lane_map + tc) != 0;
+// Whether the teleport layout (key lk, anchor) has an obstacle on each cell tcs[m]: the
+// layout's words are drawn once for the M cells.
+template <int M>
+static JQ_INLINE void layout_hits(const Config& cfg, const Scratch& scratch, const VI (&tcs)[M], VU lk0, VU lk1,
+                                  VI anchor, VI goal, VI (&hit)[M]) {
   const int k = cfg.n_obstacles;
   const int n = cfg.height * cfg.width - 2;
   VI lo = vmin_i(anchor, goal), hi = vmax_i(anchor, goal);
   // the index of tc among the n cells other than lo and hi (in increasing order); the
   // layout's cells are exactly those n cells' images of the drawn indices
-  VI j = tc + (tc > lo) + (tc > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
-  VI hit = splat_i(0);
+  VI j[M];
+  for (int m = 0; m < M; ++m) {
+    j[m] = tcs[m] + (tcs[m] > lo) + (tcs[m] > hi);  // masks are -1: tc - [tc > lo] - [tc > hi]
+    hit[m] = splat_i(0);
+  }
   if (!cfg.overlap) {
     // _distinct_cells: R. Floyd's algorithm on the K words of the layout key; draw i picks
     // t_i uniform in [0, n-K+i] and takes n-K+i instead when t_i was taken before. Whether
@@ -180,34 +197,66 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
     VI lane;
     for (int l = 0; l < JQ_W; ++l) lane[l] = l;
     const VI first_late = splat_i(n - k);
-    VI x = ((tc != anchor) & (tc != goal)) ? j : splat_i(-1);  // -1: never taken
-    VI last = splat_i(k - 1);  // draws 0..last may have taken x
-    VI live = splat_i(-1);
-    for (bool first = true;; first = false) {
-      VI found = splat_i(0);
-      if (first) {  // every draw may have taken x
+    for (int m = 0; m < M; ++m) {
+      VI x = ((tcs[m] != anchor) & (tcs[m] != goal)) ? j[m] : splat_i(-1);  // -1: never taken
+      VI last = splat_i(k - 1);  // draws 0..last may have taken x
+      VI live = splat_i(-1);
+      for (bool first = true;; first = false) {
+        VI found = splat_i(0);
+        if (first) {  // every draw may have taken x
 #pragma GCC unroll 4
-        for (int i = 0; i < k; ++i) found = found | (t[i] == x);
-      } else {
+          for (int i = 0; i < k; ++i) found = found | (t[i] == x);
+        } else {
 #pragma GCC unroll 4
-        for (int i = 0; i < k; ++i) found = found | ((t[i] == x) & (splat_i(i) <= last));
+          for (int i = 0; i < k; ++i) found = found | ((t[i] == x) & (splat_i(i) <= last));
+        }
+        hit[m] = hit[m] | (live & found);
+        live = live & ~found & (x >= first_late);
+        if (!any(live)) break;
+        VI draw = live ? x - first_late : splat_i(0);
+        VI next = gather_i((const int32_t*)t, draw * JQ_W + lane);
+        x = live ? next : x;
+        last = live ? draw - 1 : last;
       }
-      hit = hit | (live & found);
-      live = live & ~found & (x >= first_late);
-      if (!any(live)) break;
-      VI draw = live ? x - first_late : splat_i(0);
-      VI next = gather_i((const int32_t*)t, draw * JQ_W + lane);
-      x = live ? next : x;
-      last = live ? draw - 1 : last;
     }
   } else {
     // _layout_hits: the range of words that map to index j, tested against every word
-    VU lower = (VU)gather_i((const int32_t*)scratch.thresholds, j);
-    VU width = (VU)gather_i((const int32_t*)scratch.thresholds, j + 1) - lower;
+    VU lower[M], width[M];
+    for (int m = 0; m < M; ++m) {
+      lower[m] = (VU)gather_i((const int32_t*)scratch.thresholds, j[m]);
+      width[m] = (VU)gather_i((const int32_t*)scratch.thresholds, j[m] + 1) - lower[m];
+    }
 #pragma GCC unroll 4
-    for (int i = 0; i < k; ++i) hit = hit | (VI)((stream_word(lk0, lk1, i) - lower) < width);
+    for (int i = 0; i < k; ++i) {
+      VU w = stream_word(lk0, lk1, i);
+      for (int m = 0; m < M; ++m) hit[m] = hit[m] | (VI)((w - lower[m]) < width[m]);
+    }
   }
-  return hit & (tc != anchor) & (tc != goal);
+  for (int m = 0; m < M; ++m) hit[m] = hit[m] & (tcs[m] != anchor) & (tcs[m] != goal);
+}
+
+// Whether each (on-grid) cell tcs[m] holds an obstacle now: GridWorld._blocked_moves' test
+// for one target (M = 1), or for a diagonal's target and the two orthogonal cells it passes
+// (M = 3, diagonal_rule "no_corner_cutting"). The JAX path computes it for every action's
+// target after each step and keeps the bitmask; only the chosen action's bit is ever read
+// (observation "cell", no track memory), and the layout it reads (key, anchor) is still the
+// state's at the next step, so the kernel tests the chosen action's cells there instead: the
+// same words, the same answer. Marginal sampling has no layout (the step's word decides, in
+// the caller): only the walls are tested here.
+template <int M>
+static JQ_INLINE void occupied(const Config& cfg, const Scratch& scratch, VI lane_map, const VI (&tcs)[M], VU lk0,
+                               VU lk1, VI anchor, VI goal, VI (&out)[M]) {
+  if (cfg.motion == kStatic) {
+    for (int m = 0; m < M; ++m) out[m] = gather_i(scratch.map, lane_map + tcs[m]) != 0;
+    return;
+  }
+  if (cfg.sampling == kMarginal) {
+    for (int m = 0; m < M; ++m) out[m] = splat_i(0);
+  } else {
+    layout_hits<M>(cfg, scratch, tcs, lk0, lk1, anchor, goal, out);
+  }
+  if (cfg.walls)  // GridSpec.walls: the fixed walls of obstacle_map beside the moving obstacles
+    for (int m = 0; m < M; ++m) out[m] = out[m] | (gather_i(scratch.map, lane_map + tcs[m]) != 0);
 }
 
 // ------------------------------------------------------------------ the group
@@ -215,12 +264,14 @@ static JQ_INLINE VI occupied(const Config& cfg, const Scratch& scratch, VI lane_
 // (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back
 // (lag nullptr when cfg.track_mean is 0), metrics their [E, 4] rows, all already zeroed
 // except for what is written here.
+// NA: the number of actions (4, or 8 with the diagonals: GridWorld.action_deltas' order).
+template <int NA>
 static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* lag, int32_t* metrics,
                       Scratch& scratch) {
-  const int S = cfg.height * cfg.width, A = 4, E = cfg.num_episodes, K = cfg.n_obstacles;
+  const int S = cfg.height * cfg.width, A = NA, E = cfg.num_episodes, K = cfg.n_obstacles;
   VU ak0, ak1;
   VI limit, max_steps, start, goal, start_row, start_col;
-  VF alpha, gamma, epsilon, r_goal, r_coll, r_step, move_p;
+  VF alpha, gamma, epsilon, r_goal, r_coll, r_step, r_diag, move_p;
   VI lane_q, lane_map;
   for (int l = 0; l < JQ_W; ++l) {
     ak0[l] = in.key0[l];
@@ -237,6 +288,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     r_goal[l] = in.reward_goal[l];
     r_coll[l] = in.reward_collision[l];
     r_step[l] = in.reward_step[l];
+    r_diag[l] = in.reward_diagonal[l];
     move_p[l] = in.move_probability[l];
     lane_q[l] = l * S * A;
     lane_map[l] = l * S;
@@ -282,8 +334,8 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
   VI lane_eps;  // each lane's row of the epsilon table (cfg.eps_table)
   for (int l = 0; l < JQ_W; ++l) lane_eps[l] = l * E;
   if (cfg.eps_table) epsilon = gather_f(scratch.epsilon, lane_eps);
-  VF qrow[4];
-  load_rows4(q, lane_q + cell * A, qrow);
+  VF qrow[NA];
+  load_rows<NA>(q, lane_q + cell * A, qrow);
 
   const VI zero = splat_i(0);
   for (;;) {
@@ -297,17 +349,17 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     VU w0 = keyed_mix32(pk0, pk1);
     VU w1 = keyed_mix32(pk0 + kWeyl, pk1);
     VI explore = uniform_unit(w0) < epsilon;
-    VF best = vmax(vmax(vmax(qrow[0], qrow[1]), qrow[2]), qrow[3]);
-    VI tie[4];
+    VF best = row_max<NA>(qrow);
+    VI tie[NA];
     VI n_ties = zero;
-    for (int a = 0; a < 4; ++a) {
+    for (int a = 0; a < NA; ++a) {
       tie[a] = qrow[a] == best;
       n_ties = n_ties - tie[a];
     }
-    VI n = explore ? splat_i(4) : n_ties;
+    VI n = explore ? splat_i(NA) : n_ties;
     VI pick = uniform_index(w1, (VU)n);
     VI action = zero, rank = zero;
-    for (int a = 0; a < 4; ++a) {
+    for (int a = 0; a < NA; ++a) {
       VI cand = explore | tie[a];
       action = (cand & (rank == pick)) ? splat_i(a) : action;
       rank = rank - cand;
@@ -318,28 +370,49 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     // _agent_step / GridWorld._move_robot
     VI time1 = time + 1;
     VI truncated = time1 >= max_steps;
-    VI dr = (action == 0) - (action == 1);  // masks are -1: up -1, down +1
-    VI dc = (action == 2) - (action == 3);
+    // masks are -1: up -1, down +1, left -1, right +1 (ACTIONS_4, then ACTIONS_8's up_left,
+    // up_right, down_left, down_right)
+    VI dr, dc, diagonal = zero;
+    if (NA == 4) {
+      dr = (action == 0) - (action == 1);
+      dc = (action == 2) - (action == 3);
+    } else {
+      dr = ((action == 0) | (action == 4) | (action == 5)) - ((action == 1) | (action == 6) | (action == 7));
+      dc = ((action == 2) | (action == 4) | (action == 6)) - ((action == 3) | (action == 5) | (action == 7));
+      diagonal = action >= 4;
+    }
     VI trow = row + dr, tcol = col + dc;
     VI off = (trow < zero) | (trow >= splat_i(cfg.height)) | (tcol < zero) | (tcol >= splat_i(cfg.width));
     trow = vmax_i(vmin_i(trow, splat_i(cfg.height - 1)), zero);
     tcol = vmax_i(vmin_i(tcol, splat_i(cfg.width - 1)), zero);
     VI tc = trow * cfg.width + tcol;
     VI collision;
+    if (NA == 8 && cfg.no_corner_cutting) {
+      // _no_corner_cutting: a diagonal also needs the two orthogonal cells it passes free
+      // (on the grid whenever its target is; clipped, and then unread, when it is not)
+      const VI cells[3] = {tc, vmax_i(vmin_i(row + dr, splat_i(cfg.height - 1)), zero) * cfg.width + col,
+                           row * cfg.width + vmax_i(vmin_i(col + dc, splat_i(cfg.width - 1)), zero)};
+      VI occ[3];
+      occupied<3>(cfg, scratch, lane_map, cells, lk0, lk1, anchor, goal, occ);
+      collision = off | occ[0] | (diagonal & (occ[1] | occ[2]));
+    } else {
+      const VI cells[1] = {tc};
+      VI occ[1];
+      occupied<1>(cfg, scratch, lane_map, cells, lk0, lk1, anchor, goal, occ);
+      collision = off | occ[0];
+    }
     if (cfg.sampling == kMarginal) {
       // marginal sampling: no layout; the target (clipped onto the grid) is blocked when word 0
       // of the step key is below round(blocked_probability * 2**32), the goal never
       VU word = stream_word(ev0, ev1, 0);
-      VI hit = (VI)(word < splat_u(cfg.blocked_threshold)) & (tc != goal);
-      collision = off | hit;
-    } else {
-      collision = off | occupied(cfg, scratch, lane_map, tc, lk0, lk1, anchor, goal);
+      collision = collision | ((VI)(word < splat_u(cfg.blocked_threshold)) & (tc != goal));
     }
     VI nrow = collision ? row : trow;
     VI ncol = collision ? col : tcol;
     VI ncell = nrow * cfg.width + ncol;
     VI success = ncell == goal;
-    VF reward = collision ? r_coll : r_step + (success ? r_goal : splat_f(0.0f));
+    VF move_reward = NA == 8 ? (diagonal ? r_diag : r_step) : r_step;  // diagonal_step_reward
+    VF reward = collision ? r_coll : move_reward + (success ? r_goal : splat_f(0.0f));
     if (cfg.motion == kTeleport && cfg.sampling == kFull) {
       VU coin = stream_word(ev0, ev1, K);
       VI redraw = uniform_unit(coin) < move_p;
@@ -349,12 +422,12 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     }
 
     // Q-learning and the average table's correction
-    VF next[4];
-    load_rows4(q, lane_q + ncell * A, next);
-    VF best_next = vmax(vmax(vmax(next[0], next[1]), next[2]), next[3]);
+    VF next[NA];
+    load_rows<NA>(q, lane_q + ncell * A, next);
+    VF best_next = row_max<NA>(next);
     VF discount = gamma * (1.0f - (success ? splat_f(1.0f) : splat_f(0.0f)));
     VF q_sa = qrow[0];
-    for (int a = 1; a < 4; ++a) q_sa = action == a ? qrow[a] : q_sa;
+    for (int a = 1; a < NA; ++a) q_sa = action == a ? qrow[a] : q_sa;
     VF target = (cfg.fma & kFmaTd) ? fmadd(discount, best_next, reward) : reward + discount * best_next;
     VF td = target - q_sa;
     VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
@@ -388,7 +461,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     }
     // the row to act from next: Q(s', .) as gathered, with this update where s' == s
     VI same = ncell == cell;
-    for (int a = 0; a < 4; ++a) qrow[a] = (same & (action == a)) ? new_q : next[a];
+    for (int a = 0; a < NA; ++a) qrow[a] = (same & (action == a)) ? new_q : next[a];
     if (any(done)) {
       VU nk0, nk1;
       fold_words(ak0, ak1, (VU)(episode + 1), &nk0, &nk1);
@@ -409,9 +482,9 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
         lk1 = done ? nk1 : lk1;
         anchor = done ? start : anchor;
       }
-      VF fresh[4];
-      load_rows4(q, lane_q + start * A, fresh);
-      for (int a = 0; a < 4; ++a) qrow[a] = done ? fresh[a] : qrow[a];
+      VF fresh[NA];
+      load_rows<NA>(q, lane_q + start * A, fresh);
+      for (int a = 0; a < NA; ++a) qrow[a] = done ? fresh[a] : qrow[a];
     } else {
       time = time1;
       cell = ncell;
