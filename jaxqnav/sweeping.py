@@ -455,11 +455,14 @@ def _requested_workers(workers, n_agents, num_episodes, max_steps) -> int:
     return int(workers)
 
 
-def _chunk_agents(n_agents: int, budget: int, per_agent: int) -> int:
+def _chunk_agents(n_agents: int, budget: int, per_agent: int, backend: str = "jax") -> int:
     """Agents per chunk: what the memory budget holds, and no more than a
-    sixteenth of the sweep (that cap is never below 4,096 agents), so that a
-    long sweep saves its work and reports progress often."""
-    cap = max(4096, math.ceil(n_agents / 16))
+    sixteenth of the sweep (that cap is never below 4,096 agents, or
+    ``NATIVE_PROGRESS_MIN_AGENTS`` for the native kernel, whose agents are
+    faster and whose calls cost as much), so that a long sweep saves its work
+    and reports progress often."""
+    least = NATIVE_PROGRESS_MIN_AGENTS if backend == "native" else 4096
+    cap = max(least, math.ceil(n_agents / 16))
     return int(max(1, min(budget // per_agent, cap, n_agents)))
 
 
@@ -603,9 +606,9 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if chunk_agents is not None and (isinstance(chunk_agents, bool) or not isinstance(chunk_agents, (int, np.integer))
                                      or chunk_agents < 1):
         raise ValueError(f"chunk_agents: must be an integer >= 1, got {chunk_agents!r}")
-    chunk = int(chunk_agents) if chunk_agents is not None else _chunk_agents(n_agents, budget, per_agent)
     swept_names = tuple(n for n in names if n not in HPARAM_FIELDS) + tuple(per_seed)
     resolved = resolve_backend(backend, env, HParams(**stacked), variant, swept_names)
+    chunk = int(chunk_agents) if chunk_agents is not None else _chunk_agents(n_agents, budget, per_agent, resolved)
 
     manifest = _build_manifest(env, params, names, values, HParams() if hp is None else hp, key, num_seeds,
                                num_episodes, keep_q, n_agents, chunk, per_seed, metadata,
