@@ -734,8 +734,12 @@ def _envs(verbose: bool = False) -> int:
         from .backends import native_status
 
         ok, why = native_status()
-        print("native CPU kernel: " + ("built and loaded (the default trainer where it supports a sweep; "
-                                       "--backend jax for the JAX path)" if ok else
+        if ok:
+            from . import kernels
+
+            where = f"{kernels.library_origin()}, {kernels.native_isa()}: {kernels.library_path()}"
+        print("native CPU kernel: " + (f"loaded ({where}); the default trainer where it supports a sweep, "
+                                       "--backend jax for the JAX path" if ok else
                                        f"absent ({why}); every sweep runs on the JAX path"))
         hp, docs = HParams(), _attribute_docs(HParams)
         print("HParams (every field traced and sweepable: --set NAME=V1,V2):")

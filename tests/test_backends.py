@@ -156,7 +156,9 @@ except ValueError as err:
     native = str(err)
 print(ok, ds.attrs["training_backend"], "|", native)
 """
-    env = {**os.environ, "CXX": str(tmp_path / "no-compiler"), "JAXQNAV_KERNEL_CACHE": str(tmp_path / "cache")}
+    # (JAXQNAV_KERNEL_REBUILD: nor a kernel built at install, as on a machine that had no compiler then)
+    env = {**os.environ, "CXX": str(tmp_path / "no-compiler"), "JAXQNAV_KERNEL_CACHE": str(tmp_path / "cache"),
+           "JAXQNAV_KERNEL_REBUILD": "1"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     line = out.stdout.strip().splitlines()[-1]

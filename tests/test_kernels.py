@@ -356,3 +356,62 @@ def test_word_probe_draws_the_trainers_words(isa):
     assert kernels.word_rate(3, agents=64, steps=2) > 0
     with pytest.raises(ValueError, match="n_words: an integer >= 1"):
         kernels.word_rate(0)
+
+
+def test_the_kernel_built_at_install_is_used_only_where_it_fits():
+    """An installed package holds the library setup.py built (against the vendored FFI
+    headers); it is loaded when those headers are the installed jaxlib's, else the kernel is
+    rebuilt on first use and says why. (In a source checkout there is none: first use.)"""
+    from jaxqnav.kernels import _build
+
+    origin = kernels.library_origin()
+    installed = (_build.HERE / _build.INSTALLED_NAME).exists()
+    same_headers = _build.headers_digest(jax.ffi.include_dir()) == _build.headers_digest(_build.VENDORED_INCLUDE)
+    if installed and same_headers:
+        assert origin == "built at install", origin
+        assert kernels.library_path() == _build.HERE / _build.INSTALLED_NAME
+    elif installed:
+        assert origin.startswith("built on first use (the kernel built at install used other FFI headers"), origin
+    else:
+        assert origin == "built on first use (no kernel was built at install)", origin
+
+
+@pytest.mark.slow
+def test_install_build_records_and_checks_its_digests(tmp_path):
+    """setup.py's step (build_installed) on a copy of the kernel folder: the library and its
+    digests are written, found by installed_library, and refused for other headers or sources."""
+    import importlib.util
+    import shutil
+
+    from jaxqnav.kernels import _build
+
+    copy = tmp_path / "kernels"
+    shutil.copytree(_build.HERE, copy, ignore=shutil.ignore_patterns("*.so", "*.json", "__pycache__"))
+    spec = importlib.util.spec_from_file_location("build_copy", copy / "_build.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.installed_library(mod.VENDORED_INCLUDE) == (None, "no kernel was built at install")
+    report = mod.build_installed(copy)
+    assert report.startswith("jaxqnav: built the native kernel"), report
+    assert mod.installed_library(mod.VENDORED_INCLUDE) == (copy / mod.INSTALLED_NAME, "")
+    other = tmp_path / "other" / "xla" / "ffi" / "api"
+    other.mkdir(parents=True)
+    for h in (mod.VENDORED_INCLUDE / "xla" / "ffi" / "api").glob("*.h"):
+        (other / h.name).write_bytes(h.read_bytes() + b"\n// another jaxlib\n")
+    lib, why = mod.installed_library(tmp_path / "other")
+    assert lib is None and "other FFI headers" in why
+    (copy / "grid_qlearning.cc").write_text((copy / "grid_qlearning.cc").read_text() + "\n// changed\n")
+    lib, why = mod.installed_library(mod.VENDORED_INCLUDE)
+    assert lib is None and "other sources" in why
+    # no compiler: the install goes on with a one-line report
+    import os
+
+    old = os.environ.get("CXX")
+    os.environ["CXX"] = str(tmp_path / "no-compiler")
+    try:
+        assert "was not built at install" in mod.build_installed(tmp_path / "elsewhere")
+    finally:
+        if old is None:
+            del os.environ["CXX"]
+        else:
+            os.environ["CXX"] = old

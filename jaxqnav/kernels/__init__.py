@@ -21,10 +21,14 @@ supports (:func:`unsupported` names the first field that is not):
 * the averaged table (``q_mean``), the packed episode metrics, auto-reset, truncation at
   ``max_steps`` and per-agent episode limits (no snapshots).
 
-The shared library is built on first use with the system ``g++`` into a per-user cache folder
-(``$JAXQNAV_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/jaxqnav/kernels``, else
-``~/.cache/jaxqnav/kernels``) named by a hash of the sources, the flags, the compiler's version
-and the FFI headers' folder; :func:`available` says whether that worked and, if not, why.
+``pip install`` compiles the shared library (``setup.py``, against the FFI headers vendored in
+``kernels/include``, those of jaxlib 0.10.2) where a C++ compiler is found; it is loaded when
+it was built from these sources and the installed jaxlib's FFI headers are the same bytes.
+Otherwise (an editable install, another jaxlib, no compiler at install) it is built on first
+use with the system ``g++`` into a per-user cache folder (``$JAXQNAV_KERNEL_CACHE``, else
+``$XDG_CACHE_HOME/jaxqnav/kernels``, else ``~/.cache/jaxqnav/kernels``) named by a hash of the
+sources, the flags, the compiler's version and the FFI headers' folder. :func:`available` says
+whether either worked and, if not, why; :func:`library_origin` which one it was.
 """
 
 from __future__ import annotations
@@ -33,9 +37,7 @@ import ctypes
 import hashlib
 import math
 import os
-import shutil
 import subprocess
-import tempfile
 import threading
 from pathlib import Path
 
@@ -44,13 +46,14 @@ import jax
 import jax.numpy as jnp
 
 from .. import rng
+from . import _build as build_lib
 
-__all__ = ["available", "run_agents_native", "unsupported", "library_path", "native_isa", "word_rate", "ISAS",
-           "TARGET_NAME", "CXXFLAGS"]
+__all__ = ["available", "run_agents_native", "unsupported", "library_path", "library_origin", "native_isa",
+           "word_rate", "ISAS", "TARGET_NAME", "CXXFLAGS"]
 
 TARGET_NAME = "jaxqnav_grid_qlearning"
-_SOURCES = ("grid_qlearning.cc", "grid_qlearning_lanes.inc")
-CXXFLAGS = ("-O3", "-std=c++17", "-fPIC", "-shared", "-ffp-contract=off", "-pthread", "-Wno-psabi")
+_SOURCES = build_lib.SOURCES
+CXXFLAGS = build_lib.CXXFLAGS
 ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
 _MOTIONS = {"static": 0, "teleport": 1}
 _SAMPLINGS = {"full": 0, "marginal": 1}
@@ -81,43 +84,35 @@ def _flags() -> tuple[str, ...]:
 
 
 def _compiler() -> str | None:
-    return os.environ.get("CXX") or shutil.which("g++")
+    return build_lib.compiler()
 
 
-def _build() -> Path:
-    """Compile the library (once per source hash) and return its path; raises RuntimeError."""
+def _library() -> tuple[Path, str]:
+    """The library to load and where it came from: the one ``pip install`` built (when it
+    matches these sources and the installed jaxlib's FFI headers), else one compiled now
+    (once per source hash) into the cache folder. Raises RuntimeError."""
+    include = jax.ffi.include_dir()
+    flags = _flags()
+    if flags == CXXFLAGS and not os.environ.get("JAXQNAV_KERNEL_REBUILD"):
+        installed, why = build_lib.installed_library(include)
+        if installed is not None:
+            return installed, "built at install"
+    else:
+        why = "a sanitizer build or JAXQNAV_KERNEL_REBUILD asked for"
     cxx = _compiler()
     if cxx is None:
-        raise RuntimeError("no C++ compiler (g++ not on PATH and $CXX unset)")
-    include = jax.ffi.include_dir()
-    here = Path(__file__).parent
+        raise RuntimeError(f"no C++ compiler (g++ not on PATH and $CXX unset), and {why}")
     try:
         version = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError) as e:
         raise RuntimeError(f"C++ compiler {cxx!r} does not run: {e}") from None
     digest = hashlib.sha256()
-    for name in _SOURCES:
-        digest.update((here / name).read_bytes())
-    flags = _flags()
-    digest.update("\0".join((cxx, version, include) + flags).encode())
-    out_dir = _cache_dir()
-    target = out_dir / f"grid_qlearning-{digest.hexdigest()[:16]}.so"
-    if target.exists():
-        return target
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
-    os.close(fd)
-    cmd = [cxx, *flags, f"-I{include}", str(here / _SOURCES[0]), "-o", tmp]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    except (OSError, subprocess.SubprocessError) as e:
-        os.unlink(tmp)
-        raise RuntimeError(f"building the kernel failed: {e}") from None
-    if done.returncode != 0:
-        os.unlink(tmp)
-        raise RuntimeError(f"building the kernel failed ({' '.join(cmd)}):\n{done.stderr[-2000:]}")
-    os.replace(tmp, target)  # atomic: concurrent builders agree
-    return target
+    digest.update(build_lib.sources_digest(flags).encode())
+    digest.update("\0".join((cxx, version, include)).encode())
+    target = _cache_dir() / f"grid_qlearning-{digest.hexdigest()[:16]}.so"
+    if not target.exists():
+        build_lib.compile_library(target, include, flags, cxx)
+    return target, f"built on first use ({why})"
 
 
 def _load():
@@ -125,13 +120,13 @@ def _load():
         if "ok" in _state:
             return _state
         try:
-            path = _build()
+            path, origin = _library()
             lib = ctypes.CDLL(str(path))
             jax.ffi.register_ffi_target(TARGET_NAME, jax.ffi.pycapsule(lib.JaxqnavGridQLearning), platform="cpu")
             lib.jaxqnav_grid_qlearning_isa.restype = ctypes.c_int
-            _state.update(ok=True, reason="", lib=lib, path=path)
+            _state.update(ok=True, reason="", lib=lib, path=path, origin=origin)
         except Exception as e:  # noqa: BLE001 - any failure means "not available", with its reason
-            _state.update(ok=False, reason=f"{type(e).__name__}: {e}", lib=None, path=None)
+            _state.update(ok=False, reason=f"{type(e).__name__}: {e}", lib=None, path=None, origin=None)
         return _state
 
 
@@ -144,6 +139,12 @@ def available() -> tuple[bool, str]:
 def library_path() -> Path | None:
     """The loaded shared library (None when unavailable)."""
     return _load()["path"]
+
+
+def library_origin() -> str | None:
+    """Where the loaded library came from: ``"built at install"`` (by ``pip install``), or
+    ``"built on first use (why the install's was not used)"``; None when unavailable."""
+    return _load()["origin"]
 
 
 def native_isa() -> str | None:
