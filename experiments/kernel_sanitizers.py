@@ -31,31 +31,52 @@ worlds = {
     "static 6x6": jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=6, width=6, obstacle_map=m),
     "marginal distinct": jq.make("TeleportGrid-10x10", obstacle_sampling="marginal"),
     "marginal independent": jq.make("TeleportGrid-10x10", obstacle_sampling="marginal", obstacle_overlap=True),
+    "teleport 8-connected, no corner cutting": jq.make("TeleportGrid-10x10", connectivity=8,
+                                                       diagonal_rule="no_corner_cutting"),
+    "static 8-connected": jq.make("TeleportGrid-10x10", motion="static", n_obstacles=0, height=6, width=6,
+                                  obstacle_map=m, connectivity=8, diagonal_rule="no_corner_cutting"),
+    "teleport with walls": jq.make("TeleportGrid-10x10", height=6, width=6, n_obstacles=4, walls=True,
+                                   obstacle_map=m),
+    "marginal 8-connected with walls": jq.make("TeleportGrid-10x10", height=6, width=6, n_obstacles=4, walls=True,
+                                               obstacle_map=m, connectivity=8, obstacle_sampling="marginal"),
 }
 rs = np.random.default_rng(0)
 for b in (1, 13, 37):
-    hp = hparams_as_arrays(jq.HParams(alpha=rs.choice([0.1, 0.5], b).astype(np.float32), epsilon=0.2,
-                                      max_steps=rs.choice([1, 30], b).astype(np.int32)))
+    # epsilon schedules (the [B, E] table) and a random Q init mixed with constant ones
+    hp = hparams_as_arrays(jq.HParams(alpha=rs.choice([0.1, 0.5], b).astype(np.float32), epsilon=0.8,
+                                      max_steps=rs.choice([1, 30], b).astype(np.int32),
+                                      epsilon_schedule=rs.choice([0, 1, 2], b), epsilon_end=0.05,
+                                      epsilon_decay_episodes=5, q_init_low=0.0,
+                                      q_init_high=rs.choice([0.0, 1.0], b).astype(np.float32)))
     keys = jax.random.split(jax.random.key(b), b)
     limits = rs.integers(0, 9, b).astype(np.int32)
     for name, (env, params) in worlds.items():
         for isa in ("portable", "avx2", "avx512"):
             out = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2)
             jax.block_until_ready(out)
+            lean = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2,
+                                             q_mean=False, keep_q=False)  # the per-thread tables
+            jax.block_until_ready(lean.metrics)
         print(f"B={b} {name}: ran on every isa, {int(np.asarray(out.metrics['length']).sum())} steps")
 # the kernel's own checks (bypassing the Python validation): an error, not a crash
 call = jax.ffi.ffi_call(kernels.TARGET_NAME, (jax.ShapeDtypeStruct((4, 100, 4), jnp.float32),
                         jax.ShapeDtypeStruct((4, 100, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32)))
 bad = dict(height=np.int64(10), width=np.int64(10), n_obstacles=np.int64(20), motion=np.int64(1), overlap=np.int64(0),
-           fma=np.int64(7), isa=np.int64(0), threads=np.int64(1), sampling=np.int64(0), blocked_threshold=np.int64(0))
-for label, fparams, iparams in (("short fparams", jnp.zeros((4, 7), jnp.float32), jnp.zeros((4, 4), jnp.int32)),
-                                ("goal off the grid", jnp.zeros((4, 8), jnp.float32),
-                                 jnp.tile(jnp.array([[10, 3, 0, 100]], jnp.int32), (4, 1)))):
+           fma=np.int64(15), isa=np.int64(0), threads=np.int64(1), sampling=np.int64(0), blocked_threshold=np.int64(0),
+           random_init=np.int64(0), n_actions=np.int64(4), no_corner_cutting=np.int64(0), walls=np.int64(0))
+for label, fparams, iparams, eps in (
+        ("short fparams", jnp.zeros((4, 9), jnp.float32), jnp.zeros((4, 4), jnp.int32), jnp.zeros((0,), jnp.float32)),
+        ("goal off the grid", jnp.zeros((4, 10), jnp.float32), jnp.tile(jnp.array([[10, 3, 0, 100]], jnp.int32), (4, 1)),
+         jnp.zeros((0,), jnp.float32)),
+        ("short epsilon table", jnp.zeros((4, 10), jnp.float32), jnp.tile(jnp.array([[10, 3, 0, 99]], jnp.int32), (4, 1)),
+         jnp.zeros((4, 2), jnp.float32))):
     try:
-        jax.block_until_ready(call(jnp.zeros((4, 2), jnp.uint32), fparams, iparams, jnp.zeros((4, 1), jnp.uint8), **bad))
+        jax.block_until_ready(call(jnp.zeros((4, 2), jnp.uint32), fparams, iparams, jnp.zeros((4, 1), jnp.uint8), eps,
+                                   **bad))
         print(label, ": NOT REFUSED")
     except Exception as e:
         print(label, ": refused:", str(e).splitlines()[0][:120])
+print("word probe:", kernels.word_rate(23, agents=37, steps=3, threads=2) > 0)
 print("done")
 """
 

@@ -140,14 +140,11 @@ static JQ_INLINE VF row_max(const VF (&v)[NA]) {
   return best;
 }
 
+// One store per active lane. (AVX-512's masked vscatterdps was 4-7 % slower per agent-step
+// than these scalar stores on the AMD EPYC this was measured on: marginal mode, one core.)
 static JQ_INLINE void scatter_f(float* base, VI idx, VF value, VI mask) {
-#if defined(JQ_ISA_AVX512)
-  __mmask16 m = _mm512_cmpneq_epi32_mask((__m512i)mask, _mm512_setzero_si512());
-  _mm512_mask_i32scatter_ps(base, m, (__m512i)idx, (__m512)value, 4);
-#else
   for (int l = 0; l < JQ_W; ++l)
     if (mask[l]) base[idx[l]] = value[l];
-#endif
 }
 
 // a * b + c, rounded once (what XLA:CPU emits where it contracts a multiply-add)
