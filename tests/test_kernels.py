@@ -76,6 +76,14 @@ ENVS = {
     "teleport_walls": lambda: _walled_env(),
     "teleport8_walls_no_cut": lambda: _walled_env(connectivity=8, diagonal_rule="no_corner_cutting"),
     "marginal_walls": lambda: _walled_env(obstacle_sampling="marginal"),
+    # the observation "cell+neighbours": the table's state is cell * 16 + the four blocked bits
+    "teleport_neighbours": lambda: jq.make("TeleportGrid-10x10", observation="cell+neighbours"),
+    "teleport_overlap_neighbours": lambda: jq.make("TeleportGrid-10x10", obstacle_overlap=True,
+                                                   observation="cell+neighbours", move_probability=0.5),
+    "static_neighbours": lambda: _static_env(observation="cell+neighbours"),
+    "teleport_walls_neighbours": lambda: _walled_env(observation="cell+neighbours"),
+    "teleport8_walls_neighbours": lambda: _walled_env(connectivity=8, diagonal_rule="no_corner_cutting",
+                                                      observation="cell+neighbours"),
 }
 MARGINAL = sorted(name for name in ENVS if name.startswith("marginal"))
 
@@ -270,7 +278,6 @@ def test_jit_and_vmap():
 
 @pytest.mark.parametrize("override, field", [
     (dict(motion="wander"), "motion"),
-    (dict(observation="cell+neighbours"), "observation"),
 ])
 def test_unsupported_env_is_a_value_error(override, field):
     env, params = jq.make("TeleportGrid-10x10", **override)

@@ -7,7 +7,8 @@ supports (:func:`unsupported` names the first field that is not):
 
 * ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles) or ``"teleport"``
   (``TeleportGrid-10x10``: the layout re-drawn with probability ``move_probability`` after
-  every step), ``connectivity`` 4 or 8 with either ``diagonal_rule``, ``observation="cell"``,
+  every step), ``connectivity`` 4 or 8 with either ``diagonal_rule``, ``observation`` ``"cell"``
+  or ``"cell+neighbours"`` (the cell and its four blocked bits),
   the fixed walls of a text map beside teleporting obstacles (``walls=True``);
   ``obstacle_sampling="full"`` with distinct (``obstacle_overlap=False``, at most 256
   obstacles) or independent (``True``) obstacles, or ``obstacle_sampling="marginal"``
@@ -211,8 +212,8 @@ def unsupported(env, hp) -> str | None:
     spec = env.spec
     if spec.motion not in _MOTIONS:
         return f"motion: the native kernel supports {sorted(_MOTIONS)}, got {spec.motion!r}"
-    if spec.observation != "cell":
-        return f"observation: the native kernel supports 'cell', got {spec.observation!r}"
+    if spec.observation not in ("cell", "cell+neighbours"):
+        return f"observation: the native kernel supports 'cell' and 'cell+neighbours', got {spec.observation!r}"
     if spec.obstacle_sampling not in _SAMPLINGS:
         return (f"obstacle_sampling: the native kernel supports {sorted(_SAMPLINGS)}, "
                 f"got {spec.obstacle_sampling!r}")
@@ -421,7 +422,8 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
                           blocked_threshold=np.int64(blocked_threshold),
                           random_init=np.int64(bool(random_q_init)), n_actions=np.int64(a),
                           no_corner_cutting=np.int64(spec.diagonal_rule == "no_corner_cutting"),
-                          walls=np.int64(bool(spec.walls) and spec.motion != "static"))
+                          walls=np.int64(bool(spec.walls) and spec.motion != "static"),
+                          neighbours=np.int64(spec.observation == "cell+neighbours"))
     if not keep_q:
         q = mean = None
     elif not q_mean:

@@ -69,6 +69,8 @@ struct Config {
   int n_actions;               // 4, or 8 (connectivity 8: the diagonals)
   int no_corner_cutting;       // diagonal_rule "no_corner_cutting" (8 actions)
   int walls;                   // GridSpec.walls: the map's fixed walls beside teleporting obstacles
+  int neighbours;              // observation "cell+neighbours": state = cell * 16 + the 4 blocked bits
+  int num_states;              // the table's rows: H * W, or H * W * 16 with neighbours
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
@@ -159,6 +161,7 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
                           std::vector<float>& eps) {
   const int lanes = lanes_of(isa);
   const int S = p.cfg.height * p.cfg.width, A = p.cfg.n_actions, E = p.cfg.num_episodes;
+  const int T = p.cfg.num_states * A;  // one table's entries
   const int64_t first = group * lanes;
   const int n = (int)std::min<int64_t>(lanes, p.n_agents - first);
   LaneInputs in;
@@ -192,36 +195,39 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   scratch.epsilon = eps.data();
   scratch.thresholds = p.thresholds.data();
   const bool full = n == lanes && p.cfg.keep_q;  // the lanes' tables are the outputs' rows
-  float* q = full ? p.q + first * S * A : tq.data();
+  float* q = full ? p.q + first * T : tq.data();
   const bool mean = p.cfg.track_mean;
-  float* lag = !mean ? nullptr : full ? p.lag + first * S * A : tlag.data();
+  float* lag = !mean ? nullptr : full ? p.lag + first * T : tlag.data();
   int32_t* met = n == lanes ? p.metrics + first * E * 4 : tmet.data();
-  if (mean) std::memset(lag, 0, sizeof(float) * (size_t)lanes * S * A);
+  if (mean) std::memset(lag, 0, sizeof(float) * (size_t)lanes * T);
   std::memset(met, 0, sizeof(int32_t) * (size_t)lanes * E * 4);
-  const bool eight = A == 8;
+  // one instantiation per (instruction set, number of actions, observation)
+#define JQ_RUN(ns)                                                                  \
+  do {                                                                              \
+    if (A == 8)                                                                     \
+      p.cfg.neighbours ? ns::run_group<8, true>(p.cfg, in, q, lag, met, scratch)    \
+                       : ns::run_group<8, false>(p.cfg, in, q, lag, met, scratch);  \
+    else                                                                            \
+      p.cfg.neighbours ? ns::run_group<4, true>(p.cfg, in, q, lag, met, scratch)    \
+                       : ns::run_group<4, false>(p.cfg, in, q, lag, met, scratch);  \
+  } while (0)
   switch (isa) {
-    case kAvx512:
-      eight ? avx512::run_group<8>(p.cfg, in, q, lag, met, scratch) : avx512::run_group<4>(p.cfg, in, q, lag, met, scratch);
-      break;
-    case kAvx2:
-      eight ? avx2::run_group<8>(p.cfg, in, q, lag, met, scratch) : avx2::run_group<4>(p.cfg, in, q, lag, met, scratch);
-      break;
-    default:
-      eight ? portable::run_group<8>(p.cfg, in, q, lag, met, scratch)
-            : portable::run_group<4>(p.cfg, in, q, lag, met, scratch);
-      break;
+    case kAvx512: JQ_RUN(avx512); break;
+    case kAvx2: JQ_RUN(avx2); break;
+    default: JQ_RUN(portable); break;
   }
+#undef JQ_RUN
   // training.finish: q_mean = q + lag / max(limit, 1), which XLA:CPU compiles as one fused
   // multiply-add with the reciprocal, fma(lag, 1 / max(limit, 1), q) (matched bit for bit)
   for (int l = 0; mean && l < n; ++l) {
     const float recip = 1.0f / (float)std::max(in.limit[l], 1);
-    float* ql = q + (size_t)l * S * A;
-    float* ml = lag + (size_t)l * S * A;
-    for (int i = 0; i < S * A; ++i) ml[i] = std::fma(ml[i], recip, ql[i]);
+    float* ql = q + (size_t)l * T;
+    float* ml = lag + (size_t)l * T;
+    for (int i = 0; i < T; ++i) ml[i] = std::fma(ml[i], recip, ql[i]);
   }
   if (!full && p.cfg.keep_q) {
-    std::memcpy(p.q + first * S * A, q, sizeof(float) * (size_t)n * S * A);
-    if (mean) std::memcpy(p.lag + first * S * A, lag, sizeof(float) * (size_t)n * S * A);
+    std::memcpy(p.q + first * T, q, sizeof(float) * (size_t)n * T);
+    if (mean) std::memcpy(p.lag + first * T, lag, sizeof(float) * (size_t)n * T);
   }
   if (n != lanes) std::memcpy(p.metrics + first * E * 4, met, sizeof(int32_t) * (size_t)n * E * 4);
 }
@@ -229,12 +235,13 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
 static void run_all(const Problem& p, int isa, int threads) {
   const int lanes = lanes_of(isa);
   const int S = p.cfg.height * p.cfg.width, A = p.cfg.n_actions, E = p.cfg.num_episodes;
+  const int T = p.cfg.num_states * A;  // one table's entries
   const int64_t groups = (p.n_agents + lanes - 1) / lanes;
   if (threads <= 0) threads = (int)std::max(1u, std::thread::hardware_concurrency());
   threads = (int)std::max<int64_t>(1, std::min<int64_t>(threads, groups));
   std::atomic<int64_t> next{0};
   auto worker = [&]() {
-    std::vector<float> tq((size_t)lanes * S * A), tlag(p.cfg.track_mean ? (size_t)lanes * S * A : 0);
+    std::vector<float> tq((size_t)lanes * T), tlag(p.cfg.track_mean ? (size_t)lanes * T : 0);
     std::vector<int32_t> tmet((size_t)lanes * E * 4);
     std::vector<int32_t> map(p.cfg.motion == kStatic || p.cfg.walls ? (size_t)lanes * S : 1);
     std::vector<float> eps(p.cfg.eps_table ? (size_t)lanes * E : 1);
@@ -266,7 +273,7 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
                                     int64_t isa, int64_t threads, int64_t sampling,
                                     int64_t blocked_threshold, int64_t random_init, int64_t n_actions,
-                                    int64_t no_corner_cutting, int64_t walls) {
+                                    int64_t no_corner_cutting, int64_t walls, int64_t neighbours) {
   if (height < 2 || width < 2 || height * width > 65535)
     return ffi::Error::InvalidArgument("grid_qlearning: height, width out of range");
   if (n_actions != 4 && n_actions != 8)
@@ -275,7 +282,9 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
     return ffi::Error::InvalidArgument("grid_qlearning: no_corner_cutting needs 8 actions and full sampling");
   if (walls && motion != kTeleport)
     return ffi::Error::InvalidArgument("grid_qlearning: walls are for teleporting obstacles (a static map has its own)");
-  const int64_t S = height * width, A = n_actions;
+  const int64_t S = height * width, A = n_actions, NS = neighbours ? 16 * S : S;
+  if (NS * A * 16 > INT32_MAX)
+    return ffi::Error::InvalidArgument("grid_qlearning: the tables of 16 agents exceed 2**31 entries");
   if (motion != kStatic && motion != kTeleport)
     return ffi::Error::InvalidArgument("grid_qlearning: motion must be 0 (static) or 1 (teleport)");
   if (sampling != kFull && sampling != kMarginal)
@@ -296,8 +305,8 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
     return ffi::Error::InvalidArgument("grid_qlearning: metrics must be [..., E, 4]");
   const int64_t E = md[md.size() - 2];
   if ((int64_t)fparams.element_count() != N * kFloatParams || (int64_t)iparams.element_count() != N * kIntParams ||
-      ((int64_t)q->element_count() != N * S * A && q->element_count() != 0) ||
-      ((int64_t)q_mean->element_count() != N * S * A && q_mean->element_count() != 0) ||
+      ((int64_t)q->element_count() != N * NS * A && q->element_count() != 0) ||
+      ((int64_t)q_mean->element_count() != N * NS * A && q_mean->element_count() != 0) ||
       (q->element_count() == 0 && q_mean->element_count() != 0) ||
       (int64_t)metrics->element_count() != N * E * 4 ||
       ((motion == kStatic || walls) && (int64_t)map.element_count() != N * S) ||
@@ -314,7 +323,7 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
                  (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
                  q->element_count() != 0, epsilon.element_count() != 0, (int)(random_init != 0),
-                 (int)n_actions, (int)(no_corner_cutting != 0), (int)(walls != 0)};
+                 (int)n_actions, (int)(no_corner_cutting != 0), (int)(walls != 0), (int)(neighbours != 0), (int)NS};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
@@ -359,7 +368,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("random_init")         // Q init uniform in [low, high)
                                   .Attr<int64_t>("n_actions")           // 4 or 8
                                   .Attr<int64_t>("no_corner_cutting")   // diagonal_rule (8 actions)
-                                  .Attr<int64_t>("walls"));             // GridSpec.walls (teleport)
+                                  .Attr<int64_t>("walls")               // GridSpec.walls (teleport)
+                                  .Attr<int64_t>("neighbours"));        // observation cell+neighbours
 
 // The kernel's word limit: `agents` lanes x `steps` agent-steps of `n_words` words each, in
 // groups of lanes shared among `threads` threads (0: one per core) with the instruction set

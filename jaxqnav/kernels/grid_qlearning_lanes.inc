@@ -256,16 +256,36 @@ static JQ_INLINE void occupied(const Config& cfg, const Scratch& scratch, VI lan
     for (int m = 0; m < M; ++m) out[m] = out[m] | (gather_i(scratch.map, lane_map + tcs[m]) != 0);
 }
 
+// GridWorld._blocked_moves' low four bits (up, down, left, right) for the robot at (row, col):
+// bit a is set when action a's target is off the grid or holds an obstacle now (the layout lk,
+// anchor; for marginal sampling only the walls, the step's word decides the rest). The
+// observation "cell+neighbours" is cell * 16 + these bits.
+static JQ_INLINE VI blocked4(const Config& cfg, const Scratch& scratch, VI lane_map, VI row, VI col, VU lk0, VU lk1,
+                             VI anchor, VI goal) {
+  const VI zero = splat_i(0), h1 = splat_i(cfg.height - 1), w1 = splat_i(cfg.width - 1);
+  const VI off[4] = {row == zero, row == h1, col == zero, col == w1};
+  const VI cells[4] = {vmax_i(row - 1, zero) * cfg.width + col, vmin_i(row + 1, h1) * cfg.width + col,
+                       row * cfg.width + vmax_i(col - 1, zero), row * cfg.width + vmin_i(col + 1, w1)};
+  VI occ[4];
+  occupied<4>(cfg, scratch, lane_map, cells, lk0, lk1, anchor, goal, occ);
+  VI mask = zero;
+  for (int a = 0; a < 4; ++a) mask = mask | ((off[a] | occ[a]) & (1 << a));
+  return mask;
+}
+
 // ------------------------------------------------------------------ the group
 // Runs JQ_W agents (lanes) to the end of their episode limits. `in` holds each lane's inputs
 // (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back
 // (lag nullptr when cfg.track_mean is 0), metrics their [E, 4] rows, all already zeroed
 // except for what is written here.
-// NA: the number of actions (4, or 8 with the diagonals: GridWorld.action_deltas' order).
-template <int NA>
+// NA: the number of actions (4, or 8 with the diagonals: GridWorld.action_deltas' order);
+// NB: the observation is "cell+neighbours" (cfg.neighbours; a template parameter so that the
+// plain-cell loop carries none of it).
+template <int NA, bool NB>
 static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* lag, int32_t* metrics,
                       Scratch& scratch) {
   const int S = cfg.height * cfg.width, A = NA, E = cfg.num_episodes, K = cfg.n_obstacles;
+  const int T = cfg.num_states * A;  // one table's entries
   VU ak0, ak1;
   VI limit, max_steps, start, goal, start_row, start_col;
   VF alpha, gamma, epsilon, r_goal, r_coll, r_step, r_diag, move_p;
@@ -287,16 +307,16 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     r_step[l] = in.reward_step[l];
     r_diag[l] = in.reward_diagonal[l];
     move_p[l] = in.move_probability[l];
-    lane_q[l] = l * S * A;
+    lane_q[l] = l * T;
     lane_map[l] = l * S;
     if (!cfg.random_init) {
       float q0 = in.q_init[l];
-      for (int i = 0; i < S * A; ++i) q[l * S * A + i] = q0;
+      for (int i = 0; i < T; ++i) q[l * T + i] = q0;
     }
     // lag stays 0 (zeroed by the caller)
   }
   if (cfg.random_init) {
-    // training.init_agent: words 0..S*A-1 of the key fold_in(agent key, 0xFFFFFFFF), entry i
+    // training.init_agent: words 0..T-1 of the key fold_in(agent key, 0xFFFFFFFF), entry i
     // = low + (high - low) * uniform_unit(word i); here JQ_W entries of one lane at a time
     VU ik0, ik1;
     fold_words(ak0, ak1, splat_u(0xFFFFFFFFu), &ik0, &ik1);
@@ -305,11 +325,11 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     for (int l = 0; l < JQ_W; ++l) {
       const VU k0 = splat_u(ik0[l]), k1 = splat_u(ik1[l]);
       const VF low = splat_f(in.q_init[l]), span = splat_f(in.q_init_high[l] - in.q_init[l]);
-      float* ql = q + (size_t)l * S * A;
-      for (int i0 = 0; i0 < S * A; i0 += JQ_W) {
+      float* ql = q + (size_t)l * T;
+      for (int i0 = 0; i0 < T; i0 += JQ_W) {
         VF u = uniform_unit(keyed_mix32(k0 + (iota + (uint32_t)i0) * kWeyl, k1));
         VF v = (cfg.fma & kFmaInit) ? fmadd(span, u, low) : low + span * u;
-        const int m = std::min(JQ_W, S * A - i0);
+        const int m = std::min(JQ_W, T - i0);
         std::memcpy(ql + i0, &v, sizeof(float) * m);
       }
     }
@@ -331,8 +351,11 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
   VI lane_eps;  // each lane's row of the epsilon table (cfg.eps_table)
   for (int l = 0; l < JQ_W; ++l) lane_eps[l] = l * E;
   if (cfg.eps_table) epsilon = gather_f(scratch.epsilon, lane_eps);
+  // the state the table is indexed by: the cell, or cell * 16 + its blocked bits
+  VI mask = NB ? blocked4(cfg, scratch, lane_map, row, col, lk0, lk1, anchor, goal) : splat_i(0);
+  VI obs = NB ? cell * 16 + mask : cell;
   VF qrow[NA];
-  load_rows<NA>(q, lane_q + cell * A, qrow);
+  load_rows<NA>(q, lane_q + obs * A, qrow);
 
   const VI zero = splat_i(0);
   for (;;) {
@@ -384,7 +407,10 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     tcol = vmax_i(vmin_i(tcol, splat_i(cfg.width - 1)), zero);
     VI tc = trow * cfg.width + tcol;
     VI collision;
-    if (NA == 8 && cfg.no_corner_cutting) {
+    if (NA == 4 && NB) {
+      // the state's blocked bits hold this very test (the same layout, the same target)
+      collision = ((mask >> action) & 1) != 0;
+    } else if (NA == 8 && cfg.no_corner_cutting) {
       // _no_corner_cutting: a diagonal also needs the two orthogonal cells it passes free
       // (on the grid whenever its target is; clipped, and then unread, when it is not)
       const VI cells[3] = {tc, vmax_i(vmin_i(row + dr, splat_i(cfg.height - 1)), zero) * cfg.width + col,
@@ -418,9 +444,13 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       anchor = redraw ? ncell : anchor;
     }
 
+    // the observation after the step (the moved state's, for learning)
+    VI nmask = NB ? blocked4(cfg, scratch, lane_map, nrow, ncol, lk0, lk1, anchor, goal) : zero;
+    VI nobs = NB ? ncell * 16 + nmask : ncell;
+
     // Q-learning and the average table's correction
     VF next[NA];
-    load_rows<NA>(q, lane_q + ncell * A, next);
+    load_rows<NA>(q, lane_q + nobs * A, next);
     VF best_next = row_max<NA>(next);
     VF discount = gamma * (1.0f - (success ? splat_f(1.0f) : splat_f(0.0f)));
     VF q_sa = qrow[0];
@@ -429,7 +459,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     VF td = target - q_sa;
     VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
     VF new_q = active ? updated : q_sa;
-    VI index = lane_q + cell * A + action;
+    VI index = lane_q + obs * A + action;
     if (cfg.track_mean) {
       VF lag_sa = gather_f(lag, index);
       VF change = new_q - q_sa;
@@ -457,7 +487,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       }
     }
     // the row to act from next: Q(s', .) as gathered, with this update where s' == s
-    VI same = ncell == cell;
+    VI same = nobs == obs;
     for (int a = 0; a < NA; ++a) qrow[a] = (same & (action == a)) ? new_q : next[a];
     if (any(done)) {
       VU nk0, nk1;
@@ -479,14 +509,23 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
         lk1 = done ? nk1 : lk1;
         anchor = done ? start : anchor;
       }
+      if (NB) {  // the fresh state's blocked bits (the next episode's layout)
+        VI fmask = blocked4(cfg, scratch, lane_map, start_row, start_col, lk0, lk1, anchor, goal);
+        mask = done ? fmask : nmask;
+        obs = done ? start * 16 + fmask : nobs;
+      } else {
+        obs = cell;
+      }
       VF fresh[NA];
-      load_rows<NA>(q, lane_q + start * A, fresh);
+      load_rows<NA>(q, lane_q + obs * A, fresh);
       for (int a = 0; a < NA; ++a) qrow[a] = done ? fresh[a] : qrow[a];
     } else {
       time = time1;
       cell = ncell;
       row = nrow;
       col = ncol;
+      mask = nmask;
+      obs = nobs;
     }
   }
 }
