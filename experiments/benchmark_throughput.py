@@ -335,9 +335,9 @@ def _native_supports(size: int, mode: str) -> bool:
     from jaxqnav import backends
     from jaxqnav.hparams import variant_of
 
-    env, _ = _grid_env(size, mode)
+    env, params = _grid_env(size, mode)
     hp = jq.HParams(alpha=ALPHA, gamma=GAMMA, epsilon=EPSILON, max_steps=horizon(size))
-    return backends.native_unsupported(env, hp, variant_of(hp)) is None
+    return backends.native_unsupported(env, hp, variant_of(hp), params=params) is None
 
 
 def _backends(size: int, mode: str, args) -> list[str]:

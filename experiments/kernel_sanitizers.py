@@ -37,6 +37,10 @@ worlds = {
                                   obstacle_map=m, connectivity=8, diagonal_rule="no_corner_cutting"),
     "teleport with walls": jq.make("TeleportGrid-10x10", height=6, width=6, n_obstacles=4, walls=True,
                                    obstacle_map=m),
+    "wander (MiniGrid), cell+neighbours": jq.make("WanderGrid-10x10"),
+    "wander (von Neumann) 8-connected": jq.make("WanderGrid-10x10", wander_rule="von_neumann", connectivity=8,
+                                                observation="cell", n_obstacles=12),
+    "teleport cell+neighbours": jq.make("TeleportGrid-10x10", observation="cell+neighbours"),
     "marginal 8-connected with walls": jq.make("TeleportGrid-10x10", height=6, width=6, n_obstacles=4, walls=True,
                                                obstacle_map=m, connectivity=8, obstacle_sampling="marginal"),
 }
@@ -63,7 +67,8 @@ call = jax.ffi.ffi_call(kernels.TARGET_NAME, (jax.ShapeDtypeStruct((4, 100, 4), 
                         jax.ShapeDtypeStruct((4, 100, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32)))
 bad = dict(height=np.int64(10), width=np.int64(10), n_obstacles=np.int64(20), motion=np.int64(1), overlap=np.int64(0),
            fma=np.int64(15), isa=np.int64(0), threads=np.int64(1), sampling=np.int64(0), blocked_threshold=np.int64(0),
-           random_init=np.int64(0), n_actions=np.int64(4), no_corner_cutting=np.int64(0), walls=np.int64(0))
+           random_init=np.int64(0), n_actions=np.int64(4), no_corner_cutting=np.int64(0), walls=np.int64(0),
+           neighbours=np.int64(0), minigrid=np.int64(0))
 for label, fparams, iparams, eps in (
         ("short fparams", jnp.zeros((4, 9), jnp.float32), jnp.zeros((4, 4), jnp.int32), jnp.zeros((0,), jnp.float32)),
         ("goal off the grid", jnp.zeros((4, 10), jnp.float32), jnp.tile(jnp.array([[10, 3, 0, 100]], jnp.int32), (4, 1)),

@@ -39,7 +39,7 @@ def native_status() -> tuple[bool, str]:
     return kernels.available()
 
 
-def native_unsupported(env, hp, variant, swept_names=()) -> str | None:
+def native_unsupported(env, hp, variant, swept_names=(), params=None) -> str | None:
     """None when the native kernel can train this batch, else a one-line
     reason naming the first field (or the platform) it does not support.
 
@@ -50,6 +50,7 @@ def native_unsupported(env, hp, variant, swept_names=()) -> str | None:
       variant: its :class:`~jaxqnav.hparams.Variant` (snapshots are not in
         the kernel).
       swept_names: names of per-agent env params fields.
+      params: the env's shared params (None: its defaults).
     """
     from . import kernels
     from .learning.rules import RULE_KINDS
@@ -62,7 +63,7 @@ def native_unsupported(env, hp, variant, swept_names=()) -> str | None:
         return "rule: the native kernel implements 'q_learning' only"
     if variant.snapshots:
         return "snapshots: the native kernel does not record snapshots"
-    reason = kernels.unsupported(env, hp)
+    reason = kernels.unsupported(env, hp, params)
     if reason is not None:
         return reason
     unknown = sorted(set(swept_names) - set(kernels._PARAM_FIELDS))
@@ -74,7 +75,7 @@ def native_unsupported(env, hp, variant, swept_names=()) -> str | None:
     return None
 
 
-def resolve_backend(backend: str, env, hp, variant, swept_names=()) -> str:
+def resolve_backend(backend: str, env, hp, variant, swept_names=(), params=None) -> str:
     """``"jax"`` or ``"native"``: what ``backend`` means for this batch.
 
     Raises:
@@ -84,7 +85,7 @@ def resolve_backend(backend: str, env, hp, variant, swept_names=()) -> str:
     validate_backend(backend)
     if backend == "jax":
         return "jax"
-    reason = native_unsupported(env, hp, variant, swept_names)
+    reason = native_unsupported(env, hp, variant, swept_names, params)
     if reason is None:
         return "native"
     if backend == "native":

@@ -485,7 +485,7 @@ def _learned_maps(setup: _Setup, maps: _Maps, pi: int) -> str:
     # resolved here so that the Dataset can say which trainer ran; run_batch
     # then gets "jax" or "native" (and agrees with it)
     trained_on = resolve_backend(setup.backend, env, agents_hp,
-                                 variant_of(agents_hp)._replace(snapshots=tuple(snapshots or ())), ("goal",))
+                                 variant_of(agents_hp)._replace(snapshots=tuple(snapshots or ())), ("goal",), params)
     out = run_batch(env, params, agents_hp, seed_keys[jnp.asarray(s_idx)], setup.budgets[-1],
                     swept_params={"goal": setup.g_all[g_idx]}, keep_q=not setup.budget_dim,
                     snapshots=snapshots, memory_budget=setup.memory_budget, backend=trained_on)

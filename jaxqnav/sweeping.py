@@ -363,7 +363,7 @@ def run_batch(env, params, hp: HParams, keys: jax.Array, num_episodes: int, *,
     key_words = np.asarray(jax.random.key_data(rng.hash32_key(keys))) if typed else \
         np.asarray(keys, np.uint32)
 
-    resolved = resolve_backend(backend, env, HParams(**stacked), variant, tuple(swept))
+    resolved = resolve_backend(backend, env, HParams(**stacked), variant, tuple(swept), params)
     n_workers = _choose_workers(workers, n_agents, num_episodes, stacked["max_steps"], resolved)
     plan = _plan(env, params, num_episodes, variant, n_agents, n_workers, tile, devices, block_steps, budget,
                  resolved)
@@ -607,7 +607,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
                                      or chunk_agents < 1):
         raise ValueError(f"chunk_agents: must be an integer >= 1, got {chunk_agents!r}")
     swept_names = tuple(n for n in names if n not in HPARAM_FIELDS) + tuple(per_seed)
-    resolved = resolve_backend(backend, env, HParams(**stacked), variant, swept_names)
+    resolved = resolve_backend(backend, env, HParams(**stacked), variant, swept_names, params)
     chunk = int(chunk_agents) if chunk_agents is not None else _chunk_agents(n_agents, budget, per_agent, resolved)
 
     manifest = _build_manifest(env, params, names, values, HParams() if hp is None else hp, key, num_seeds,

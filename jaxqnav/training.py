@@ -617,10 +617,10 @@ def train(env, params, hp: HParams, key: jax.Array, num_episodes: int, *,
     if _traced(params, hp, key):
         # Inside the caller's jit/vmap: trace inline (a nested jit may not set
         # compiler options), on the JAX path unless the kernel was asked for.
-        chosen = "jax" if backend == "auto" else resolve_backend(backend, env, hp, variant)
+        chosen = "jax" if backend == "auto" else resolve_backend(backend, env, hp, variant, params=params)
         return _train_impl(env, params, hparams_as_arrays(hp), key, num_episodes=num_episodes,
                            variant=variant, block_steps=block_steps, backend=chosen)
-    chosen = resolve_backend(backend, env, hp, variant)
+    chosen = resolve_backend(backend, env, hp, variant, params=params)
     fn = _compiled_train(env, num_episodes, variant, block_steps, chosen)
     return fn(params, hparams_as_arrays(hp), key)
 

@@ -112,7 +112,7 @@ def test_auto_picks_the_kernel_only_where_it_runs(teleport):
     (dict(rule="sarsa"), {}, "rule: the native kernel implements 'q_learning' only"),
     (dict(exploration="boltzmann"), {}, "exploration: the native kernel supports 'epsilon_greedy' only"),
     (dict(lam=0.5), {}, "lam: the native kernel supports 0 only"),
-    ({}, dict(motion="wander"), "motion: the native kernel supports \\['static', 'teleport'\\]"),
+    ({}, dict(motion="wander", n_obstacles=70), "n_obstacles: at most 64 wandering obstacles in the native kernel"),
 ])
 def test_native_where_it_cannot_run_is_a_one_line_error(hp, overrides, message):
     env, params = jq.make("TeleportGrid-10x10", **overrides)

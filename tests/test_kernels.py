@@ -84,6 +84,14 @@ ENVS = {
     "teleport_walls_neighbours": lambda: _walled_env(observation="cell+neighbours"),
     "teleport8_walls_neighbours": lambda: _walled_env(connectivity=8, diagonal_rule="no_corner_cutting",
                                                       observation="cell+neighbours"),
+    # wandering obstacles (an obstacle hit ends the episode): MiniGrid's rule (WanderGrid-10x10:
+    # the 3x3 box, the obstacles move before the robot enters) and von Neumann's (4
+    # neighbours, after the robot), 4 and 8 connected, both observations
+    "wander_minigrid": lambda: jq.make("WanderGrid-10x10"),
+    "wander_minigrid_cell": lambda: jq.make("WanderGrid-10x10", observation="cell", n_obstacles=14),
+    "wander_von_neumann": lambda: jq.make("WanderGrid-10x10", wander_rule="von_neumann", move_probability=0.6),
+    "wander8_dense": lambda: jq.make("WanderGrid-10x10", height=6, width=6, n_obstacles=16, connectivity=8,
+                                     observation="cell"),
 }
 MARGINAL = sorted(name for name in ENVS if name.startswith("marginal"))
 
@@ -153,7 +161,8 @@ def test_every_instruction_set_equal(isa):
     if not _isa_ok(isa):
         pytest.skip(f"this CPU lacks {isa}")
     for name in ("teleport_distinct", "static_map", "marginal_distinct", "marginal_overlap", "marginal_dense",
-                 "teleport8_dense_no_cut", "teleport_walls"):
+                 "teleport8_dense_no_cut", "teleport_walls", "teleport_neighbours", "wander_minigrid",
+                 "wander8_dense"):
         _assert_identical(_native(name, isa=isa, threads=1), _reference(name))
 
 
@@ -277,7 +286,7 @@ def test_jit_and_vmap():
 
 
 @pytest.mark.parametrize("override, field", [
-    (dict(motion="wander"), "motion"),
+    (dict(motion="wander", obstacle_start=[(3, 3)], n_obstacles=1), "obstacle_start"),
 ])
 def test_unsupported_env_is_a_value_error(override, field):
     env, params = jq.make("TeleportGrid-10x10", **override)

@@ -5,9 +5,10 @@ C++ kernel ``grid_qlearning.cc`` and returns what :func:`jaxqnav.training.run_ag
 for the same inputs, bit for bit (``tests/test_kernels.py``), for the configuration it
 supports (:func:`unsupported` names the first field that is not):
 
-* ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles) or ``"teleport"``
+* ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles), ``"teleport"``
   (``TeleportGrid-10x10``: the layout re-drawn with probability ``move_probability`` after
-  every step), ``connectivity`` 4 or 8 with either ``diagonal_rule``, ``observation`` ``"cell"``
+  every step) or ``"wander"`` (``WanderGrid-10x10``: either ``wander_rule``, at most 64
+  obstacles, drawn at each reset: no ``obstacle_start``, no walls), ``connectivity`` 4 or 8 with either ``diagonal_rule``, ``observation`` ``"cell"``
   or ``"cell+neighbours"`` (the cell and its four blocked bits),
   the fixed walls of a text map beside teleporting obstacles (``walls=True``);
   ``obstacle_sampling="full"`` with distinct (``obstacle_overlap=False``, at most 256
@@ -56,7 +57,7 @@ TARGET_NAME = "jaxqnav_grid_qlearning"
 _SOURCES = build_lib.SOURCES
 CXXFLAGS = build_lib.CXXFLAGS
 ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
-_MOTIONS = {"static": 0, "teleport": 1}
+_MOTIONS = {"static": 0, "teleport": 1, "wander": 2}
 _SAMPLINGS = {"full": 0, "marginal": 1}
 # XLA:CPU's fused multiply-adds in the JAX step (bit 1: TD target, 2: Q update, 4: the
 # average's correction, 8: the random Q init low + (high - low) * u; see grid_qlearning.cc).
@@ -199,9 +200,10 @@ def _concrete(x):
     return np.asarray(x)
 
 
-def unsupported(env, hp) -> str | None:
-    """None when the kernel runs ``env`` with ``hp``, else a sentence naming the first field
-    that it does not support. Code-path fields of ``hp`` must be concrete (not traced)."""
+def unsupported(env, hp, params=None) -> str | None:
+    """None when the kernel runs ``env`` with ``hp`` (and ``params``; None: the env's
+    defaults), else a sentence naming the first field that it does not support. Code-path
+    fields of ``hp`` must be concrete (not traced)."""
     from ..envs.grid import GridWorld
     from ..hparams import SCHEDULE_KINDS, TRACK_MEMORY
     from ..learning.exploration import EPSILON_GREEDY
@@ -212,6 +214,16 @@ def unsupported(env, hp) -> str | None:
     spec = env.spec
     if spec.motion not in _MOTIONS:
         return f"motion: the native kernel supports {sorted(_MOTIONS)}, got {spec.motion!r}"
+    if spec.motion == "wander":
+        if spec.walls:
+            return "walls: the native kernel does not support walls with wandering obstacles"
+        if spec.n_obstacles > 64:
+            return f"n_obstacles: at most 64 wandering obstacles in the native kernel, got {spec.n_obstacles}"
+        start = (env.default_params() if params is None else params).obstacle_start
+        if start is not None and _concrete(start) is None:
+            return "obstacle_start: must be concrete (not traced) for the native kernel"
+        if start is not None and np.size(start) and np.any(np.asarray(start)[..., 0] >= 0):
+            return "obstacle_start: the native kernel draws every initial obstacle (fixed ones: the JAX path)"
     if spec.observation not in ("cell", "cell+neighbours"):
         return f"observation: the native kernel supports 'cell' and 'cell+neighbours', got {spec.observation!r}"
     if spec.obstacle_sampling not in _SAMPLINGS:
@@ -312,7 +324,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         raise ValueError(f"isa: one of {sorted(ISAS)}, got {isa!r}")
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
         raise ValueError(f"threads: an integer >= 0, got {threads!r}")
-    reason = None if checked else unsupported(env, hp)
+    reason = None if checked else unsupported(env, hp, params)
     if reason is not None:
         raise ValueError(reason)
     ok, why = available()
@@ -423,7 +435,8 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
                           random_init=np.int64(bool(random_q_init)), n_actions=np.int64(a),
                           no_corner_cutting=np.int64(spec.diagonal_rule == "no_corner_cutting"),
                           walls=np.int64(bool(spec.walls) and spec.motion != "static"),
-                          neighbours=np.int64(spec.observation == "cell+neighbours"))
+                          neighbours=np.int64(spec.observation == "cell+neighbours"),
+                          minigrid=np.int64(spec.wander_rule == "minigrid"))
     if not keep_q:
         q = mean = None
     elif not q_mean:

@@ -2,16 +2,19 @@
 // JAX through XLA's FFI (jax.ffi.ffi_call; see jaxqnav/kernels/__init__.py).
 //
 // It runs what jaxqnav.training.run_agents runs for the configuration it supports (static
-// maps and teleporting obstacles, 4-connectivity, full or marginal sampling, distinct or
-// independent obstacles, epsilon-greedy with a constant or scheduled epsilon (the schedule's
-// per-episode values computed by the JAX path's schedule_value), constant Q init, lambda 0, no track
-// memory, the averaged table's correction and the packed [E, 4] metrics), reading the same
-// hash32 words and doing the same float32 operations in the same order, so its results are
+// maps, teleporting and wandering obstacles, 4- or 8-connectivity with either diagonal rule,
+// full or marginal sampling, distinct or independent obstacles, a text map's walls beside
+// teleporting obstacles, the observations "cell" and "cell+neighbours"; Q-learning with
+// epsilon-greedy, a constant or scheduled epsilon (the schedule's per-episode values computed
+// by the JAX path's schedule_value), a constant or random Q init; the averaged table's
+// correction, auto-reset, truncation and the packed [E, 4] metrics), reading the same hash32
+// words and doing the same float32 operations in the same order, so its results are
 // bit-identical (tests/test_kernels.py). Lanes are agents: a group of 16 (AVX-512), 8 (AVX2)
 // or 4 (portable GCC vectors) agents is stepped together, each lane its own agent, until the
-// group's last agent has finished; finished lanes are masked. The instruction set is chosen
-// at run time with __builtin_cpu_supports (or forced with the `isa` attribute), and the
-// groups are shared among `threads` threads.
+// group's last agent has finished; finished lanes are masked. (Refilling a finished lane with
+// the next agent was tried and measured no faster.) The instruction set is chosen at run time
+// with __builtin_cpu_supports (or forced with the `isa` attribute), and the groups are shared
+// among `threads` threads.
 //
 // Build: g++ -O3 -std=c++17 -fPIC -shared -ffp-contract=off -pthread -I<jax.ffi.include_dir()>
 // (-ffp-contract=off: every fused multiply-add is explicit, where XLA:CPU fuses one; see kFma*).
@@ -42,6 +45,8 @@ constexpr uint32_t kChildSalt = 0x165667B1u;
 
 constexpr int kStatic = 0;
 constexpr int kTeleport = 1;
+constexpr int kWander = 2;
+constexpr int kMaxWander = 64;  // wandering obstacles: at most this many
 constexpr int kMaxDistinct = 256;  // distinct teleport layouts: at most this many obstacles
 
 // GridSpec.obstacle_sampling (teleport): every obstacle drawn, or only "is the target blocked"
@@ -71,6 +76,7 @@ struct Config {
   int walls;                   // GridSpec.walls: the map's fixed walls beside teleporting obstacles
   int neighbours;              // observation "cell+neighbours": state = cell * 16 + the 4 blocked bits
   int num_states;              // the table's rows: H * W, or H * W * 16 with neighbours
+  int minigrid;                // wander_rule "minigrid" (the 8 box neighbours; obstacles move first)
 };
 
 // Number of float32 / int32 per-agent parameters (packed by the Python side).
@@ -92,6 +98,7 @@ struct Scratch {
   int32_t* map = nullptr;               // [lanes, S] static map of each lane (int32 for gathers)
   float* epsilon = nullptr;             // [lanes, E] each lane's epsilon per episode (cfg.eps_table)
   const uint32_t* thresholds = nullptr;  // [S + 2] rng.index_thresholds(j, H*W - 2)
+  const void* wander = nullptr;          // the lanes' wandering obstacle cells (VI [K], run_group's)
 };
 
 }  // namespace jq
@@ -273,7 +280,8 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
                                     int64_t isa, int64_t threads, int64_t sampling,
                                     int64_t blocked_threshold, int64_t random_init, int64_t n_actions,
-                                    int64_t no_corner_cutting, int64_t walls, int64_t neighbours) {
+                                    int64_t no_corner_cutting, int64_t walls, int64_t neighbours,
+                                    int64_t minigrid) {
   if (height < 2 || width < 2 || height * width > 65535)
     return ffi::Error::InvalidArgument("grid_qlearning: height, width out of range");
   if (n_actions != 4 && n_actions != 8)
@@ -285,8 +293,10 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   const int64_t S = height * width, A = n_actions, NS = neighbours ? 16 * S : S;
   if (NS * A * 16 > INT32_MAX)
     return ffi::Error::InvalidArgument("grid_qlearning: the tables of 16 agents exceed 2**31 entries");
-  if (motion != kStatic && motion != kTeleport)
-    return ffi::Error::InvalidArgument("grid_qlearning: motion must be 0 (static) or 1 (teleport)");
+  if (motion != kStatic && motion != kTeleport && motion != kWander)
+    return ffi::Error::InvalidArgument("grid_qlearning: motion must be 0 (static), 1 (teleport) or 2 (wander)");
+  if (motion == kWander && (n_obstacles > kMaxWander || walls))
+    return ffi::Error::InvalidArgument("grid_qlearning: wander takes at most 64 obstacles and no walls");
   if (sampling != kFull && sampling != kMarginal)
     return ffi::Error::InvalidArgument("grid_qlearning: sampling must be 0 (full) or 1 (marginal)");
   if (sampling == kMarginal && motion != kTeleport)
@@ -323,7 +333,8 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
                  (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
                  q->element_count() != 0, epsilon.element_count() != 0, (int)(random_init != 0),
-                 (int)n_actions, (int)(no_corner_cutting != 0), (int)(walls != 0), (int)(neighbours != 0), (int)NS};
+                 (int)n_actions, (int)(no_corner_cutting != 0), (int)(walls != 0), (int)(neighbours != 0), (int)NS,
+                 (int)(minigrid != 0)};
   p.n_agents = N;
   p.keys = keys.typed_data();
   p.fparams = fparams.typed_data();
@@ -369,7 +380,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("n_actions")           // 4 or 8
                                   .Attr<int64_t>("no_corner_cutting")   // diagonal_rule (8 actions)
                                   .Attr<int64_t>("walls")               // GridSpec.walls (teleport)
-                                  .Attr<int64_t>("neighbours"));        // observation cell+neighbours
+                                  .Attr<int64_t>("neighbours")          // observation cell+neighbours
+                                  .Attr<int64_t>("minigrid"));          // wander_rule (wander)
 
 // The kernel's word limit: `agents` lanes x `steps` agent-steps of `n_words` words each, in
 // groups of lanes shared among `threads` threads (0: one per core) with the instruction set

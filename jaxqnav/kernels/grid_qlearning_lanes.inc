@@ -195,7 +195,13 @@ static JQ_INLINE void layout_hits(const Config& cfg, const Scratch& scratch, con
     for (int l = 0; l < JQ_W; ++l) lane[l] = l;
     const VI first_late = splat_i(n - k);
     for (int m = 0; m < M; ++m) {
-      VI x = ((tcs[m] != anchor) & (tcs[m] != goal)) ? j[m] : splat_i(-1);  // -1: never taken
+      // j is the cell's index only if the layout's map sends j back to the cell: it does
+      // unless anchor == goal (the moved state of a step onto the goal, whose observation the
+      // JAX path still computes), where one of n + 1 cells is nobody's image
+      VI f = j[m] - (j[m] >= lo);  // masks are -1: the map j + [j >= lo], then + [. >= hi]
+      f = f - (f >= hi);
+      VI own = (tcs[m] != anchor) & (tcs[m] != goal) & (j[m] < splat_i(n)) & (f == tcs[m]);
+      VI x = own ? j[m] : splat_i(-1);  // -1: never taken
       VI last = splat_i(k - 1);  // draws 0..last may have taken x
       VI live = splat_i(-1);
       for (bool first = true;; first = false) {
@@ -243,6 +249,13 @@ static JQ_INLINE void layout_hits(const Config& cfg, const Scratch& scratch, con
 template <int M>
 static JQ_INLINE void occupied(const Config& cfg, const Scratch& scratch, VI lane_map, const VI (&tcs)[M], VU lk0,
                                VU lk1, VI anchor, VI goal, VI (&out)[M]) {
+  if (cfg.motion == kWander) {  // jnp.any(obstacles == target)
+    const VI* w = (const VI*)scratch.wander;
+    for (int m = 0; m < M; ++m) out[m] = splat_i(0);
+    for (int i = 0; i < cfg.n_obstacles; ++i)
+      for (int m = 0; m < M; ++m) out[m] = out[m] | (w[i] == tcs[m]);
+    return;
+  }
   if (cfg.motion == kStatic) {
     for (int m = 0; m < M; ++m) out[m] = gather_i(scratch.map, lane_map + tcs[m]) != 0;
     return;
@@ -254,6 +267,75 @@ static JQ_INLINE void occupied(const Config& cfg, const Scratch& scratch, VI lan
   }
   if (cfg.walls)  // GridSpec.walls: the fixed walls of obstacle_map beside the moving obstacles
     for (int m = 0; m < M; ++m) out[m] = out[m] | (gather_i(scratch.map, lane_map + tcs[m]) != 0);
+}
+
+// row and column of each lane's cell (exact: the quotient in double precision, truncated)
+typedef double VD __attribute__((vector_size(8 * JQ_W)));
+static JQ_INLINE void row_col(VI cell, int width, VI* row, VI* col) {
+  *row = __builtin_convertvector(__builtin_convertvector(cell, VD) / (double)width, VI);
+  *col = cell - *row * width;
+}
+
+// GridWorld._distinct_cells materialised: the K distinct cells R. Floyd's algorithm draws from
+// the words of key (k0, k1), other than the cells lo, hi (the wander obstacles' start).
+static JQ_INLINE void floyd_cells(const Config& cfg, VU k0, VU k1, VI start, VI goal, VI* cells) {
+  const int k = cfg.n_obstacles, n = cfg.height * cfg.width - 2;
+  const VI lo = vmin_i(start, goal), hi = vmax_i(start, goal);
+  for (int i = 0; i < k; ++i) {
+    const int j = n - k + i;
+    VI t = uniform_index(stream_word(k0, k1, i), splat_u(j + 1));
+    VI taken = splat_i(0);
+    for (int c = 0; c < i; ++c) taken = taken | (cells[c] == t);
+    cells[i] = taken ? splat_i(j) : t;
+  }
+  for (int i = 0; i < k; ++i) {
+    VI c = cells[i] - (cells[i] >= lo);  // masks are -1: c + [c >= lo]
+    cells[i] = c - (c >= hi);
+  }
+}
+
+// GridWorld._wander_move: every obstacle in index order (each sees those before it at their new
+// cells) moves with probability move_p (word i of the step key) to a uniformly chosen free
+// neighbour (word K + i): on the grid, not the robot's cell, the goal or another obstacle; it
+// stays where none is free. The neighbours: minigrid's 3x3 box (row-major) or von Neumann's 4.
+// rows, cols: the obstacles' coordinates, kept beside their cells.
+static JQ_INLINE void wander_move(const Config& cfg, VU k0, VU k1, VI* cells, VI* rows, VI* cols, VI robot, VI goal,
+                                  VF move_p) {
+  static const int box[8][2] = {{-1, -1}, {-1, 0}, {-1, 1}, {0, -1}, {0, 1}, {1, -1}, {1, 0}, {1, 1}};
+  static const int cross[4][2] = {{-1, 0}, {1, 0}, {0, -1}, {0, 1}};
+  const int k = cfg.n_obstacles, h = cfg.height, w = cfg.width;
+  const int (*nb)[2] = cfg.minigrid ? box : cross;
+  const int n_nb = cfg.minigrid ? 8 : 4;
+  const VI zero = splat_i(0);
+  for (int i = 0; i < k; ++i) {
+    const VI cell = cells[i], row = rows[i], col = cols[i];
+    VI cand[8], cand_r[8], cand_c[8], ok[8];
+    VI n_free = zero;
+    for (int d = 0; d < n_nb; ++d) {
+      VI r = row + nb[d][0], c = col + nb[d][1];
+      VI target = vmax_i(vmin_i(r, splat_i(h - 1)), zero) * w + vmax_i(vmin_i(c, splat_i(w - 1)), zero);
+      VI free = (r >= zero) & (r < splat_i(h)) & (c >= zero) & (c < splat_i(w)) & (target != robot) & (target != goal);
+      for (int o = 0; o < k; ++o) free = free & (cells[o] != target);
+      cand[d] = target;
+      cand_r[d] = r;  // read only where free (then on the grid)
+      cand_c[d] = c;
+      ok[d] = free;
+      n_free = n_free - free;
+    }
+    VI pick = uniform_index(stream_word(k0, k1, k + i), (VU)vmax_i(n_free, splat_i(1)));
+    VI moved = zero, moved_r = zero, moved_c = zero, rank = splat_i(-1);
+    for (int d = 0; d < n_nb; ++d) {
+      rank = rank - ok[d];  // cumsum(ok) - 1
+      VI chosen = ok[d] & (rank == pick);
+      moved = chosen ? cand[d] : moved;
+      moved_r = chosen ? cand_r[d] : moved_r;
+      moved_c = chosen ? cand_c[d] : moved_c;
+    }
+    VI moves = (n_free > zero) & (uniform_unit(stream_word(k0, k1, i)) < move_p);
+    cells[i] = moves ? moved : cell;
+    rows[i] = moves ? moved_r : row;
+    cols[i] = moves ? moved_c : col;
+  }
 }
 
 // GridWorld._blocked_moves' low four bits (up, down, left, right) for the robot at (row, col):
@@ -351,6 +433,13 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
   VI lane_eps;  // each lane's row of the epsilon table (cfg.eps_table)
   for (int l = 0; l < JQ_W; ++l) lane_eps[l] = l * E;
   if (cfg.eps_table) epsilon = gather_f(scratch.epsilon, lane_eps);
+  // wandering obstacles: each lane's K cells (and their coordinates), Floyd's draw at a reset
+  VI wcells[kMaxWander], wrows[kMaxWander], wcols[kMaxWander];
+  if (cfg.motion == kWander) {
+    floyd_cells(cfg, ek0, ek1, start, goal, wcells);
+    for (int i = 0; i < K; ++i) row_col(wcells[i], cfg.width, &wrows[i], &wcols[i]);
+    scratch.wander = wcells;
+  }
   // the state the table is indexed by: the cell, or cell * 16 + its blocked bits
   VI mask = NB ? blocked4(cfg, scratch, lane_map, row, col, lk0, lk1, anchor, goal) : splat_i(0);
   VI obs = NB ? cell * 16 + mask : cell;
@@ -430,10 +519,24 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       VU word = stream_word(ev0, ev1, 0);
       collision = collision | ((VI)(word < splat_u(cfg.blocked_threshold)) & (tc != goal));
     }
-    VI nrow = collision ? row : trow;
-    VI ncol = collision ? col : tcol;
+    VI moves_into = ~collision;  // whether the robot enters its target
+    if (cfg.motion == kWander && cfg.minigrid) {
+      // MiniGrid: the collision was judged on the obstacles before they move; they move now
+      // (avoiding the robot's current cell), and the robot then enters its target if the
+      // target is free after that
+      wander_move(cfg, ev0, ev1, wcells, wrows, wcols, cell, goal, move_p);
+      VI taken = splat_i(0);
+      for (int i = 0; i < K; ++i) taken = taken | (wcells[i] == tc);
+      moves_into = ~off & ~taken;
+    }
+    VI nrow = moves_into ? trow : row;
+    VI ncol = moves_into ? tcol : col;
     VI ncell = nrow * cfg.width + ncol;
+    if (cfg.motion == kWander && !cfg.minigrid)  // von Neumann: the obstacles move after the robot
+      wander_move(cfg, ev0, ev1, wcells, wrows, wcols, ncell, goal, move_p);
     VI success = ncell == goal;
+    // a wandering obstacle ends the episode when hit
+    VI terminated = cfg.motion == kWander ? success | collision : success;
     VF move_reward = NA == 8 ? (diagonal ? r_diag : r_step) : r_step;  // diagonal_step_reward
     VF reward = collision ? r_coll : move_reward + (success ? r_goal : splat_f(0.0f));
     if (cfg.motion == kTeleport && cfg.sampling == kFull) {
@@ -452,7 +555,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     VF next[NA];
     load_rows<NA>(q, lane_q + nobs * A, next);
     VF best_next = row_max<NA>(next);
-    VF discount = gamma * (1.0f - (success ? splat_f(1.0f) : splat_f(0.0f)));
+    VF discount = gamma * (1.0f - (terminated ? splat_f(1.0f) : splat_f(0.0f)));
     VF q_sa = qrow[0];
     for (int a = 1; a < NA; ++a) q_sa = action == a ? qrow[a] : q_sa;
     VF target = (cfg.fma & kFmaTd) ? fmadd(discount, best_next, reward) : reward + discount * best_next;
@@ -473,7 +576,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     // the episode's metrics
     ep_return = ep_return + reward;
     collisions = collisions + (collision & 1);
-    VI done = success | truncated;
+    VI done = terminated | truncated;
     VI record = active & done;
     if (any(record)) {
       for (int l = 0; l < JQ_W; ++l) {
@@ -508,6 +611,14 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
         lk0 = done ? nk0 : lk0;
         lk1 = done ? nk1 : lk1;
         anchor = done ? start : anchor;
+      }
+      if (cfg.motion == kWander) {  // the next episode's obstacles
+        VI fresh_cells[kMaxWander];
+        floyd_cells(cfg, nk0, nk1, start, goal, fresh_cells);
+        for (int i = 0; i < K; ++i) {
+          wcells[i] = done ? fresh_cells[i] : wcells[i];
+          row_col(wcells[i], cfg.width, &wrows[i], &wcols[i]);
+        }
       }
       if (NB) {  // the fresh state's blocked bits (the next episode's layout)
         VI fmask = blocked4(cfg, scratch, lane_map, start_row, start_col, lk0, lk1, anchor, goal);
