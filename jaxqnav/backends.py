@@ -47,8 +47,7 @@ def native_unsupported(env, hp, variant, swept_names=(), params=None) -> str | N
       env: the environment.
       hp: :class:`~jaxqnav.hparams.HParams` of the whole batch (concrete
         arrays ``[B]`` or scalars).
-      variant: its :class:`~jaxqnav.hparams.Variant` (snapshots are not in
-        the kernel).
+      variant: its :class:`~jaxqnav.hparams.Variant`.
       swept_names: names of per-agent env params fields.
       params: the env's shared params (None: its defaults).
     """
@@ -61,8 +60,6 @@ def native_unsupported(env, hp, variant, swept_names=(), params=None) -> str | N
     rule = np.asarray(hp.rule)
     if rule.dtype == object or np.any(rule != RULE_KINDS["q_learning"]):
         return "rule: the native kernel implements 'q_learning' only"
-    if variant.snapshots:
-        return "snapshots: the native kernel does not record snapshots"
     reason = kernels.unsupported(env, hp, params)
     if reason is not None:
         return reason

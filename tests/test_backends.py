@@ -84,8 +84,10 @@ def test_sweep_and_heatmap_are_the_same_bits_and_say_which_backend_ran(tmp_path)
     h2 = jq.success_heatmap(env, params, key=jax.random.key(2), backend="native", **hm)
     assert np.array_equal(h1["success"].values, h2["success"].values, equal_nan=True)
     assert (h1.attrs["training_backend"], h2.attrs["training_backend"]) == ("jax", "native")
-    budgets = jq.success_heatmap(env, params, key=jax.random.key(2), **{**hm, "num_episodes": [3, 6]})
-    assert budgets.attrs["training_backend"] == "jax"  # snapshots stay on the JAX path
+    budgets = [jq.success_heatmap(env, params, key=jax.random.key(2), backend=b, **{**hm, "num_episodes": [3, 6]})
+               for b in ("jax", "native")]  # the episode budgets: the snapshots, on both backends
+    assert [h.attrs["training_backend"] for h in budgets] == ["jax", "native"]
+    assert np.array_equal(budgets[0]["success"].values, budgets[1]["success"].values, equal_nan=True)
 
 
 def test_auto_picks_the_kernel_only_where_it_runs(teleport):
@@ -123,11 +125,22 @@ def test_native_where_it_cannot_run_is_a_one_line_error(hp, overrides, message):
                  backend="native")
 
 
-def test_snapshots_stay_on_the_jax_path_and_bad_backend_names_are_refused(teleport):
+@needs_native
+def test_snapshots_are_the_same_bits_on_both_backends(teleport):
+    """The tables after 2 and 5 of 6 episodes (ragged limits: agents stopped before a budget
+    keep their final tables there) from run_batch on either backend."""
     env, params = teleport
-    keys = jax.random.split(jax.random.key(0), 2)
-    with pytest.raises(ValueError, match="snapshots: the native kernel does not record snapshots"):
-        jq.run_batch(env, params, HParams(alpha=np.array([0.1, 0.2])), keys, 4, snapshots=(2,), backend="native")
+    keys = jax.random.split(jax.random.key(0), 5)
+    kw = dict(snapshots=(2, 5), episode_limits=np.array([6, 1, 3, 0, 6]), workers=0)
+    hp = HParams(alpha=np.array([0.1, 0.2, 0.5, 0.9, 1.0]), epsilon=0.3)
+    a = jq.run_batch(env, params, hp, keys, 6, backend="jax", **kw)
+    b = jq.run_batch(env, params, hp, keys, 6, backend="native", **kw)
+    assert "q_snapshots" in b and b["q_snapshots"].shape == (5, 2, env.num_states, env.num_actions)
+    _same(a, b)
+
+
+def test_bad_backend_names_are_refused(teleport):
+    env, params = teleport
     for call in (lambda: jq.train(env, params, HParams(), jax.random.key(0), 2, backend="gpu"),
                  lambda: jq.sweep(env, params, grid={"alpha": [0.1]}, num_seeds=1, num_episodes=2, backend=None)):
         with pytest.raises(ValueError, match="backend: must be one of \\['auto', 'jax', 'native'\\]"):

@@ -232,6 +232,28 @@ def test_random_q_init_equal(name):
     assert np.asarray(ref["q"])[0].std() > 0  # agent 0 (limit 0) keeps a random table
 
 
+@pytest.mark.parametrize("name", ["teleport_distinct", "static8_no_cut", "wander_minigrid"])
+def test_snapshots_equal(name):
+    """The tables after 1, 7 and 20 episodes (Variant.snapshots; the batch's limits are ragged,
+    some below a budget, which then holds the agent's final tables) give the JAX path's bits,
+    the averaged snapshots included, on AVX-512 and the portable lanes."""
+    env, params = ENVS[name]()
+    hp, keys, limits = _batch(seed=8)
+    snaps = (1, 7, 20)
+    ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, snapshots=snaps, workers=0, backend="jax")
+    for isa in ("auto", "portable"):
+        out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E,
+                                        snapshots=snaps, isa=isa)
+        _assert_identical(out, ref)
+        for field in ("q_snapshots", "q_mean_snapshots"):
+            got, want = _bits(getattr(out, field)), _bits(ref[field])
+            assert got.shape == want.shape and np.array_equal(got, want), (isa, field)
+    # the snapshots differ from the final tables where an agent ran past them
+    assert not np.array_equal(np.asarray(ref["q_snapshots"])[:, 1], np.asarray(ref["q"]))
+    with pytest.raises(ValueError, match="snapshots: expected increasing episode counts"):
+        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E, snapshots=(3, 3))
+
+
 def test_marginal_is_supported_and_its_threshold_is_the_jax_paths():
     """unsupported() lets marginal sampling through (either overlap, any K), and the two
     overlap values give different thresholds (so the equality tests above tell them apart)."""

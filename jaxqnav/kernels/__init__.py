@@ -20,8 +20,8 @@ supports (:func:`unsupported` names the first field that is not):
   computed before the kernel runs by the JAX path's own ``schedule_value``, the same bits),
   jaxqnav's random tie-breaking, a constant or random (``q_init_low < q_init_high``) Q init,
   ``lam = 0``, ``track_memory="off"``;
-* the averaged table (``q_mean``), the packed episode metrics, auto-reset, truncation at
-  ``max_steps`` and per-agent episode limits (no snapshots).
+* the averaged table (``q_mean``) and its snapshots (``Variant.snapshots``), the packed
+  episode metrics, auto-reset, truncation at ``max_steps`` and per-agent episode limits.
 
 ``pip install`` compiles the shared library (``setup.py``, against the FFI headers vendored in
 ``kernels/include``, those of jaxlib 0.10.2) where a C++ compiler is found; it is loaded when
@@ -274,9 +274,9 @@ def _per_agent(name, value, n, dtype, tail=()):
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
                       isa: str = "auto", threads: int = 0, checked: bool = False, q_mean: bool = True,
                       keep_q: bool = True, epsilon_schedules: tuple | None = None,
-                      random_q_init: bool | None = None):
+                      random_q_init: bool | None = None, snapshots: tuple = ()):
     """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
-    :class:`~jaxqnav.training.TrainOutput`, bit for bit; no snapshots).
+    :class:`~jaxqnav.training.TrainOutput`, bit for bit).
 
     Args:
       env, params: a supported ``GridWorld`` (see the module docstring) and its params.
@@ -305,6 +305,10 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         :func:`jaxqnav.training.init_agent` does (``Variant.random_q_init``; None: where
         ``q_init_low != q_init_high`` for some agent, always when they are traced); else
         every entry is ``q_init_low``.
+      snapshots: ``Variant.snapshots``: increasing episode counts after which the table and
+        the averaged table are also kept (``q_snapshots``, ``q_mean_snapshots``
+        ``[B, len(snapshots), S, A]``; an agent stopped before a count keeps its final
+        tables there); needs ``q_mean``.
       keep_q: return the tables; without them (``q_mean`` must then be False) each
         kernel thread learns in a table of its own that stays in cache, the output's
         ``q`` and ``q_mean`` are None and only the metrics come back.
@@ -418,15 +422,23 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
 
     if q_mean and not keep_q:
         raise ValueError("q_mean: the averaged table needs keep_q=True")
+    snapshots = tuple(int(c) for c in snapshots)
+    if snapshots and not q_mean:
+        raise ValueError("snapshots: they need the averaged table (q_mean=True)")
+    if any(c < 1 for c in snapshots) or any(b <= a for a, b in zip(snapshots, snapshots[1:])):
+        raise ValueError(f"snapshots: expected increasing episode counts >= 1, got {snapshots}")
+    snap_shape = (n, len(snapshots), s, a) if snapshots else (0,)
     q_shape = (n, s, a) if keep_q else (0,)  # [0]: the kernel does not return the table
     mean_shape = (n, s, a) if q_mean else (0,)  # [0]: the kernel does not track the average
     call = jax.ffi.ffi_call(
         TARGET_NAME,
         (jax.ShapeDtypeStruct(q_shape, jnp.float32), jax.ShapeDtypeStruct(mean_shape, jnp.float32),
-         jax.ShapeDtypeStruct((n, e, 4), jnp.int32)),
+         jax.ShapeDtypeStruct((n, e, 4), jnp.int32), jax.ShapeDtypeStruct(snap_shape, jnp.float32),
+         jax.ShapeDtypeStruct(snap_shape, jnp.float32)),
         vmap_method="broadcast_all",
     )
-    q, mean, packed = call(words, fparams, iparams, omap, eps_table, height=np.int64(h), width=np.int64(w),
+    q, mean, packed, q_snap, mean_snap = call(words, fparams, iparams, omap, eps_table,
+                                              jnp.asarray(snapshots, jnp.int32).reshape(-1), height=np.int64(h), width=np.int64(w),
                           n_obstacles=np.int64(spec.n_obstacles), motion=np.int64(_MOTIONS[spec.motion]),
                           overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
                           isa=np.int64(ISAS[isa]), threads=np.int64(threads),
@@ -441,4 +453,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         q = mean = None
     elif not q_mean:
         mean = jnp.full_like(q, jnp.nan)  # not tracked (Variant.q_mean False), as training.finish
-    return TrainOutput(q=q, q_mean=mean, metrics=unpack_metrics(packed))
+    if not snapshots:
+        q_snap = mean_snap = None
+    return TrainOutput(q=q, q_mean=mean, metrics=unpack_metrics(packed), q_snapshots=q_snap,
+                       q_mean_snapshots=mean_snap)

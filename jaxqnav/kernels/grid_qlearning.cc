@@ -99,6 +99,12 @@ struct Scratch {
   float* epsilon = nullptr;             // [lanes, E] each lane's epsilon per episode (cfg.eps_table)
   const uint32_t* thresholds = nullptr;  // [S + 2] rng.index_thresholds(j, H*W - 2)
   const void* wander = nullptr;          // the lanes' wandering obstacle cells (VI [K], run_group's)
+  // Variant.snapshots: the episode counts after which (q, lag) are also kept, and where each
+  // lane's copies go ([n_snap] tables of its agent in q_snapshots and q_mean_snapshots)
+  int n_snap = 0;
+  const int32_t* snap_budget = nullptr;
+  float* snap_q[kMaxLanes] = {};    // nullptr: a padding lane
+  float* snap_lag[kMaxLanes] = {};
 };
 
 }  // namespace jq
@@ -160,6 +166,10 @@ struct Problem {
   float* q;                 // [N, S, A] (nullptr: not returned)
   float* lag;               // [N, S, A]: the correction, then q_mean (nullptr: not tracked)
   int32_t* metrics;         // [N, E, 4]
+  int n_snap;               // Variant.snapshots' length (0: none)
+  const int32_t* snap_budget;  // [n_snap] increasing episode counts
+  float* q_snap;            // [N, n_snap, S, A]
+  float* q_mean_snap;       // [N, n_snap, S, A]: the correction's copies, then the snapshots' q_mean
   std::vector<uint32_t> thresholds;
 };
 
@@ -201,6 +211,12 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   scratch.map = map.data();
   scratch.epsilon = eps.data();
   scratch.thresholds = p.thresholds.data();
+  scratch.n_snap = p.n_snap;
+  scratch.snap_budget = p.snap_budget;
+  for (int l = 0; l < n && p.n_snap; ++l) {
+    scratch.snap_q[l] = p.q_snap + (first + l) * p.n_snap * T;
+    scratch.snap_lag[l] = p.q_mean_snap + (first + l) * p.n_snap * T;
+  }
   const bool full = n == lanes && p.cfg.keep_q;  // the lanes' tables are the outputs' rows
   float* q = full ? p.q + first * T : tq.data();
   const bool mean = p.cfg.track_mean;
@@ -224,6 +240,21 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
     default: JQ_RUN(portable); break;
   }
 #undef JQ_RUN
+  // the snapshots of an agent stopped before their budget hold its final tables; then
+  // training.finish: q_mean_snapshot = q_snap + lag_snap / min(budget, max(limit, 1)), compiled
+  // by XLA:CPU as fma(lag_snap, 1 / count, q_snap) like q_mean below
+  for (int l = 0; l < n && p.n_snap; ++l) {
+    for (int i = 0; i < p.n_snap; ++i) {
+      float* sq = scratch.snap_q[l] + (size_t)i * T;
+      float* sm = scratch.snap_lag[l] + (size_t)i * T;
+      if (p.snap_budget[i] > in.limit[l]) {
+        std::memcpy(sq, q + (size_t)l * T, sizeof(float) * T);
+        std::memcpy(sm, lag + (size_t)l * T, sizeof(float) * T);
+      }
+      const float recip = 1.0f / std::min((float)p.snap_budget[i], (float)std::max(in.limit[l], 1));
+      for (int e = 0; e < T; ++e) sm[e] = std::fma(sm[e], recip, sq[e]);
+    }
+  }
   // training.finish: q_mean = q + lag / max(limit, 1), which XLA:CPU compiles as one fused
   // multiply-add with the reciprocal, fma(lag, 1 / max(limit, 1), q) (matched bit for bit)
   for (int l = 0; mean && l < n; ++l) {
@@ -274,9 +305,10 @@ static std::vector<uint32_t> index_thresholds(uint32_t n, int count) {
 
 static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi::F32> fparams,
                                     ffi::Buffer<ffi::S32> iparams, ffi::Buffer<ffi::U8> map,
-                                    ffi::Buffer<ffi::F32> epsilon,
+                                    ffi::Buffer<ffi::F32> epsilon, ffi::Buffer<ffi::S32> snapshots,
                                     ffi::ResultBuffer<ffi::F32> q, ffi::ResultBuffer<ffi::F32> q_mean,
-                                    ffi::ResultBuffer<ffi::S32> metrics, int64_t height, int64_t width,
+                                    ffi::ResultBuffer<ffi::S32> metrics, ffi::ResultBuffer<ffi::F32> q_snap,
+                                    ffi::ResultBuffer<ffi::F32> q_mean_snap, int64_t height, int64_t width,
                                     int64_t n_obstacles, int64_t motion, int64_t overlap, int64_t fma,
                                     int64_t isa, int64_t threads, int64_t sampling,
                                     int64_t blocked_threshold, int64_t random_init, int64_t n_actions,
@@ -320,7 +352,10 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
       (q->element_count() == 0 && q_mean->element_count() != 0) ||
       (int64_t)metrics->element_count() != N * E * 4 ||
       ((motion == kStatic || walls) && (int64_t)map.element_count() != N * S) ||
-      ((int64_t)epsilon.element_count() != N * E && epsilon.element_count() != 0))
+      ((int64_t)epsilon.element_count() != N * E && epsilon.element_count() != 0) ||
+      (int64_t)q_snap->element_count() != N * (int64_t)snapshots.element_count() * NS * A ||
+      (int64_t)q_mean_snap->element_count() != N * (int64_t)snapshots.element_count() * NS * A ||
+      (snapshots.element_count() && q_mean->element_count() == 0))
     return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
   if (N == 0) return ffi::Error::Success();
   const int32_t* ip = iparams.typed_data();
@@ -340,6 +375,13 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
   p.fparams = fparams.typed_data();
   p.iparams = ip;
   p.map = map.typed_data();
+  p.n_snap = (int)snapshots.element_count();
+  p.snap_budget = snapshots.typed_data();
+  for (int i = 0; i < p.n_snap; ++i)
+    if (p.snap_budget[i] < 1 || (i && p.snap_budget[i] <= p.snap_budget[i - 1]))
+      return ffi::Error::InvalidArgument("grid_qlearning: snapshots must be increasing episode counts >= 1");
+  p.q_snap = q_snap->typed_data();
+  p.q_mean_snap = q_mean_snap->typed_data();
   p.eps = epsilon.typed_data();
   p.q = p.cfg.keep_q ? q->typed_data() : nullptr;
   p.lag = p.cfg.track_mean ? q_mean->typed_data() : nullptr;  // holds the correction until finish
@@ -363,9 +405,12 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Arg<ffi::Buffer<ffi::S32>>()  // iparams [N, 4]
                                   .Arg<ffi::Buffer<ffi::U8>>()   // map [N, S] (static, walls) or [N, 1]
                                   .Arg<ffi::Buffer<ffi::F32>>()  // epsilon [N, E] (a schedule) or [0]
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // snapshots [n_snap] (episode counts)
                                   .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A], or [0]: not returned
                                   .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A], or [0]: not tracked
                                   .Ret<ffi::Buffer<ffi::S32>>()  // metrics [N, E, 4]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_snapshots [N, n_snap, S, A]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_mean_snapshots [N, n_snap, S, A]
                                   .Attr<int64_t>("height")
                                   .Attr<int64_t>("width")
                                   .Attr<int64_t>("n_obstacles")

@@ -601,6 +601,16 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       ek0 = done ? nk0 : ek0;
       ek1 = done ? nk1 : ek1;
       episode = episode - done;
+      // Variant.snapshots: a lane that has just run `budget` episodes copies its tables there
+      for (int i = 0; i < scratch.n_snap; ++i) {
+        VI reached = done & active & (episode == scratch.snap_budget[i]);
+        if (!any(reached)) continue;
+        for (int l = 0; l < JQ_W; ++l) {
+          if (!reached[l] || !scratch.snap_q[l]) continue;
+          std::memcpy(scratch.snap_q[l] + (size_t)i * T, q + (size_t)l * T, sizeof(float) * T);
+          std::memcpy(scratch.snap_lag[l] + (size_t)i * T, lag + (size_t)l * T, sizeof(float) * T);
+        }
+      }
       if (cfg.eps_table)  // the next episode's epsilon (a finished lane keeps its last)
         epsilon = done ? gather_f(scratch.epsilon, lane_eps + vmin_i(episode, splat_i(E - 1))) : epsilon;
       // the automatic reset (GridWorld.step_autoreset: the fresh layout of the next episode)
