@@ -61,10 +61,14 @@ for b in (1, 13, 37):
             lean = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2,
                                              q_mean=False, keep_q=False)  # the per-thread tables
             jax.block_until_ready(lean.metrics)
+            snaps = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2,
+                                              snapshots=(2, 5))  # snapshots, some past an agent's limit
+            jax.block_until_ready(snaps.q_mean_snapshots)
         print(f"B={b} {name}: ran on every isa, {int(np.asarray(out.metrics['length']).sum())} steps")
 # the kernel's own checks (bypassing the Python validation): an error, not a crash
 call = jax.ffi.ffi_call(kernels.TARGET_NAME, (jax.ShapeDtypeStruct((4, 100, 4), jnp.float32),
-                        jax.ShapeDtypeStruct((4, 100, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32)))
+                        jax.ShapeDtypeStruct((4, 100, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32),
+                        jax.ShapeDtypeStruct((0,), jnp.float32), jax.ShapeDtypeStruct((0,), jnp.float32)))
 bad = dict(height=np.int64(10), width=np.int64(10), n_obstacles=np.int64(20), motion=np.int64(1), overlap=np.int64(0),
            fma=np.int64(15), isa=np.int64(0), threads=np.int64(1), sampling=np.int64(0), blocked_threshold=np.int64(0),
            random_init=np.int64(0), n_actions=np.int64(4), no_corner_cutting=np.int64(0), walls=np.int64(0),
@@ -77,7 +81,7 @@ for label, fparams, iparams, eps in (
          jnp.zeros((4, 2), jnp.float32))):
     try:
         jax.block_until_ready(call(jnp.zeros((4, 2), jnp.uint32), fparams, iparams, jnp.zeros((4, 1), jnp.uint8), eps,
-                                   **bad))
+                                   jnp.zeros((0,), jnp.int32), **bad))
         print(label, ": NOT REFUSED")
     except Exception as e:
         print(label, ": refused:", str(e).splitlines()[0][:120])
