@@ -19,7 +19,7 @@ CHILD = r"""
 import numpy as np, jax, jax.numpy as jnp
 import jaxqnav as jq
 from jaxqnav import kernels
-from jaxqnav.hparams import hparams_as_arrays
+from jaxqnav.hparams import hparams_as_arrays, variant_of
 ok, why = kernels.available()
 assert ok, why
 print("library:", kernels.library_path())
@@ -59,10 +59,11 @@ for b in (1, 13, 37):
             out = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2)
             jax.block_until_ready(out)
             lean = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2,
-                                             q_mean=False, keep_q=False)  # the per-thread tables
+                                             variant=variant_of(hp)._replace(q_mean=False),
+                                             keep_q=False)  # the per-thread tables
             jax.block_until_ready(lean.metrics)
             snaps = kernels.run_agents_native(env, params, hp, keys, limits, num_episodes=8, isa=isa, threads=2,
-                                              snapshots=(2, 5))  # snapshots, some past an agent's limit
+                                              variant=variant_of(hp)._replace(snapshots=(2, 5)))  # some past a limit
             jax.block_until_ready(snaps.q_mean_snapshots)
         print(f"B={b} {name}: ran on every isa, {int(np.asarray(out.metrics['length']).sum())} steps")
 # the kernel's own checks (bypassing the Python validation): an error, not a crash

@@ -116,9 +116,7 @@ def device_batch(env, shared_params, swept_params, hp, keys, limits, *, num_epis
         # own and writes only the metrics.
         return run_agents_native(env, shared_params, hp, jax.random.key_data(keys), limits,
                                  num_episodes=num_episodes, swept_params=swept_params, checked=True,
-                                 q_mean=variant.q_mean, keep_q=variant.q_mean,
-                                 epsilon_schedules=variant.epsilon_schedule, random_q_init=variant.random_q_init,
-                                 snapshots=variant.snapshots)
+                                 variant=variant, keep_q=variant.q_mean)
 
     def one_tile(args):
         return run_agents(env, shared_params, *args, num_episodes=num_episodes, variant=variant,

@@ -570,8 +570,7 @@ def _train_impl(env, params, hp, key, *, num_episodes, variant, block_steps, bac
         from .kernels import run_agents_native
 
         out = run_agents_native(env, params, batch[0], batch[1], limits, num_episodes=num_episodes,
-                                checked=True, q_mean=variant.q_mean, epsilon_schedules=variant.epsilon_schedule,
-                                random_q_init=variant.random_q_init)
+                                checked=True, variant=variant)
     else:
         out = run_agents(env, params, {}, *batch, limits, num_episodes=num_episodes, variant=variant,
                          block_steps=block_steps)

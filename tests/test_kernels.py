@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 import jaxqnav as jq
 from jaxqnav import kernels
-from jaxqnav.hparams import hparams_as_arrays
+from jaxqnav.hparams import hparams_as_arrays, variant_of
 
 OK, REASON = kernels.available()
 pytestmark = pytest.mark.skipif(not OK, reason=f"native kernel unavailable: {REASON}")
@@ -175,7 +175,8 @@ def test_without_the_average_or_the_tables_the_rest_is_equal(name):
     run = lambda **kw: kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits,
                                                  num_episodes=E, **kw)
     ref = _reference(name)
-    no_mean, metrics_only = run(q_mean=False), run(q_mean=False, keep_q=False)
+    untracked = variant_of(hp)._replace(q_mean=False)
+    no_mean, metrics_only = run(variant=untracked), run(variant=untracked, keep_q=False)
     np.testing.assert_array_equal(_bits(no_mean.q), _bits(ref["q"]))
     assert np.isnan(np.asarray(no_mean.q_mean)).all()
     assert metrics_only.q is None and metrics_only.q_mean is None
@@ -243,7 +244,7 @@ def test_snapshots_equal(name):
     ref = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, snapshots=snaps, workers=0, backend="jax")
     for isa in ("auto", "portable"):
         out = kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E,
-                                        snapshots=snaps, isa=isa)
+                                        variant=variant_of(hp)._replace(snapshots=snaps), isa=isa)
         _assert_identical(out, ref)
         for field in ("q_snapshots", "q_mean_snapshots"):
             got, want = _bits(getattr(out, field)), _bits(ref[field])
@@ -251,7 +252,8 @@ def test_snapshots_equal(name):
     # the snapshots differ from the final tables where an agent ran past them
     assert not np.array_equal(np.asarray(ref["q_snapshots"])[:, 1], np.asarray(ref["q"]))
     with pytest.raises(ValueError, match="snapshots: expected increasing episode counts"):
-        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E, snapshots=(3, 3))
+        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E,
+                                  variant=variant_of(hp)._replace(snapshots=(3, 3)))
 
 
 def test_marginal_is_supported_and_its_threshold_is_the_jax_paths():

@@ -54,7 +54,6 @@ __all__ = ["available", "run_agents_native", "unsupported", "library_path", "lib
            "word_rate", "ISAS", "TARGET_NAME", "CXXFLAGS"]
 
 TARGET_NAME = "jaxqnav_grid_qlearning"
-_SOURCES = build_lib.SOURCES
 CXXFLAGS = build_lib.CXXFLAGS
 ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
 _MOTIONS = {"static": 0, "teleport": 1, "wander": 2}
@@ -85,10 +84,6 @@ def _flags() -> tuple[str, ...]:
     return CXXFLAGS
 
 
-def _compiler() -> str | None:
-    return build_lib.compiler()
-
-
 def _library() -> tuple[Path, str]:
     """The library to load and where it came from: the one ``pip install`` built (when it
     matches these sources and the installed jaxlib's FFI headers), else one compiled now
@@ -101,7 +96,7 @@ def _library() -> tuple[Path, str]:
             return installed, "built at install"
     else:
         why = "a sanitizer build or JAXQNAV_KERNEL_REBUILD asked for"
-    cxx = _compiler()
+    cxx = build_lib.compiler()
     if cxx is None:
         raise RuntimeError(f"no C++ compiler (g++ not on PATH and $CXX unset), and {why}")
     try:
@@ -205,7 +200,7 @@ def unsupported(env, hp, params=None) -> str | None:
     defaults), else a sentence naming the first field that it does not support. Code-path
     fields of ``hp`` must be concrete (not traced)."""
     from ..envs.grid import GridWorld
-    from ..hparams import SCHEDULE_KINDS, TRACK_MEMORY
+    from ..hparams import TRACK_MEMORY
     from ..learning.exploration import EPSILON_GREEDY
     from ..learning.rules import RULE_KINDS
 
@@ -235,8 +230,6 @@ def unsupported(env, hp, params=None) -> str | None:
     checks = (
         ("rule", lambda v: np.all(v == RULE_KINDS["q_learning"]), "'q_learning'"),
         ("exploration", lambda v: np.all(v == EPSILON_GREEDY), "'epsilon_greedy'"),
-        ("epsilon_schedule", lambda v: np.all(np.isin(v, list(SCHEDULE_KINDS.values()))),
-         f"{sorted(SCHEDULE_KINDS)}"),
         ("track_memory", lambda v: np.all(v == TRACK_MEMORY["off"]), "'off'"),
         ("lam", lambda v: np.all(v == 0), "0"),
     )
@@ -272,9 +265,8 @@ def _per_agent(name, value, n, dtype, tail=()):
 
 
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
-                      isa: str = "auto", threads: int = 0, checked: bool = False, q_mean: bool = True,
-                      keep_q: bool = True, epsilon_schedules: tuple | None = None,
-                      random_q_init: bool | None = None, snapshots: tuple = ()):
+                      isa: str = "auto", threads: int = 0, checked: bool = False, variant=None,
+                      keep_q: bool = True):
     """:func:`jaxqnav.training.run_agents` on the native kernel (same inputs, same
     :class:`~jaxqnav.training.TrainOutput`, bit for bit).
 
@@ -293,23 +285,23 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
       checked: the caller has checked the configuration with :func:`unsupported` on
         the concrete batch (the trainer and the runner do, before they compile), so
         the code-path fields of ``hp`` may be traced here.
-      q_mean: track the averaged table (``Variant.q_mean``); without it the kernel
-        skips the correction's gather and scatter per step and ``q_mean`` is NaN,
-        as on the JAX path.
-      epsilon_schedules: the epsilon schedule codes that may occur (``Variant.epsilon_schedule``;
-        None: those of ``hp.epsilon_schedule``, every kind when it is traced). Unless only
-        ``constant`` occurs, each agent's epsilon per episode is computed here with
-        :func:`jaxqnav.learning.schedules.schedule_value`, as the JAX path computes it at
-        each step, and passed to the kernel as a ``[B, E]`` table.
-      random_q_init: draw the initial table uniformly in ``[q_init_low, q_init_high)`` as
-        :func:`jaxqnav.training.init_agent` does (``Variant.random_q_init``; None: where
-        ``q_init_low != q_init_high`` for some agent, always when they are traced); else
-        every entry is ``q_init_low``.
-      snapshots: ``Variant.snapshots``: increasing episode counts after which the table and
-        the averaged table are also kept (``q_snapshots``, ``q_mean_snapshots``
-        ``[B, len(snapshots), S, A]``; an agent stopped before a count keeps its final
-        tables there); needs ``q_mean``.
-      keep_q: return the tables; without them (``q_mean`` must then be False) each
+      variant: the batch's :class:`~jaxqnav.hparams.Variant`, as the JAX trainer takes it
+        (None: ``variant_of(hp)``, every code path when ``hp`` is traced). It says, as
+        there:
+
+        * ``q_mean``: track the averaged table; without it the kernel skips the
+          correction's gather and scatter per step and ``q_mean`` is NaN;
+        * ``epsilon_schedule``: unless only ``constant`` occurs, each agent's epsilon per
+          episode is computed here with :func:`jaxqnav.learning.schedules.schedule_value`,
+          as the JAX path computes it at each step, and passed to the kernel as a
+          ``[B, E]`` table;
+        * ``random_q_init``: draw the initial table uniformly in ``[q_init_low,
+          q_init_high)`` as :func:`jaxqnav.training.init_agent` does (else every entry is
+          ``q_init_low``);
+        * ``snapshots``: increasing episode counts after which the table and the averaged
+          table are also kept (``q_snapshots``, ``q_mean_snapshots`` ``[B, len(snapshots),
+          S, A]``; an agent stopped before a count keeps its final tables there).
+      keep_q: return the tables; without them (``variant.q_mean`` must then be False) each
         kernel thread learns in a table of its own that stays in cache, the output's
         ``q`` and ``q_mean`` are None and only the metrics come back.
 
@@ -391,12 +383,12 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     else:
         omap = jnp.zeros((n, 1), jnp.uint8)
 
-    from ..learning.schedules import CONSTANT, SCHEDULE_KINDS, schedule_value
+    from ..hparams import variant_of
+    from ..learning.schedules import CONSTANT, schedule_value
 
-    if epsilon_schedules is None:
-        codes = _concrete(hp.epsilon_schedule)
-        epsilon_schedules = tuple(SCHEDULE_KINDS.values()) if codes is None else tuple(np.unique(codes).tolist())
-    epsilon_schedules = tuple(sorted(set(int(c) for c in epsilon_schedules)))
+    variant = variant_of(hp) if variant is None else variant
+    q_mean, snapshots = variant.q_mean, tuple(int(c) for c in variant.snapshots)
+    epsilon_schedules = tuple(sorted(variant.epsilon_schedule))
     if epsilon_schedules == (CONSTANT,):
         eps_table = jnp.zeros((0,), jnp.float32)  # [0]: epsilon is fparams' constant
     else:
@@ -408,10 +400,6 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
             lambda count: schedule_value(kind, init, end, decay, length, count, epsilon_schedules))(episodes)
         eps_table = jax.vmap(one)(*per_agent).astype(jnp.float32)
 
-    if random_q_init is None:
-        low, high = _concrete(hp.q_init_low), _concrete(hp.q_init_high)
-        random_q_init = low is None or high is None or bool(np.any(np.asarray(low) != np.asarray(high)))
-
     blocked_threshold = 0
     if spec.obstacle_sampling == "marginal":
         # GridWorld._move_robot's threshold on the step's word 0, computed the same way
@@ -422,7 +410,6 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
 
     if q_mean and not keep_q:
         raise ValueError("q_mean: the averaged table needs keep_q=True")
-    snapshots = tuple(int(c) for c in snapshots)
     if snapshots and not q_mean:
         raise ValueError("snapshots: they need the averaged table (q_mean=True)")
     if any(c < 1 for c in snapshots) or any(b <= a for a, b in zip(snapshots, snapshots[1:])):
@@ -437,18 +424,16 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
          jax.ShapeDtypeStruct(snap_shape, jnp.float32)),
         vmap_method="broadcast_all",
     )
+    attrs = dict(height=h, width=w, n_obstacles=spec.n_obstacles, motion=_MOTIONS[spec.motion],
+                 overlap=bool(spec.obstacle_overlap), fma=_FMA, isa=ISAS[isa], threads=threads,
+                 sampling=_SAMPLINGS[spec.obstacle_sampling], blocked_threshold=blocked_threshold,
+                 random_init=bool(variant.random_q_init), n_actions=a,
+                 no_corner_cutting=spec.diagonal_rule == "no_corner_cutting",
+                 walls=bool(spec.walls) and spec.motion != "static",
+                 neighbours=spec.observation == "cell+neighbours", minigrid=spec.wander_rule == "minigrid")
     q, mean, packed, q_snap, mean_snap = call(words, fparams, iparams, omap, eps_table,
-                                              jnp.asarray(snapshots, jnp.int32).reshape(-1), height=np.int64(h), width=np.int64(w),
-                          n_obstacles=np.int64(spec.n_obstacles), motion=np.int64(_MOTIONS[spec.motion]),
-                          overlap=np.int64(bool(spec.obstacle_overlap)), fma=np.int64(_FMA),
-                          isa=np.int64(ISAS[isa]), threads=np.int64(threads),
-                          sampling=np.int64(_SAMPLINGS[spec.obstacle_sampling]),
-                          blocked_threshold=np.int64(blocked_threshold),
-                          random_init=np.int64(bool(random_q_init)), n_actions=np.int64(a),
-                          no_corner_cutting=np.int64(spec.diagonal_rule == "no_corner_cutting"),
-                          walls=np.int64(bool(spec.walls) and spec.motion != "static"),
-                          neighbours=np.int64(spec.observation == "cell+neighbours"),
-                          minigrid=np.int64(spec.wander_rule == "minigrid"))
+                                              jnp.asarray(snapshots, jnp.int32).reshape(-1),
+                                              **{k: np.int64(v) for k, v in attrs.items()})
     if not keep_q:
         q = mean = None
     elif not q_mean:
