@@ -43,7 +43,15 @@ worlds = {
     "teleport cell+neighbours": jq.make("TeleportGrid-10x10", observation="cell+neighbours"),
     "marginal 8-connected with walls": jq.make("TeleportGrid-10x10", height=6, width=6, n_obstacles=4, walls=True,
                                                obstacle_map=m, connectivity=8, obstacle_sampling="marginal"),
+    "tabular FrozenLake 8x8 (slippery)": jq.envs.frozen_lake(["SFFFFFFF", "FFFFFFFF", "FFFHFFFF", "FFFFFHFF",
+                                                            "FFFHFFFF", "FHHFFFHF", "FHFFHFHF", "FFFHFFFG"]),
 }
+for s_, a_, seed in ((37, 3, 1), (10, 7, 2), (5, 1, 3)):  # random tabular MDPs, dense rows
+    g = np.random.default_rng(seed)
+    p = g.random((s_, a_, s_)) + 1e-3
+    term = np.arange(s_) == s_ - 1
+    worlds[f"tabular random {s_} states x {a_} actions"] = jq.envs.tabular_mdp(
+        p / p.sum(-1, keepdims=True), g.normal(size=(s_, a_)), np.eye(s_)[0], term)
 rs = np.random.default_rng(0)
 for b in (1, 13, 37):
     # epsilon schedules (the [B, E] table) and a random Q init mixed with constant ones
@@ -83,6 +91,20 @@ for label, fparams, iparams, eps in (
     try:
         jax.block_until_ready(call(jnp.zeros((4, 2), jnp.uint32), fparams, iparams, jnp.zeros((4, 1), jnp.uint8), eps,
                                    jnp.zeros((0,), jnp.int32), **bad))
+        print(label, ": NOT REFUSED")
+    except Exception as e:
+        print(label, ": refused:", str(e).splitlines()[0][:120])
+tab_call = jax.ffi.ffi_call(kernels.TABULAR_TARGET_NAME, (jax.ShapeDtypeStruct((4, 16, 4), jnp.float32),
+                            jax.ShapeDtypeStruct((4, 16, 4), jnp.float32), jax.ShapeDtypeStruct((4, 3, 4), jnp.int32),
+                            jax.ShapeDtypeStruct((0,), jnp.float32), jax.ShapeDtypeStruct((0,), jnp.float32)))
+tab_attrs = dict(num_states=np.int64(16), n_actions=np.int64(4), fma=np.int64(15), isa=np.int64(0), threads=np.int64(1),
+                 random_init=np.int64(0))
+for label, cdf in (("short tabular cdf", jnp.zeros((65, 16), jnp.float32)), ):
+    try:
+        jax.block_until_ready(tab_call(jnp.zeros((4, 2), jnp.uint32), jnp.zeros((4, 10), jnp.float32),
+                                       jnp.tile(jnp.array([[10, 3, 0, 0]], jnp.int32), (4, 1)), cdf,
+                                       jnp.zeros((16 * 4 * 16,), jnp.float32), jnp.zeros((16,), jnp.int32),
+                                       jnp.zeros((0,), jnp.float32), jnp.zeros((0,), jnp.int32), **tab_attrs))
         print(label, ": NOT REFUSED")
     except Exception as e:
         print(label, ": refused:", str(e).splitlines()[0][:120])

@@ -63,9 +63,10 @@ def native_unsupported(env, hp, variant, swept_names=(), params=None) -> str | N
     reason = kernels.unsupported(env, hp, params)
     if reason is not None:
         return reason
-    unknown = sorted(set(swept_names) - set(kernels._PARAM_FIELDS))
+    allowed = kernels.swept_fields(env)
+    unknown = sorted(set(swept_names) - set(allowed))
     if unknown:
-        return f"swept_params: the native kernel takes {list(kernels._PARAM_FIELDS)} per agent, not {unknown}"
+        return f"swept_params: the native kernel takes {list(allowed)} per agent, not {unknown}"
     ok, why = native_status()
     if not ok:
         return f"the native kernel is not available: {why}"

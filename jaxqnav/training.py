@@ -502,13 +502,28 @@ def unpack_metrics(packed: jax.Array) -> dict:
     }
 
 
+def average_table(q, lag, count):
+    """The averaged table ``q + lag / count`` (``lag``: the correction the loop keeps,
+    ``count``: the episodes averaged over, float32 > 0, broadcast against ``q``).
+
+    Rounded as ``q + lag * (1 / count)`` with the product rounded on its own (no fused
+    multiply-add): XLA:CPU contracts ``q + lag * r`` into an FMA for some table shapes
+    and not others (with 3 actions, two of the three columns were fused), so the select
+    on ``lag == 0`` keeps the product apart and the bits the same on every shape; the
+    native kernel rounds the same way. ``lag == 0`` (an entry never changed after its
+    first episode) gives ``q`` exactly either way.
+    """
+    scaled = lag * (jnp.float32(1.0) / count)
+    return q + jnp.where(lag == 0, jnp.float32(0.0), scaled)
+
+
 def finish(state: AgentState, num_episodes: int, snapshots: tuple = ()) -> TrainOutput:
     """The :class:`TrainOutput` of a finished agent (``snapshots``: the
     ``Variant.snapshots`` it ran with)."""
     q = state.tables[..., 0]
     limit = jnp.maximum(state.limit, 1).astype(jnp.float32)
     if state.tables.shape[-1] > 1:
-        q_mean = q + state.tables[..., 1] / limit
+        q_mean = average_table(q, state.tables[..., 1], limit)
     else:
         q_mean = jnp.full_like(q, jnp.nan)  # not tracked (Variant.q_mean False)
     q_snap = q_mean_snap = None
@@ -516,7 +531,7 @@ def finish(state: AgentState, num_episodes: int, snapshots: tuple = ()) -> Train
         q_snap = jnp.moveaxis(state.tables[..., 2::2], -1, 0)
         # an agent stopped before a budget keeps its final tables there
         count = jnp.minimum(jnp.asarray(snapshots, jnp.float32), limit)
-        q_mean_snap = q_snap + jnp.moveaxis(state.tables[..., 3::2], -1, 0) / count[:, None, None]
+        q_mean_snap = average_table(q_snap, jnp.moveaxis(state.tables[..., 3::2], -1, 0), count[:, None, None])
     return TrainOutput(q=q, q_mean=q_mean, metrics=unpack_metrics(state.metrics), q_snapshots=q_snap,
                        q_mean_snapshots=q_mean_snap)
 

@@ -1,4 +1,5 @@
-"""The native grid Q-learning kernel (jaxqnav.kernels) equals the JAX path bit for bit.
+"""The native Q-learning kernel (jaxqnav.kernels) equals the JAX path bit for bit, on the grid
+worlds and on tabular MDPs (FrozenLake and random ones).
 
 Each equality test trains a small ragged batch (40 agents x 30 episodes, per-agent alpha,
 gamma, epsilon, horizon and episode limit, some limits 0) with ``jq.run_batch`` (the JAX
@@ -8,6 +9,8 @@ bits of Q and the averaged table and every packed metric exactly. The references
 """
 
 from __future__ import annotations
+
+import types
 
 import numpy as np
 import pytest
@@ -42,6 +45,23 @@ def _walled_env(**kw):
     return jq.make("TeleportGrid-10x10", height=8, width=8, n_obstacles=6, walls=True, obstacle_map=_wall_map(),
                    start=(0, 0), goal=(7, 7), **kw)
 
+
+def _random_mdp(s, a, seed, density=1.0):
+    """A random MDP: transition rows of ``density`` (a fraction of the next states, at least
+    one), random rewards on (s, a, s'), about 10 % terminal states (half of them goals) and a
+    start distribution over the others."""
+    rs = np.random.default_rng(seed)
+    p = rs.random((s, a, s)) ** 3 * (rs.random((s, a, s)) < density)
+    p[np.arange(s), :, rs.integers(0, s, s)] += 0.01  # no empty row
+    p /= p.sum(-1, keepdims=True)
+    terminal = rs.random(s) < 0.1
+    terminal[0] = False
+    start = rs.random(s) * ~terminal
+    return jq.envs.tabular_mdp(p, rs.normal(size=(s, a, s)), start / start.sum(), terminal,
+                               goal=terminal & (rs.random(s) < 0.5))
+
+
+FROZEN_LAKE_8X8 = ("SFFFFFFF", "FFFFFFFF", "FFFHFFFF", "FFFFFHFF", "FFFHFFFF", "FHHFFFHF", "FHFFHFHF", "FFFHFFFG")
 
 ENVS = {
     "teleport_distinct": lambda: jq.make("TeleportGrid-10x10"),
@@ -92,7 +112,20 @@ ENVS = {
     "wander_von_neumann": lambda: jq.make("WanderGrid-10x10", wander_rule="von_neumann", move_probability=0.6),
     "wander8_dense": lambda: jq.make("WanderGrid-10x10", height=6, width=6, n_obstacles=16, connectivity=8,
                                      observation="cell"),
+    # tabular MDPs (TabularMDP): Gymnasium's FrozenLake, slippery and not, and random ones, dense
+    # and sparse, of 1 to 6 actions (3: the shape where XLA:CPU fused the average's
+    # multiply-add for two columns of three, before training.average_table kept it apart)
+    "tabular_frozen_lake": lambda: jq.envs.frozen_lake(),
+    "tabular_frozen_lake_8x8_still": lambda: jq.envs.frozen_lake(FROZEN_LAKE_8X8, slippery=False),
+    "tabular_random_dense3": lambda: _random_mdp(60, 3, 1),
+    "tabular_random_sparse6": lambda: _random_mdp(150, 6, 2, density=0.03),
+    "tabular_random_one_action": lambda: _random_mdp(9, 1, 3),
+    # rows that do not sum to 1 (params.replace skips make_params' check): the JAX path scales
+    # each draw by the row's total, so these are FrozenLake's distributions again
+    "tabular_unnormalised_rows": lambda: (lambda env, prm: (env, prm.replace(
+        transitions=prm.transitions * 0.37, start=prm.start * 2.5)))(*jq.envs.frozen_lake()),
 }
+TABULAR = sorted(name for name in ENVS if name.startswith("tabular"))
 MARGINAL = sorted(name for name in ENVS if name.startswith("marginal"))
 
 
@@ -162,11 +195,11 @@ def test_every_instruction_set_equal(isa):
         pytest.skip(f"this CPU lacks {isa}")
     for name in ("teleport_distinct", "static_map", "marginal_distinct", "marginal_overlap", "marginal_dense",
                  "teleport8_dense_no_cut", "teleport_walls", "teleport_neighbours", "wander_minigrid",
-                 "wander8_dense"):
+                 "wander8_dense", "tabular_frozen_lake", "tabular_random_sparse6"):
         _assert_identical(_native(name, isa=isa, threads=1), _reference(name))
 
 
-@pytest.mark.parametrize("name", ["teleport_overlap", "static_map", "marginal_distinct"])
+@pytest.mark.parametrize("name", ["teleport_overlap", "static_map", "marginal_distinct", "tabular_frozen_lake"])
 def test_without_the_average_or_the_tables_the_rest_is_equal(name):
     """q_mean=False skips the average's correction (q_mean NaN, as training.finish gives
     without it) and keep_q=False also the tables (None): Q and the metrics are unchanged."""
@@ -198,7 +231,7 @@ def _scheduled_batch(kinds, seed=11, n=B):
 
 
 @pytest.mark.parametrize("kinds", [["exponential"], ["linear"], ["constant", "exponential", "linear"]])
-@pytest.mark.parametrize("name", ["teleport_distinct", "static_map", "marginal_overlap"])
+@pytest.mark.parametrize("name", ["teleport_distinct", "static_map", "marginal_overlap", "tabular_frozen_lake"])
 def test_epsilon_schedules_equal(name, kinds):
     """Epsilon decaying per episode (exponential: max(end, init * decay ** episode); linear:
     init to end over decay_episodes), alone and mixed in one batch, gives the JAX path's bits."""
@@ -215,7 +248,7 @@ def test_epsilon_schedules_equal(name, kinds):
     assert not np.array_equal(np.asarray(flat.metrics["length"]), np.asarray(ref["length"]))
 
 
-@pytest.mark.parametrize("name", ["teleport_overlap", "static_map", "marginal_distinct"])
+@pytest.mark.parametrize("name", ["teleport_overlap", "static_map", "marginal_distinct", "tabular_random_dense3"])
 def test_random_q_init_equal(name):
     """Q drawn uniformly in [q_init_low, q_init_high) per agent (some agents with low == high
     in the same batch) gives the JAX path's bits, the initial tables included (limit 0)."""
@@ -233,7 +266,7 @@ def test_random_q_init_equal(name):
     assert np.asarray(ref["q"])[0].std() > 0  # agent 0 (limit 0) keeps a random table
 
 
-@pytest.mark.parametrize("name", ["teleport_distinct", "static8_no_cut", "wander_minigrid"])
+@pytest.mark.parametrize("name", ["teleport_distinct", "static8_no_cut", "wander_minigrid", "tabular_random_dense3"])
 def test_snapshots_equal(name):
     """The tables after 1, 7 and 20 episodes (Variant.snapshots; the batch's limits are ragged,
     some below a budget, which then holds the agent's final tables) give the JAX path's bits,
@@ -455,3 +488,72 @@ def test_install_build_records_and_checks_its_digests(tmp_path):
             del os.environ["CXX"]
         else:
             os.environ["CXX"] = old
+
+
+@pytest.mark.parametrize("change, field", [
+    ("nine_actions", "num_actions"),
+    ("batched", "transitions"),
+    ("boltzmann", "exploration"),
+])
+def test_unsupported_tabular_is_a_value_error(change, field):
+    """A tabular MDP of more than 8 actions, a batch of MDPs in one call and Boltzmann
+    exploration stay on the JAX path: asking the kernel for them is a ValueError naming the
+    field, and backend="auto" picks the JAX path for them."""
+    env, params = jq.envs.frozen_lake()
+    hp, keys, limits = _batch(n=4)
+    if change == "nine_actions":
+        env, params = _random_mdp(5, 9, 0)
+    elif change == "batched":
+        params = jax.tree.map(lambda x: jnp.stack([x, x]), params)
+    else:
+        hp = hp.replace(exploration="boltzmann")
+    with pytest.raises(ValueError, match=field):
+        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E)
+    from jaxqnav.backends import resolve_backend
+
+    assert resolve_backend("auto", env, hp, variant_of(hp), params=params) == "jax"
+    with pytest.raises(ValueError, match=f"backend='native': {field}"):
+        resolve_backend("native", env, hp, variant_of(hp), params=params)
+
+
+def test_tabular_swept_params_are_refused():
+    """A tabular MDP's arrays are shared by the batch: per-agent ones are refused (the runner's
+    backend resolution sends such a batch to the JAX path)."""
+    env, params = jq.envs.frozen_lake()
+    hp, keys, limits = _batch(n=4)
+    with pytest.raises(ValueError, match="swept_params: the native kernel takes \\[\\] per agent"):
+        kernels.run_agents_native(env, params, hparams_as_arrays(hp), keys, limits, num_episodes=E,
+                                  swept_params={"rewards": jnp.stack([params.rewards] * 4)})
+    from jaxqnav.backends import native_unsupported
+
+    assert native_unsupported(env, hp, variant_of(hp), ("rewards",), params).startswith("swept_params")
+
+
+def test_tabular_through_train_run_batch_and_vmap():
+    """FrozenLake through the public entry points: run_batch and train pick the kernel
+    (backend "auto") and give the JAX path's bits; under jax.vmap over two different MDPs
+    (FrozenLake slippery and not) each mapped MDP is a call of its own, equal to it alone."""
+    from jaxqnav.backends import resolve_backend
+
+    env, params = jq.envs.frozen_lake()
+    hp, keys, limits = _batch(seed=2)
+    assert resolve_backend("auto", env, hp, variant_of(hp), params=params) == "native"
+    auto = jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0)
+    auto = types.SimpleNamespace(q=auto["q"], q_mean=auto["q_mean"], metrics={m: auto[m] for m in METRICS})
+    _assert_identical(auto, jq.run_batch(env, params, hp, keys, E, episode_limits=limits, workers=0, backend="jax"))
+    one = jq.HParams(alpha=0.5, gamma=0.95, epsilon=0.2, max_steps=50)
+    got = jq.train(env, params, one, jax.random.key(4), E)
+    want = jq.train(env, params, one, jax.random.key(4), E, backend="jax")
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(_bits(a), _bits(b))
+
+    _, still = jq.envs.frozen_lake(slippery=False)
+    both = jax.tree.map(lambda x, y: jnp.stack([x, y]), params, still)
+    hpa = hparams_as_arrays(hp)
+    mapped = jax.jit(jax.vmap(lambda prm: kernels.run_agents_native(env, prm, hpa, keys, limits, num_episodes=E)))(
+        both)
+    for i, prm in enumerate((params, still)):
+        alone = kernels.run_agents_native(env, prm, hpa, keys, limits, num_episodes=E)
+        for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(mapped)):
+            np.testing.assert_array_equal(_bits(a), _bits(np.asarray(b)[i]))
+    assert not np.array_equal(np.asarray(mapped.q[0]), np.asarray(mapped.q[1]))

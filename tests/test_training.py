@@ -463,3 +463,24 @@ def test_train_with_probe_bad_input():
         train_with_probe(env, params, jq.HParams(), keys, 0, jnp.max)
     with pytest.raises(ValueError, match="alpha: 0.0 is outside"):
         train_with_probe(env, params, jq.HParams(alpha=0.0), keys, 2, jnp.max)
+
+
+@pytest.mark.parametrize("states, actions", [(20, 3), (300, 3), (100, 4), (20, 5), (9, 1)])
+def test_average_table_rounds_the_product_on_its_own(states, actions):
+    """training.average_table (the averaged table at the end of training) is q + lag * (1 /
+    count) with the product rounded before the sum, on every table shape, inside jit and vmap
+    as the trainer calls it: equal, bit for bit, to NumPy's float32 q + (lag * r). (XLA:CPU
+    contracts a bare q + lag / count into a fused multiply-add on some shapes and not on
+    others: with 3 actions two columns of three were fused.)"""
+    from jaxqnav.training import average_table
+
+    rs = np.random.default_rng(states * 10 + actions)
+    q = rs.normal(size=(40, states, actions)).astype(np.float32)
+    lag = rs.normal(size=(40, states, actions)).astype(np.float32)
+    lag[:, ::3] = 0.0  # entries never changed after their first episode: q itself
+    count = rs.integers(1, 31, 40).astype(np.float32)
+    got = np.asarray(jax.jit(jax.vmap(average_table))(q, lag, count))
+    recip = (np.float32(1.0) / count).astype(np.float32)[:, None, None]
+    want = q + np.where(lag == 0, np.float32(0.0), (lag * recip).astype(np.float32))
+    assert want.dtype == np.float32
+    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))

@@ -1,9 +1,10 @@
 """Native CPU kernels called from JAX through XLA's FFI.
 
-:func:`run_agents_native` runs a batch of tabular Q-learning agents on a grid world with the
-C++ kernel ``grid_qlearning.cc`` and returns what :func:`jaxqnav.training.run_agents` returns
-for the same inputs, bit for bit (``tests/test_kernels.py``), for the configuration it
-supports (:func:`unsupported` names the first field that is not):
+:func:`run_agents_native` runs a batch of tabular Q-learning agents on a grid world or a
+tabular MDP with the C++ kernel ``grid_qlearning.cc`` and returns what
+:func:`jaxqnav.training.run_agents` returns for the same inputs, bit for bit
+(``tests/test_kernels.py``), for the configuration it supports (:func:`unsupported` names the
+first field that is not):
 
 * ``GridWorld`` with ``motion="static"`` (a map, no moving obstacles), ``"teleport"``
   (``TeleportGrid-10x10``: the layout re-drawn with probability ``move_probability`` after
@@ -16,6 +17,11 @@ supports (:func:`unsupported` names the first field that is not):
   (teleport only: one word per step says whether the target is blocked, compared with
   ``round(blocked_probability * 2**32)`` as the JAX path does; either ``obstacle_overlap``,
   which sets that probability, and any number of obstacles);
+* ``TabularMDP`` (``tabular_mdp``, ``frozen_lake``) of 1 to 8 actions, one MDP shared by the
+  batch (no per-agent ``swept_params``; under ``jax.vmap`` over the params each mapped MDP is
+  a call of its own): the next state is ``argmax(cdf > u)`` of ``tabular._sample``, found by
+  a binary search over the running maxima of ``jnp.cumsum`` of each row, computed here by JAX
+  (the same bits as the JAX path's step);
 * epsilon-greedy with a constant epsilon or any epsilon schedule (its value per episode is
   computed before the kernel runs by the JAX path's own ``schedule_value``, the same bits),
   jaxqnav's random tie-breaking, a constant or random (``q_init_low < q_init_high``) Q init,
@@ -50,10 +56,12 @@ import jax.numpy as jnp
 from .. import rng
 from . import _build as build_lib
 
-__all__ = ["available", "run_agents_native", "unsupported", "library_path", "library_origin", "native_isa",
-           "word_rate", "ISAS", "TARGET_NAME", "CXXFLAGS"]
+__all__ = ["available", "run_agents_native", "unsupported", "swept_fields", "library_path", "library_origin",
+           "native_isa", "word_rate", "ISAS", "TARGET_NAME", "TABULAR_TARGET_NAME", "CXXFLAGS"]
 
 TARGET_NAME = "jaxqnav_grid_qlearning"
+TABULAR_TARGET_NAME = "jaxqnav_tabular_qlearning"
+MAX_TABULAR_ACTIONS = 8  # the kernel's instantiations for a tabular MDP: 1 to 8 actions
 CXXFLAGS = build_lib.CXXFLAGS
 ISAS = {"auto": 0, "portable": 1, "avx2": 2, "avx512": 3}
 _MOTIONS = {"static": 0, "teleport": 1, "wander": 2}
@@ -120,6 +128,8 @@ def _load():
             path, origin = _library()
             lib = ctypes.CDLL(str(path))
             jax.ffi.register_ffi_target(TARGET_NAME, jax.ffi.pycapsule(lib.JaxqnavGridQLearning), platform="cpu")
+            jax.ffi.register_ffi_target(TABULAR_TARGET_NAME, jax.ffi.pycapsule(lib.JaxqnavTabularQLearning),
+                                        platform="cpu")
             lib.jaxqnav_grid_qlearning_isa.restype = ctypes.c_int
             _state.update(ok=True, reason="", lib=lib, path=path, origin=origin)
         except Exception as e:  # noqa: BLE001 - any failure means "not available", with its reason
@@ -200,12 +210,18 @@ def unsupported(env, hp, params=None) -> str | None:
     defaults), else a sentence naming the first field that it does not support. Code-path
     fields of ``hp`` must be concrete (not traced)."""
     from ..envs.grid import GridWorld
-    from ..hparams import TRACK_MEMORY
-    from ..learning.exploration import EPSILON_GREEDY
-    from ..learning.rules import RULE_KINDS
+    from ..envs.tabular import TabularMDP
 
+    if isinstance(env, TabularMDP):
+        if env.num_actions > MAX_TABULAR_ACTIONS:
+            return (f"num_actions: the native kernel runs tabular MDPs of at most {MAX_TABULAR_ACTIONS} actions, "
+                    f"got {env.num_actions}")
+        if params is not None and np.ndim(params.transitions) != 3:
+            return ("transitions: the native kernel runs one tabular MDP per batch, got a batch of them "
+                    f"(shape {tuple(np.shape(params.transitions))})")
+        return _unsupported_hparams(hp)
     if not isinstance(env, GridWorld):
-        return f"env: the native kernel runs GridWorld only, got {type(env).__name__}"
+        return f"env: the native kernel runs GridWorld and TabularMDP only, got {type(env).__name__}"
     spec = env.spec
     if spec.motion not in _MOTIONS:
         return f"motion: the native kernel supports {sorted(_MOTIONS)}, got {spec.motion!r}"
@@ -227,6 +243,14 @@ def unsupported(env, hp, params=None) -> str | None:
     if spec.motion == "teleport" and spec.obstacle_sampling == "full" and not spec.obstacle_overlap \
             and spec.n_obstacles > 256:
         return f"n_obstacles: at most 256 distinct obstacles in the native kernel, got {spec.n_obstacles}"
+    return _unsupported_hparams(hp)
+
+
+def _unsupported_hparams(hp) -> str | None:
+    from ..hparams import TRACK_MEMORY
+    from ..learning.exploration import EPSILON_GREEDY
+    from ..learning.rules import RULE_KINDS
+
     checks = (
         ("rule", lambda v: np.all(v == RULE_KINDS["q_learning"]), "'q_learning'"),
         ("exploration", lambda v: np.all(v == EPSILON_GREEDY), "'epsilon_greedy'"),
@@ -240,6 +264,15 @@ def unsupported(env, hp, params=None) -> str | None:
         if not ok(value):
             return f"{field}: the native kernel supports {wanted} only"
     return None
+
+
+def swept_fields(env) -> tuple[str, ...]:
+    """The env params fields the native kernel takes per agent (``swept_params``): a grid's
+    start, goal, map, rewards and move probability; none of a tabular MDP's (its arrays are
+    shared by the batch)."""
+    from ..envs.tabular import TabularMDP
+
+    return () if isinstance(env, TabularMDP) else _PARAM_FIELDS
 
 
 # ------------------------------------------------------------------------- call
@@ -264,6 +297,82 @@ def _per_agent(name, value, n, dtype, tail=()):
                      f"got {x.shape}")
 
 
+def _grid_inputs(env, params, hp, swept, n, max_steps, limits, variant):
+    """The grid kernel's inputs after the keys: fparams, iparams, the map; and its attributes."""
+    spec = env.spec
+    h, w, a = spec.height, spec.width, env.num_actions
+    p = {f: swept.get(f, getattr(params, f)) for f in _PARAM_FIELDS}
+    start = _per_agent("start", p["start"], n, jnp.int32, (2,))
+    goal = _per_agent("goal", p["goal"], n, jnp.int32, (2,))
+    start_cell = start[:, 0] * w + start[:, 1]
+    goal_cell = goal[:, 0] * w + goal[:, 1]
+    for name, cell in (("start", start_cell), ("goal", goal_cell)):
+        c = _concrete(cell)
+        if c is not None and (c.min() < 0 or c.max() >= h * w):
+            raise ValueError(f"{name}: off the grid")
+    fields = [("alpha", hp.alpha), ("gamma", hp.gamma), ("epsilon", hp.epsilon), ("q_init_low", hp.q_init_low),
+              ("reward_goal", p["reward_goal"]), ("reward_collision", p["reward_collision"]),
+              ("reward_step", p["reward_step"]), ("move_probability", p["move_probability"]),
+              ("q_init_high", hp.q_init_high)]
+    columns = [_per_agent(name, v, n, jnp.float32) for name, v in fields]
+    # grid.diagonal_step_reward per agent: reward_diagonal_step, or sqrt(2) * reward_step when NaN
+    diagonal = _per_agent("reward_diagonal_step", p["reward_diagonal_step"], n, jnp.float32)
+    columns.append(jnp.where(jnp.isnan(diagonal), jnp.float32(math.sqrt(2.0)) * columns[6], diagonal))
+    fparams = jnp.stack(columns, axis=-1)
+    iparams = jnp.stack([max_steps, limits, start_cell, goal_cell], axis=-1)
+    if spec.motion == "static" or spec.walls:
+        omap = _per_agent("obstacle_map", jnp.asarray(p["obstacle_map"]).astype(jnp.uint8).reshape(
+            np.shape(p["obstacle_map"])[:-2] + (h * w,)), n, jnp.uint8, (h * w,))
+    else:
+        omap = jnp.zeros((n, 1), jnp.uint8)
+
+    blocked_threshold = 0
+    if spec.obstacle_sampling == "marginal":
+        # GridWorld._move_robot's threshold on the step's word 0, computed the same way
+        from ..envs.grid import blocked_probability
+
+        p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
+        blocked_threshold = int(np.uint32(round(p_blocked * 2**32)))
+
+    attrs = dict(height=h, width=w, n_obstacles=spec.n_obstacles, motion=_MOTIONS[spec.motion],
+                 overlap=bool(spec.obstacle_overlap), sampling=_SAMPLINGS[spec.obstacle_sampling],
+                 blocked_threshold=blocked_threshold, random_init=bool(variant.random_q_init), n_actions=a,
+                 no_corner_cutting=spec.diagonal_rule == "no_corner_cutting",
+                 walls=bool(spec.walls) and spec.motion != "static",
+                 neighbours=spec.observation == "cell+neighbours", minigrid=spec.wander_rule == "minigrid")
+    return (fparams, iparams, omap), attrs
+
+
+def _tabular_inputs(env, params, hp, n, max_steps, limits, variant):
+    """The tabular kernel's inputs after the keys: fparams, iparams, the MDP's tables (see
+    ``TabularTables`` in grid_qlearning.cc); and its attributes.
+
+    ``cdf`` ``[S * A + 1, S + 1]``: for each row ``(s, a)`` of ``transitions`` and then for
+    ``start``, the running maxima of ``jnp.cumsum`` of the row (as ``TabularMDP.step`` and
+    ``reset`` compute it, the same bits) followed by its last entry, so that the kernel's
+    binary search finds ``argmax(cdf > u)`` (``tabular._sample``).
+    """
+    s, a = env.num_states, env.num_actions
+    transitions = jnp.asarray(params.transitions, jnp.float32)
+    rewards = jnp.asarray(params.rewards, jnp.float32)
+    start = jnp.asarray(params.start, jnp.float32)
+    if transitions.shape != (s, a, s) or rewards.shape != (s, a, s) or start.shape != (s,) or \
+            jnp.shape(params.terminal) != (s,) or jnp.shape(params.goal) != (s,):
+        raise ValueError(f"params: expected one MDP's arrays (transitions and rewards [{s}, {a}, {s}], start, "
+                         f"terminal and goal [{s}]), got transitions {tuple(transitions.shape)}")
+    rows = jnp.concatenate([jnp.cumsum(transitions, axis=-1).reshape(s * a, s), jnp.cumsum(start)[None]], axis=0)
+    cdf = jnp.concatenate([jax.lax.cummax(rows, axis=1), rows[:, -1:]], axis=1)
+    flags = jnp.asarray(params.terminal, bool).astype(jnp.int32) + 2 * jnp.asarray(params.goal, bool).astype(jnp.int32)
+    zero = jnp.zeros((n,), jnp.float32)
+    fields = [("alpha", hp.alpha), ("gamma", hp.gamma), ("epsilon", hp.epsilon), ("q_init_low", hp.q_init_low)]
+    columns = [_per_agent(name, v, n, jnp.float32) for name, v in fields] + [zero] * 4 + \
+        [_per_agent("q_init_high", hp.q_init_high, n, jnp.float32), zero]
+    fparams = jnp.stack(columns, axis=-1)
+    iparams = jnp.stack([max_steps, limits, jnp.zeros((n,), jnp.int32), jnp.zeros((n,), jnp.int32)], axis=-1)
+    attrs = dict(num_states=s, n_actions=a, random_init=bool(variant.random_q_init))
+    return (fparams, iparams, cdf, rewards.reshape(-1), flags), attrs
+
+
 def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept_params=None,
                       isa: str = "auto", threads: int = 0, checked: bool = False, variant=None,
                       keep_q: bool = True):
@@ -271,7 +380,8 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     :class:`~jaxqnav.training.TrainOutput`, bit for bit).
 
     Args:
-      env, params: a supported ``GridWorld`` (see the module docstring) and its params.
+      env, params: a supported ``GridWorld`` or ``TabularMDP`` (see the module docstring) and
+        its params.
       hp: :class:`~jaxqnav.hparams.HParams` whose fields are scalars or arrays ``[B]``
         (codes as from ``hparams_as_arrays`` or names); ``alpha``, ``gamma``,
         ``epsilon``, ``max_steps`` and ``q_init_low`` may be traced, the fields that
@@ -326,8 +436,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     ok, why = available()
     if not ok:
         raise ValueError(f"the native kernel is not available: {why}")
-    spec = env.spec
-    h, w, s, a, e = spec.height, spec.width, env.num_states, env.num_actions, int(num_episodes)
+    s, a, e = env.num_states, env.num_actions, int(num_episodes)
 
     # keys -> hash32 words [B, 2]
     if jnp.issubdtype(getattr(keys, "dtype", np.float32), jax.dtypes.prng_key):
@@ -350,39 +459,17 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     if lim is not None and (lim.min() < 0 or lim.max() > e):
         raise ValueError(f"limits: expected integers in [0, {e}]")
 
+    from ..envs.tabular import TabularMDP
+
     swept = dict(swept_params or {})
-    unknown = set(swept) - set(_PARAM_FIELDS)
+    allowed = swept_fields(env)
+    unknown = set(swept) - set(allowed)
     if unknown:
-        raise ValueError(f"swept_params: the native kernel takes {list(_PARAM_FIELDS)}, got {sorted(unknown)}")
-    p = {f: swept.get(f, getattr(params, f)) for f in _PARAM_FIELDS}
-    start = _per_agent("start", p["start"], n, jnp.int32, (2,))
-    goal = _per_agent("goal", p["goal"], n, jnp.int32, (2,))
-    start_cell = start[:, 0] * w + start[:, 1]
-    goal_cell = goal[:, 0] * w + goal[:, 1]
-    for name, cell in (("start", start_cell), ("goal", goal_cell)):
-        c = _concrete(cell)
-        if c is not None and (c.min() < 0 or c.max() >= h * w):
-            raise ValueError(f"{name}: off the grid")
-    fields = [("alpha", hp.alpha), ("gamma", hp.gamma), ("epsilon", hp.epsilon), ("q_init_low", hp.q_init_low),
-              ("reward_goal", p["reward_goal"]), ("reward_collision", p["reward_collision"]),
-              ("reward_step", p["reward_step"]), ("move_probability", p["move_probability"]),
-              ("q_init_high", hp.q_init_high)]
-    columns = [_per_agent(name, v, n, jnp.float32) for name, v in fields]
-    # grid.diagonal_step_reward per agent: reward_diagonal_step, or sqrt(2) * reward_step when NaN
-    diagonal = _per_agent("reward_diagonal_step", p["reward_diagonal_step"], n, jnp.float32)
-    columns.append(jnp.where(jnp.isnan(diagonal), jnp.float32(math.sqrt(2.0)) * columns[6], diagonal))
-    fparams = jnp.stack(columns, axis=-1)
+        raise ValueError(f"swept_params: the native kernel takes {list(allowed)} per agent, got {sorted(unknown)}")
     max_steps = _per_agent("max_steps", hp.max_steps, n, jnp.int32)
     ms = _concrete(max_steps)
     if ms is not None and ms.min() < 1:
         raise ValueError("max_steps: must be >= 1")
-    iparams = jnp.stack([max_steps, limits, start_cell, goal_cell], axis=-1)
-    if spec.motion == "static" or spec.walls:
-        omap = _per_agent("obstacle_map", jnp.asarray(p["obstacle_map"]).astype(jnp.uint8).reshape(
-            np.shape(p["obstacle_map"])[:-2] + (h * w,)), n, jnp.uint8, (h * w,))
-    else:
-        omap = jnp.zeros((n, 1), jnp.uint8)
-
     from ..hparams import variant_of
     from ..learning.schedules import CONSTANT, schedule_value
 
@@ -400,14 +487,13 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
             lambda count: schedule_value(kind, init, end, decay, length, count, epsilon_schedules))(episodes)
         eps_table = jax.vmap(one)(*per_agent).astype(jnp.float32)
 
-    blocked_threshold = 0
-    if spec.obstacle_sampling == "marginal":
-        # GridWorld._move_robot's threshold on the step's word 0, computed the same way
-        from ..envs.grid import blocked_probability
-
-        p_blocked = blocked_probability(spec.height, spec.width, spec.n_obstacles, spec.obstacle_overlap)
-        blocked_threshold = int(np.uint32(round(p_blocked * 2**32)))
-
+    if isinstance(env, TabularMDP):
+        inputs, attrs = _tabular_inputs(env, params, hp, n, max_steps, limits, variant)
+        # one MDP per call: under vmap each mapped element is a call of its own
+        target, vmap_method = TABULAR_TARGET_NAME, "sequential"
+    else:
+        inputs, attrs = _grid_inputs(env, params, hp, swept, n, max_steps, limits, variant)
+        target, vmap_method = TARGET_NAME, "broadcast_all"
     if q_mean and not keep_q:
         raise ValueError("q_mean: the averaged table needs keep_q=True")
     if snapshots and not q_mean:
@@ -418,21 +504,14 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
     q_shape = (n, s, a) if keep_q else (0,)  # [0]: the kernel does not return the table
     mean_shape = (n, s, a) if q_mean else (0,)  # [0]: the kernel does not track the average
     call = jax.ffi.ffi_call(
-        TARGET_NAME,
+        target,
         (jax.ShapeDtypeStruct(q_shape, jnp.float32), jax.ShapeDtypeStruct(mean_shape, jnp.float32),
          jax.ShapeDtypeStruct((n, e, 4), jnp.int32), jax.ShapeDtypeStruct(snap_shape, jnp.float32),
          jax.ShapeDtypeStruct(snap_shape, jnp.float32)),
-        vmap_method="broadcast_all",
+        vmap_method=vmap_method,
     )
-    attrs = dict(height=h, width=w, n_obstacles=spec.n_obstacles, motion=_MOTIONS[spec.motion],
-                 overlap=bool(spec.obstacle_overlap), fma=_FMA, isa=ISAS[isa], threads=threads,
-                 sampling=_SAMPLINGS[spec.obstacle_sampling], blocked_threshold=blocked_threshold,
-                 random_init=bool(variant.random_q_init), n_actions=a,
-                 no_corner_cutting=spec.diagonal_rule == "no_corner_cutting",
-                 walls=bool(spec.walls) and spec.motion != "static",
-                 neighbours=spec.observation == "cell+neighbours", minigrid=spec.wander_rule == "minigrid")
-    q, mean, packed, q_snap, mean_snap = call(words, fparams, iparams, omap, eps_table,
-                                              jnp.asarray(snapshots, jnp.int32).reshape(-1),
+    attrs.update(fma=_FMA, isa=ISAS[isa], threads=threads)
+    q, mean, packed, q_snap, mean_snap = call(words, *inputs, eps_table, jnp.asarray(snapshots, jnp.int32).reshape(-1),
                                               **{k: np.int64(v) for k, v in attrs.items()})
     if not keep_q:
         q = mean = None

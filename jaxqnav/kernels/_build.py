@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCES = ("grid_qlearning.cc", "grid_qlearning_lanes.inc")
+SOURCES = ("grid_qlearning.cc", "grid_qlearning_lanes.inc", "tabular_qlearning_lanes.inc")
 CXXFLAGS = ("-O3", "-std=c++17", "-fPIC", "-shared", "-ffp-contract=off", "-pthread", "-Wno-psabi")
 VENDORED_INCLUDE = HERE / "include"  # the XLA FFI headers of jaxlib 0.10.2 (include/README.md)
 INSTALLED_NAME = "grid_qlearning_installed.so"  # built by setup.py beside this file

@@ -7,7 +7,8 @@
 // teleporting obstacles, the observations "cell" and "cell+neighbours"; Q-learning with
 // epsilon-greedy, a constant or scheduled epsilon (the schedule's per-episode values computed
 // by the JAX path's schedule_value), a constant or random Q init; the averaged table's
-// correction, auto-reset, truncation and the packed [E, 4] metrics), reading the same hash32
+// correction, auto-reset, truncation and the packed [E, 4] metrics), and on tabular MDPs
+// (tabular_qlearning_lanes.inc, the handler JaxqnavTabularQLearning), reading the same hash32
 // words and doing the same float32 operations in the same order, so its results are
 // bit-identical (tests/test_kernels.py). Lanes are agents: a group of 16 (AVX-512), 8 (AVX2)
 // or 4 (portable GCC vectors) agents is stepped together, each lane its own agent, until the
@@ -46,6 +47,8 @@ constexpr uint32_t kChildSalt = 0x165667B1u;
 constexpr int kStatic = 0;
 constexpr int kTeleport = 1;
 constexpr int kWander = 2;
+constexpr int kTabular = 3;  // not a grid: a tabular MDP (TabularTables)
+constexpr int kMaxTabularActions = 8;
 constexpr int kMaxWander = 64;  // wandering obstacles: at most this many
 constexpr int kMaxDistinct = 256;  // distinct teleport layouts: at most this many obstacles
 
@@ -94,6 +97,14 @@ struct LaneInputs {
   float q_init_high[kMaxLanes], reward_diagonal[kMaxLanes];
 };
 
+// A tabular MDP (envs/tabular.py), shared by every agent of the batch; see sample_state.
+struct TabularTables {
+  const float* cdf;      // [S * A + 1, S + 1]: rows (s, a), then the start distribution: the
+                         // running maxima of the JAX path's cumsum, then its last entry
+  const float* rewards;  // [S, A, S] rewards[s, a, s']
+  const int32_t* flags;  // [S] bit 0: terminal, bit 1: goal
+};
+
 struct Scratch {
   int32_t* map = nullptr;               // [lanes, S] static map of each lane (int32 for gathers)
   float* epsilon = nullptr;             // [lanes, E] each lane's epsilon per episode (cfg.eps_table)
@@ -105,6 +116,7 @@ struct Scratch {
   const int32_t* snap_budget = nullptr;
   float* snap_q[kMaxLanes] = {};    // nullptr: a padding lane
   float* snap_lag[kMaxLanes] = {};
+  const TabularTables* tab = nullptr;  // motion kTabular: the MDP
 };
 
 }  // namespace jq
@@ -117,6 +129,7 @@ using namespace jq;
 #define JQ_W 16
 #define JQ_ISA_AVX512 1
 #include "grid_qlearning_lanes.inc"
+#include "tabular_qlearning_lanes.inc"
 #undef JQ_ISA_AVX512
 #undef JQ_W
 }  // namespace jq::avx512
@@ -129,6 +142,7 @@ using namespace jq;
 #define JQ_W 8
 #define JQ_ISA_AVX2 1
 #include "grid_qlearning_lanes.inc"
+#include "tabular_qlearning_lanes.inc"
 #undef JQ_ISA_AVX2
 #undef JQ_W
 }  // namespace jq::avx2
@@ -138,6 +152,7 @@ namespace jq::portable {
 using namespace jq;
 #define JQ_W 4
 #include "grid_qlearning_lanes.inc"
+#include "tabular_qlearning_lanes.inc"
 #undef JQ_W
 }  // namespace jq::portable
 
@@ -171,7 +186,12 @@ struct Problem {
   float* q_snap;            // [N, n_snap, S, A]
   float* q_mean_snap;       // [N, n_snap, S, A]: the correction's copies, then the snapshots' q_mean
   std::vector<uint32_t> thresholds;
+  TabularTables tab;        // motion kTabular
 };
+
+// training.average_table: q + lag * (1 / count), the product rounded on its own (no FMA; the
+// build's -ffp-contract=off keeps it so), q itself where lag is 0
+static inline float average(float q, float lag, float recip) { return q + (lag == 0.0f ? 0.0f : lag * recip); }
 
 static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<float>& tq,
                           std::vector<float>& tlag, std::vector<int32_t>& tmet, std::vector<int32_t>& map,
@@ -213,6 +233,7 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   scratch.thresholds = p.thresholds.data();
   scratch.n_snap = p.n_snap;
   scratch.snap_budget = p.snap_budget;
+  scratch.tab = &p.tab;
   for (int l = 0; l < n && p.n_snap; ++l) {
     scratch.snap_q[l] = p.q_snap + (first + l) * p.n_snap * T;
     scratch.snap_lag[l] = p.q_mean_snap + (first + l) * p.n_snap * T;
@@ -224,25 +245,35 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
   int32_t* met = n == lanes ? p.metrics + first * E * 4 : tmet.data();
   if (mean) std::memset(lag, 0, sizeof(float) * (size_t)lanes * T);
   std::memset(met, 0, sizeof(int32_t) * (size_t)lanes * E * 4);
-  // one instantiation per (instruction set, number of actions, observation)
+  // one instantiation per (instruction set, number of actions, observation); a tabular MDP's
+  // per (instruction set, number of actions)
+#define JQ_TAB(ns, na) \
+  case na: ns::run_tabular_group<na>(p.cfg, in, q, lag, met, scratch); break
 #define JQ_RUN(ns)                                                                  \
   do {                                                                              \
-    if (A == 8)                                                                     \
+    if (p.cfg.motion == kTabular) {                                                 \
+      switch (A) {                                                                  \
+        JQ_TAB(ns, 1); JQ_TAB(ns, 2); JQ_TAB(ns, 3); JQ_TAB(ns, 4);                 \
+        JQ_TAB(ns, 5); JQ_TAB(ns, 6); JQ_TAB(ns, 7); default: JQ_TAB(ns, 8);        \
+      }                                                                             \
+    } else if (A == 8) {                                                            \
       p.cfg.neighbours ? ns::run_group<8, true>(p.cfg, in, q, lag, met, scratch)    \
                        : ns::run_group<8, false>(p.cfg, in, q, lag, met, scratch);  \
-    else                                                                            \
+    } else {                                                                        \
       p.cfg.neighbours ? ns::run_group<4, true>(p.cfg, in, q, lag, met, scratch)    \
                        : ns::run_group<4, false>(p.cfg, in, q, lag, met, scratch);  \
+    }                                                                               \
   } while (0)
   switch (isa) {
     case kAvx512: JQ_RUN(avx512); break;
     case kAvx2: JQ_RUN(avx2); break;
     default: JQ_RUN(portable); break;
   }
+#undef JQ_TAB
 #undef JQ_RUN
   // the snapshots of an agent stopped before their budget hold its final tables; then
-  // training.finish: q_mean_snapshot = q_snap + lag_snap / min(budget, max(limit, 1)), compiled
-  // by XLA:CPU as fma(lag_snap, 1 / count, q_snap) like q_mean below
+  // training.finish: q_mean_snapshot = average(q_snap, lag_snap, min(budget, max(limit, 1))),
+  // rounded as q_mean below
   for (int l = 0; l < n && p.n_snap; ++l) {
     for (int i = 0; i < p.n_snap; ++i) {
       float* sq = scratch.snap_q[l] + (size_t)i * T;
@@ -252,16 +283,15 @@ static void run_one_group(const Problem& p, int isa, int64_t group, std::vector<
         std::memcpy(sm, lag + (size_t)l * T, sizeof(float) * T);
       }
       const float recip = 1.0f / std::min((float)p.snap_budget[i], (float)std::max(in.limit[l], 1));
-      for (int e = 0; e < T; ++e) sm[e] = std::fma(sm[e], recip, sq[e]);
+      for (int e = 0; e < T; ++e) sm[e] = average(sq[e], sm[e], recip);
     }
   }
-  // training.finish: q_mean = q + lag / max(limit, 1), which XLA:CPU compiles as one fused
-  // multiply-add with the reciprocal, fma(lag, 1 / max(limit, 1), q) (matched bit for bit)
+  // training.finish: q_mean = average_table(q, lag, max(limit, 1))
   for (int l = 0; mean && l < n; ++l) {
     const float recip = 1.0f / (float)std::max(in.limit[l], 1);
     float* ql = q + (size_t)l * T;
     float* ml = lag + (size_t)l * T;
-    for (int i = 0; i < T; ++i) ml[i] = std::fma(ml[i], recip, ql[i]);
+    for (int i = 0; i < T; ++i) ml[i] = average(ql[i], ml[i], recip);
   }
   if (!full && p.cfg.keep_q) {
     std::memcpy(p.q + first * T, q, sizeof(float) * (size_t)n * T);
@@ -303,6 +333,78 @@ static std::vector<uint32_t> index_thresholds(uint32_t n, int count) {
   return out;
 }
 
+// The buffers and attributes every world shares, checked (a size that disagrees with keys
+// [N, 2], metrics [N, E, 4] and a table of NS x A entries is refused) and bound into p.
+static ffi::Error bind_common(Problem& p, ffi::Buffer<ffi::U32>& keys, ffi::Buffer<ffi::F32>& fparams,
+                              ffi::Buffer<ffi::S32>& iparams, ffi::Buffer<ffi::F32>& epsilon,
+                              ffi::Buffer<ffi::S32>& snapshots, ffi::ResultBuffer<ffi::F32>& q,
+                              ffi::ResultBuffer<ffi::F32>& q_mean, ffi::ResultBuffer<ffi::S32>& metrics,
+                              ffi::ResultBuffer<ffi::F32>& q_snap, ffi::ResultBuffer<ffi::F32>& q_mean_snap,
+                              int64_t NS, int64_t A, int fma, int random_init) {
+  if (keys.dimensions().size() < 1 || keys.dimensions().back() != 2)
+    return ffi::Error::InvalidArgument("jaxqnav kernel: keys must be [..., 2]");
+  const int64_t N = (int64_t)keys.element_count() / 2;
+  auto md = metrics->dimensions();
+  if (md.size() < 2 || md.back() != 4)
+    return ffi::Error::InvalidArgument("jaxqnav kernel: metrics must be [..., E, 4]");
+  const int64_t E = md[md.size() - 2];
+  if ((int64_t)fparams.element_count() != N * kFloatParams || (int64_t)iparams.element_count() != N * kIntParams ||
+      ((int64_t)q->element_count() != N * NS * A && q->element_count() != 0) ||
+      ((int64_t)q_mean->element_count() != N * NS * A && q_mean->element_count() != 0) ||
+      (q->element_count() == 0 && q_mean->element_count() != 0) ||
+      (int64_t)metrics->element_count() != N * E * 4 ||
+      ((int64_t)epsilon.element_count() != N * E && epsilon.element_count() != 0) ||
+      (int64_t)q_snap->element_count() != N * (int64_t)snapshots.element_count() * NS * A ||
+      (int64_t)q_mean_snap->element_count() != N * (int64_t)snapshots.element_count() * NS * A ||
+      (snapshots.element_count() && q_mean->element_count() == 0))
+    return ffi::Error::InvalidArgument("jaxqnav kernel: inconsistent buffer sizes");
+  const int32_t* ip = iparams.typed_data();
+  for (int64_t a = 0; a < N; ++a) {
+    const int32_t* i = ip + a * kIntParams;
+    if (i[0] < 1 || i[1] < 0 || i[1] > E)
+      return ffi::Error::InvalidArgument("jaxqnav kernel: max_steps or limit out of range");
+  }
+  p.cfg = Config{};
+  p.cfg.num_episodes = (int)E;
+  p.cfg.fma = fma;
+  p.cfg.track_mean = q_mean->element_count() != 0;
+  p.cfg.keep_q = q->element_count() != 0;
+  p.cfg.eps_table = epsilon.element_count() != 0;
+  p.cfg.random_init = random_init != 0;
+  p.cfg.n_actions = (int)A;
+  p.cfg.num_states = (int)NS;
+  p.n_agents = N;
+  p.keys = keys.typed_data();
+  p.fparams = fparams.typed_data();
+  p.iparams = ip;
+  p.map = nullptr;
+  p.n_snap = (int)snapshots.element_count();
+  p.snap_budget = snapshots.typed_data();
+  for (int i = 0; i < p.n_snap; ++i)
+    if (p.snap_budget[i] < 1 || (i && p.snap_budget[i] <= p.snap_budget[i - 1]))
+      return ffi::Error::InvalidArgument("jaxqnav kernel: snapshots must be increasing episode counts >= 1");
+  p.q_snap = q_snap->typed_data();
+  p.q_mean_snap = q_mean_snap->typed_data();
+  p.eps = epsilon.typed_data();
+  p.q = p.cfg.keep_q ? q->typed_data() : nullptr;
+  p.lag = p.cfg.track_mean ? q_mean->typed_data() : nullptr;  // holds the correction until finish
+  p.metrics = metrics->typed_data();
+  p.tab = TabularTables{nullptr, nullptr, nullptr};
+  return ffi::Error::Success();
+}
+
+// The instruction set chosen (refused where the CPU lacks the one asked for), then the run.
+static ffi::Error run_problem(const Problem& p, int isa, int threads) {
+  if (p.n_agents == 0) return ffi::Error::Success();
+  int chosen = choose_isa(isa);
+  if (chosen == kAvx512 && !__builtin_cpu_supports("avx512f"))
+    return ffi::Error::InvalidArgument("jaxqnav kernel: isa=avx512 requested but the CPU lacks AVX-512");
+  if (chosen == kAvx2 && !__builtin_cpu_supports("avx2"))
+    return ffi::Error::InvalidArgument("jaxqnav kernel: isa=avx2 requested but the CPU lacks AVX2");
+  run_all(p, chosen, threads);
+  return ffi::Error::Success();
+}
+
 static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi::F32> fparams,
                                     ffi::Buffer<ffi::S32> iparams, ffi::Buffer<ffi::U8> map,
                                     ffi::Buffer<ffi::F32> epsilon, ffi::Buffer<ffi::S32> snapshots,
@@ -339,63 +441,66 @@ static ffi::Error GridQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi:
       (motion == kTeleport && sampling == kFull && !overlap && n_obstacles > kMaxDistinct))
     return ffi::Error::InvalidArgument("grid_qlearning: n_obstacles out of range");
   if (isa < kAuto || isa > kAvx512) return ffi::Error::InvalidArgument("grid_qlearning: isa out of range");
-  if (keys.dimensions().size() < 1 || keys.dimensions().back() != 2)
-    return ffi::Error::InvalidArgument("grid_qlearning: keys must be [..., 2]");
-  const int64_t N = (int64_t)keys.element_count() / 2;
-  auto md = metrics->dimensions();
-  if (md.size() < 2 || md.back() != 4)
-    return ffi::Error::InvalidArgument("grid_qlearning: metrics must be [..., E, 4]");
-  const int64_t E = md[md.size() - 2];
-  if ((int64_t)fparams.element_count() != N * kFloatParams || (int64_t)iparams.element_count() != N * kIntParams ||
-      ((int64_t)q->element_count() != N * NS * A && q->element_count() != 0) ||
-      ((int64_t)q_mean->element_count() != N * NS * A && q_mean->element_count() != 0) ||
-      (q->element_count() == 0 && q_mean->element_count() != 0) ||
-      (int64_t)metrics->element_count() != N * E * 4 ||
-      ((motion == kStatic || walls) && (int64_t)map.element_count() != N * S) ||
-      ((int64_t)epsilon.element_count() != N * E && epsilon.element_count() != 0) ||
-      (int64_t)q_snap->element_count() != N * (int64_t)snapshots.element_count() * NS * A ||
-      (int64_t)q_mean_snap->element_count() != N * (int64_t)snapshots.element_count() * NS * A ||
-      (snapshots.element_count() && q_mean->element_count() == 0))
-    return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
-  if (N == 0) return ffi::Error::Success();
-  const int32_t* ip = iparams.typed_data();
-  for (int64_t a = 0; a < N; ++a) {
-    const int32_t* i = ip + a * kIntParams;
-    if (i[0] < 1 || i[1] < 0 || i[1] > E || i[2] < 0 || i[2] >= S || i[3] < 0 || i[3] >= S || i[2] == i[3])
-      return ffi::Error::InvalidArgument("grid_qlearning: max_steps, limit, start or goal out of range");
-  }
   Problem p;
-  p.cfg = Config{(int)height, (int)width, (int)n_obstacles, (int)motion, (int)(overlap != 0), (int)E, (int)fma,
-                 (int)sampling, (uint32_t)blocked_threshold, q_mean->element_count() != 0,
-                 q->element_count() != 0, epsilon.element_count() != 0, (int)(random_init != 0),
-                 (int)n_actions, (int)(no_corner_cutting != 0), (int)(walls != 0), (int)(neighbours != 0), (int)NS,
-                 (int)(minigrid != 0)};
-  p.n_agents = N;
-  p.keys = keys.typed_data();
-  p.fparams = fparams.typed_data();
-  p.iparams = ip;
+  if (auto err = bind_common(p, keys, fparams, iparams, epsilon, snapshots, q, q_mean, metrics, q_snap, q_mean_snap,
+                             NS, A, (int)fma, (int)random_init);
+      err.failure())
+    return err;
+  if ((motion == kStatic || walls) && (int64_t)map.element_count() != p.n_agents * S)
+    return ffi::Error::InvalidArgument("grid_qlearning: inconsistent buffer sizes");
+  for (int64_t a = 0; a < p.n_agents; ++a) {
+    const int32_t* i = p.iparams + a * kIntParams;
+    if (i[2] < 0 || i[2] >= S || i[3] < 0 || i[3] >= S || i[2] == i[3])
+      return ffi::Error::InvalidArgument("grid_qlearning: start or goal out of range");
+  }
+  Config& c = p.cfg;
+  c.height = (int)height;
+  c.width = (int)width;
+  c.n_obstacles = (int)n_obstacles;
+  c.motion = (int)motion;
+  c.overlap = (int)(overlap != 0);
+  c.sampling = (int)sampling;
+  c.blocked_threshold = (uint32_t)blocked_threshold;
+  c.no_corner_cutting = (int)(no_corner_cutting != 0);
+  c.walls = (int)(walls != 0);
+  c.neighbours = (int)(neighbours != 0);
+  c.minigrid = (int)(minigrid != 0);
   p.map = map.typed_data();
-  p.n_snap = (int)snapshots.element_count();
-  p.snap_budget = snapshots.typed_data();
-  for (int i = 0; i < p.n_snap; ++i)
-    if (p.snap_budget[i] < 1 || (i && p.snap_budget[i] <= p.snap_budget[i - 1]))
-      return ffi::Error::InvalidArgument("grid_qlearning: snapshots must be increasing episode counts >= 1");
-  p.q_snap = q_snap->typed_data();
-  p.q_mean_snap = q_mean_snap->typed_data();
-  p.eps = epsilon.typed_data();
-  p.q = p.cfg.keep_q ? q->typed_data() : nullptr;
-  p.lag = p.cfg.track_mean ? q_mean->typed_data() : nullptr;  // holds the correction until finish
-  p.metrics = metrics->typed_data();
   p.thresholds = index_thresholds((uint32_t)(S - 2), (int)S + 2);
-  int chosen = choose_isa((int)isa);
-  if (chosen == kAvx512 && !__builtin_cpu_supports("avx512f"))
-    return ffi::Error::InvalidArgument("grid_qlearning: isa=avx512 requested but the CPU lacks AVX-512");
-  if (chosen == kAvx2 && !__builtin_cpu_supports("avx2"))
-    return ffi::Error::InvalidArgument("grid_qlearning: isa=avx2 requested but the CPU lacks AVX2");
-  run_all(p, chosen, (int)threads);
-  return ffi::Error::Success();
+  return run_problem(p, (int)isa, (int)threads);
 }
 
+
+// tabular_qlearning: Q-learning on one tabular MDP (TabularTables) shared by the batch's agents.
+static ffi::Error TabularQLearningImpl(ffi::Buffer<ffi::U32> keys, ffi::Buffer<ffi::F32> fparams,
+                                       ffi::Buffer<ffi::S32> iparams, ffi::Buffer<ffi::F32> cdf,
+                                       ffi::Buffer<ffi::F32> rewards, ffi::Buffer<ffi::S32> flags,
+                                       ffi::Buffer<ffi::F32> epsilon, ffi::Buffer<ffi::S32> snapshots,
+                                       ffi::ResultBuffer<ffi::F32> q, ffi::ResultBuffer<ffi::F32> q_mean,
+                                       ffi::ResultBuffer<ffi::S32> metrics, ffi::ResultBuffer<ffi::F32> q_snap,
+                                       ffi::ResultBuffer<ffi::F32> q_mean_snap, int64_t num_states,
+                                       int64_t n_actions, int64_t fma, int64_t isa, int64_t threads,
+                                       int64_t random_init) {
+  const int64_t S = num_states, A = n_actions;
+  if (S < 1 || A < 1 || A > kMaxTabularActions)
+    return ffi::Error::InvalidArgument("tabular_qlearning: num_states >= 1 and 1 <= n_actions <= 8");
+  if ((S * A + 1) * (S + 1) > INT32_MAX || S * A * S > INT32_MAX || S * A * 16 > INT32_MAX)
+    return ffi::Error::InvalidArgument("tabular_qlearning: the MDP's tables exceed 2**31 entries");
+  if (isa < kAuto || isa > kAvx512) return ffi::Error::InvalidArgument("tabular_qlearning: isa out of range");
+  if ((int64_t)cdf.element_count() != (S * A + 1) * (S + 1) || (int64_t)rewards.element_count() != S * A * S ||
+      (int64_t)flags.element_count() != S)
+    return ffi::Error::InvalidArgument("tabular_qlearning: the MDP's tables have inconsistent sizes");
+  Problem p;
+  if (auto err = bind_common(p, keys, fparams, iparams, epsilon, snapshots, q, q_mean, metrics, q_snap, q_mean_snap,
+                             S, A, (int)fma, (int)random_init);
+      err.failure())
+    return err;
+  p.cfg.height = 1;
+  p.cfg.width = (int)S;
+  p.cfg.motion = kTabular;
+  p.tab = TabularTables{cdf.typed_data(), rewards.typed_data(), flags.typed_data()};
+  return run_problem(p, (int)isa, (int)threads);
+}
 }  // namespace jq
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
@@ -427,6 +532,29 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavGridQLearning, jq::GridQLearningImpl,
                                   .Attr<int64_t>("walls")               // GridSpec.walls (teleport)
                                   .Attr<int64_t>("neighbours")          // observation cell+neighbours
                                   .Attr<int64_t>("minigrid"));          // wander_rule (wander)
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxqnavTabularQLearning, jq::TabularQLearningImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::U32>>()  // keys [N, 2]
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // fparams [N, 10] (alpha, gamma, epsilon,
+                                                                 // q_init_low; q_init_high at 8)
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // iparams [N, 4] (max_steps, limit)
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // cdf [S * A + 1, S + 1] (TabularTables)
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // rewards [S, A, S]
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // flags [S] (terminal 1, goal 2)
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // epsilon [N, E] (a schedule) or [0]
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // snapshots [n_snap] (episode counts)
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q [N, S, A], or [0]: not returned
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_mean [N, S, A], or [0]: not tracked
+                                  .Ret<ffi::Buffer<ffi::S32>>()  // metrics [N, E, 4]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_snapshots [N, n_snap, S, A]
+                                  .Ret<ffi::Buffer<ffi::F32>>()  // q_mean_snapshots [N, n_snap, S, A]
+                                  .Attr<int64_t>("num_states")
+                                  .Attr<int64_t>("n_actions")
+                                  .Attr<int64_t>("fma")
+                                  .Attr<int64_t>("isa")
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("random_init"));
 
 // The kernel's word limit: `agents` lanes x `steps` agent-steps of `n_words` words each, in
 // groups of lanes shared among `threads` threads (0: one per core) with the instruction set

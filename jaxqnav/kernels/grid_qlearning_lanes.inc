@@ -355,6 +355,124 @@ static JQ_INLINE VI blocked4(const Config& cfg, const Scratch& scratch, VI lane_
   return mask;
 }
 
+// ------------------------------------------------- training.py, every world's
+// init_agent's table for each lane: every entry q_init_low, or (Variant.random_q_init) words
+// 0..T-1 of the key fold_in(agent key, 0xFFFFFFFF), entry i = low + (high - low) *
+// uniform_unit(word i); there JQ_W entries of one lane at a time. The lag stays 0 (zeroed by
+// the caller).
+static JQ_INLINE void init_tables(const Config& cfg, const LaneInputs& in, float* q, int T, VU ak0, VU ak1) {
+  if (!cfg.random_init) {
+    for (int l = 0; l < JQ_W; ++l) {
+      const float q0 = in.q_init[l];
+      for (int i = 0; i < T; ++i) q[(size_t)l * T + i] = q0;
+    }
+    return;
+  }
+  VU ik0, ik1;
+  fold_words(ak0, ak1, splat_u(0xFFFFFFFFu), &ik0, &ik1);
+  VU iota;
+  for (int l = 0; l < JQ_W; ++l) iota[l] = l;
+  for (int l = 0; l < JQ_W; ++l) {
+    const VU k0 = splat_u(ik0[l]), k1 = splat_u(ik1[l]);
+    const VF low = splat_f(in.q_init[l]), span = splat_f(in.q_init_high[l] - in.q_init[l]);
+    float* ql = q + (size_t)l * T;
+    for (int i0 = 0; i0 < T; i0 += JQ_W) {
+      VF u = uniform_unit(keyed_mix32(k0 + (iota + (uint32_t)i0) * kWeyl, k1));
+      VF v = (cfg.fma & kFmaInit) ? fmadd(span, u, low) : low + span * u;
+      const int m = std::min(JQ_W, T - i0);
+      std::memcpy(ql + i0, &v, sizeof(float) * m);
+    }
+  }
+}
+
+// _decide with epsilon_greedy_action: the policy's two words of step `time` (fold_in(episode
+// key, 2 time + 1)); word 0 against epsilon says explore, word 1 picks uniformly among all NA
+// actions (exploring) or among the greedy ones (jaxqnav's random tie-breaking).
+template <int NA>
+static JQ_INLINE VI epsilon_greedy(const VF (&qrow)[NA], VU ek0, VU ek1, VI time, VF epsilon) {
+  const VI zero = splat_i(0);
+  VU pk0, pk1;
+  fold_words(ek0, ek1, (VU)(time + time) + 1u, &pk0, &pk1);
+  VU w0 = keyed_mix32(pk0, pk1);
+  VU w1 = keyed_mix32(pk0 + kWeyl, pk1);
+  VI explore = uniform_unit(w0) < epsilon;
+  VF best = row_max<NA>(qrow);
+  VI tie[NA];
+  VI n_ties = zero;
+  for (int a = 0; a < NA; ++a) {
+    tie[a] = qrow[a] == best;
+    n_ties = n_ties - tie[a];
+  }
+  VI n = explore ? splat_i(NA) : n_ties;
+  VI pick = uniform_index(w1, (VU)n);
+  VI action = zero, rank = zero;
+  for (int a = 0; a < NA; ++a) {
+    VI cand = explore | tie[a];
+    action = (cand & (rank == pick)) ? splat_i(a) : action;
+    rank = rank - cand;
+  }
+  return action;
+}
+
+// The Q-learning update of each active lane's entry (obs, action) and the averaged table's
+// correction (rules.py q_learning, _record_change): target = r + gamma (1 - terminated) max
+// Q(s', .), Q += alpha (target - Q), lag -= change * episode; `next` is Q(s', .) as read
+// before the update. Returns the entry's new value (the old one on an inactive lane).
+template <int NA>
+static JQ_INLINE VF q_learning_update(const Config& cfg, float* q, float* lag, const VF (&qrow)[NA],
+                                      const VF (&next)[NA], VI action, VI index, VF reward, VI terminated,
+                                      VI active, VF alpha, VF gamma, VI episode) {
+  VF best_next = row_max<NA>(next);
+  VF discount = gamma * (1.0f - (terminated ? splat_f(1.0f) : splat_f(0.0f)));
+  VF q_sa = qrow[0];
+  for (int a = 1; a < NA; ++a) q_sa = action == a ? qrow[a] : q_sa;
+  VF target = (cfg.fma & kFmaTd) ? fmadd(discount, best_next, reward) : reward + discount * best_next;
+  VF td = target - q_sa;
+  VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
+  VF new_q = active ? updated : q_sa;
+  if (cfg.track_mean) {
+    VF lag_sa = gather_f(lag, index);
+    VF change = new_q - q_sa;
+    VF ep_f = __builtin_convertvector(episode, VF);
+    VF lagged = (cfg.fma & kFmaLag) ? fmadd(-change, ep_f, lag_sa) : lag_sa - change * ep_f;
+    VF new_lag = active ? lagged : lag_sa;
+    scatter_f(lag, index, new_lag, active);
+  }
+  scatter_f(q, index, new_q, active);
+  return new_q;
+}
+
+// The packed metrics of each lane whose episode ends now (`record`): return (float bits),
+// length, success, collisions.
+static JQ_INLINE void record_episodes(int32_t* metrics, int E, VI record, VI episode, VF ep_return, VI length,
+                                      VI success, VI collisions) {
+  if (!any(record)) return;
+  for (int l = 0; l < JQ_W; ++l) {
+    if (!record[l]) continue;
+    int32_t* m = metrics + ((size_t)l * E + episode[l]) * 4;
+    float r = ep_return[l];
+    std::memcpy(&m[0], &r, 4);
+    m[1] = length[l];
+    m[2] = success[l] ? 1 : 0;
+    m[3] = collisions[l];
+  }
+}
+
+// Variant.snapshots: a lane that has just run `budget` episodes (`episode` already counts the
+// one that ended) copies its tables there.
+static JQ_INLINE void take_snapshots(const Scratch& scratch, const float* q, const float* lag, int T, VI ended,
+                                     VI episode) {
+  for (int i = 0; i < scratch.n_snap; ++i) {
+    VI reached = ended & (episode == scratch.snap_budget[i]);
+    if (!any(reached)) continue;
+    for (int l = 0; l < JQ_W; ++l) {
+      if (!reached[l] || !scratch.snap_q[l]) continue;
+      std::memcpy(scratch.snap_q[l] + (size_t)i * T, q + (size_t)l * T, sizeof(float) * T);
+      std::memcpy(scratch.snap_lag[l] + (size_t)i * T, lag + (size_t)l * T, sizeof(float) * T);
+    }
+  }
+}
+
 // ------------------------------------------------------------------ the group
 // Runs JQ_W agents (lanes) to the end of their episode limits. `in` holds each lane's inputs
 // (lanes past the batch have limit 0); q and lag are the lanes' [S, A] tables back to back
@@ -391,31 +509,8 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     move_p[l] = in.move_probability[l];
     lane_q[l] = l * T;
     lane_map[l] = l * S;
-    if (!cfg.random_init) {
-      float q0 = in.q_init[l];
-      for (int i = 0; i < T; ++i) q[l * T + i] = q0;
-    }
-    // lag stays 0 (zeroed by the caller)
   }
-  if (cfg.random_init) {
-    // training.init_agent: words 0..T-1 of the key fold_in(agent key, 0xFFFFFFFF), entry i
-    // = low + (high - low) * uniform_unit(word i); here JQ_W entries of one lane at a time
-    VU ik0, ik1;
-    fold_words(ak0, ak1, splat_u(0xFFFFFFFFu), &ik0, &ik1);
-    VU iota;
-    for (int l = 0; l < JQ_W; ++l) iota[l] = l;
-    for (int l = 0; l < JQ_W; ++l) {
-      const VU k0 = splat_u(ik0[l]), k1 = splat_u(ik1[l]);
-      const VF low = splat_f(in.q_init[l]), span = splat_f(in.q_init_high[l] - in.q_init[l]);
-      float* ql = q + (size_t)l * T;
-      for (int i0 = 0; i0 < T; i0 += JQ_W) {
-        VF u = uniform_unit(keyed_mix32(k0 + (iota + (uint32_t)i0) * kWeyl, k1));
-        VF v = (cfg.fma & kFmaInit) ? fmadd(span, u, low) : low + span * u;
-        const int m = std::min(JQ_W, T - i0);
-        std::memcpy(ql + i0, &v, sizeof(float) * m);
-      }
-    }
-  }
+  init_tables(cfg, in, q, T, ak0, ak1);
 
   // init_agent
   VU ek0, ek1;
@@ -452,29 +547,9 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     if (!any(active)) break;
 
     // _decide: the policy's two words, epsilon_greedy_action
-    VU pk0, pk1;
-    VU t2 = (VU)(time + time);
-    fold_words(ek0, ek1, t2 + 1u, &pk0, &pk1);
-    VU w0 = keyed_mix32(pk0, pk1);
-    VU w1 = keyed_mix32(pk0 + kWeyl, pk1);
-    VI explore = uniform_unit(w0) < epsilon;
-    VF best = row_max<NA>(qrow);
-    VI tie[NA];
-    VI n_ties = zero;
-    for (int a = 0; a < NA; ++a) {
-      tie[a] = qrow[a] == best;
-      n_ties = n_ties - tie[a];
-    }
-    VI n = explore ? splat_i(NA) : n_ties;
-    VI pick = uniform_index(w1, (VU)n);
-    VI action = zero, rank = zero;
-    for (int a = 0; a < NA; ++a) {
-      VI cand = explore | tie[a];
-      action = (cand & (rank == pick)) ? splat_i(a) : action;
-      rank = rank - cand;
-    }
+    VI action = epsilon_greedy<NA>(qrow, ek0, ek1, time, epsilon);
     VU ev0, ev1;
-    fold_words(ek0, ek1, t2, &ev0, &ev1);
+    fold_words(ek0, ek1, (VU)(time + time), &ev0, &ev1);
 
     // _agent_step / GridWorld._move_robot
     VI time1 = time + 1;
@@ -554,41 +629,15 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
     // Q-learning and the average table's correction
     VF next[NA];
     load_rows<NA>(q, lane_q + nobs * A, next);
-    VF best_next = row_max<NA>(next);
-    VF discount = gamma * (1.0f - (terminated ? splat_f(1.0f) : splat_f(0.0f)));
-    VF q_sa = qrow[0];
-    for (int a = 1; a < NA; ++a) q_sa = action == a ? qrow[a] : q_sa;
-    VF target = (cfg.fma & kFmaTd) ? fmadd(discount, best_next, reward) : reward + discount * best_next;
-    VF td = target - q_sa;
-    VF updated = (cfg.fma & kFmaQ) ? fmadd(alpha, td, q_sa) : q_sa + alpha * td;
-    VF new_q = active ? updated : q_sa;
-    VI index = lane_q + obs * A + action;
-    if (cfg.track_mean) {
-      VF lag_sa = gather_f(lag, index);
-      VF change = new_q - q_sa;
-      VF ep_f = __builtin_convertvector(episode, VF);
-      VF lagged = (cfg.fma & kFmaLag) ? fmadd(-change, ep_f, lag_sa) : lag_sa - change * ep_f;
-      VF new_lag = active ? lagged : lag_sa;
-      scatter_f(lag, index, new_lag, active);
-    }
-    scatter_f(q, index, new_q, active);
+    VF new_q = q_learning_update<NA>(cfg, q, lag, qrow, next, action, lane_q + obs * A + action, reward,
+                                     terminated, active, alpha, gamma, episode);
 
     // the episode's metrics
     ep_return = ep_return + reward;
     collisions = collisions + (collision & 1);
     VI done = terminated | truncated;
     VI record = active & done;
-    if (any(record)) {
-      for (int l = 0; l < JQ_W; ++l) {
-        if (!record[l]) continue;
-        int32_t* m = metrics + ((size_t)l * E + episode[l]) * 4;
-        float r = ep_return[l];
-        std::memcpy(&m[0], &r, 4);
-        m[1] = time1[l];
-        m[2] = success[l] ? 1 : 0;
-        m[3] = collisions[l];
-      }
-    }
+    record_episodes(metrics, E, record, episode, ep_return, time1, success, collisions);
     // the row to act from next: Q(s', .) as gathered, with this update where s' == s
     VI same = nobs == obs;
     for (int a = 0; a < NA; ++a) qrow[a] = (same & (action == a)) ? new_q : next[a];
@@ -601,16 +650,7 @@ static void run_group(const Config& cfg, const LaneInputs& in, float* q, float* 
       ek0 = done ? nk0 : ek0;
       ek1 = done ? nk1 : ek1;
       episode = episode - done;
-      // Variant.snapshots: a lane that has just run `budget` episodes copies its tables there
-      for (int i = 0; i < scratch.n_snap; ++i) {
-        VI reached = done & active & (episode == scratch.snap_budget[i]);
-        if (!any(reached)) continue;
-        for (int l = 0; l < JQ_W; ++l) {
-          if (!reached[l] || !scratch.snap_q[l]) continue;
-          std::memcpy(scratch.snap_q[l] + (size_t)i * T, q + (size_t)l * T, sizeof(float) * T);
-          std::memcpy(scratch.snap_lag[l] + (size_t)i * T, lag + (size_t)l * T, sizeof(float) * T);
-        }
-      }
+      take_snapshots(scratch, q, lag, T, done & active, episode);  // Variant.snapshots
       if (cfg.eps_table)  // the next episode's epsilon (a finished lane keeps its last)
         epsilon = done ? gather_f(scratch.epsilon, lane_eps + vmin_i(episode, splat_i(E - 1))) : epsilon;
       // the automatic reset (GridWorld.step_autoreset: the fresh layout of the next episode)
