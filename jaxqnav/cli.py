@@ -195,7 +195,7 @@ def _parser() -> _Parser:
     pl = sub.add_parser("plot", help="draw a saved sweep: learning curves, sensitivity curves, parameter heatmaps",
                         description="Read a sweep (DIR/sweep.nc, a sweep folder's chunks, or a netCDF file) and "
                                     "write PNGs: learning_curves.png (success and episode length per episode, "
-                                    "mean and 95%% band over seeds), sensitivity.png (final metric against each "
+                                    "mean and 95% band over seeds), sensitivity.png (final metric against each "
                                     "swept value) and, when two numeric values are swept, param_heatmaps.png. "
                                     "Exact optima are drawn where the sweep's folder has them (optima.json).")
     pl.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --out DIR) or a results file")
@@ -209,8 +209,9 @@ def _parser() -> _Parser:
 
     sm = sub.add_parser("summarize", help="mean and IQM with 95%% intervals per configuration of a saved sweep",
                         description="Per configuration of a saved sweep: the mean and the interquartile mean "
-                                    "(IQM) over seeds of each run's final-window score, each with a 95%% "
-                                    "stratified-bootstrap interval (jaxqnav.summarize), best first.")
+                                    "(IQM) over seeds of each run's final-window score, each with a 95% "
+                                    "stratified-bootstrap interval (jaxqnav.summarize), best first (the "
+                                    "highest success or return, the shortest length, the fewest collisions).")
     sm.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --out DIR) or a results file")
     sm.add_argument("--metric", default="success",
                     help="success, return, length or collisions (default: success)")
@@ -872,6 +873,10 @@ def _plot(args) -> int:
     return 0
 
 
+# the metrics for which a lower score is better (summarize sorts them ascending)
+LOWER_IS_BETTER = ("length", "collisions")
+
+
 def _summarize(args) -> int:
     import jaxqnav as jq
 
@@ -895,7 +900,8 @@ def _summarize(args) -> int:
     if frame is None:
         records = [{k: float(table[k]) for k in ("mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high")}]
     else:
-        frame = frame.sort_values(["iqm", "mean"], ascending=False, kind="stable")
+        # best first: success and return higher is better, length and collisions lower
+        frame = frame.sort_values(["iqm", "mean"], ascending=args.metric in LOWER_IS_BETTER, kind="stable")
         records = frame.to_dict("records")
     for rec in records:
         rows.append([_short(rec[d]).strip("'") for d in dims] +
@@ -903,7 +909,8 @@ def _summarize(args) -> int:
                      f"{rec['iqm']:.4f}", f"[{rec['iqm_low']:.4f}, {rec['iqm_high']:.4f}]"])
     runs, window = int(table["num_runs"]), int(table.attrs["window"])
     note = (f"{args.metric}: per run the mean over the last {window} episodes; {runs} runs (seeds) per "
-            f"configuration; 95% stratified-bootstrap intervals ({table.attrs['reps']} resamples); best first")
+            f"configuration; 95% stratified-bootstrap intervals ({table.attrs['reps']} resamples); best first "
+            f"({'lowest' if args.metric in LOWER_IS_BETTER else 'highest'} IQM first)")
     if args.fmt == "csv":
         import csv
 

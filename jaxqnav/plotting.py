@@ -339,7 +339,7 @@ def success_by_budget(ds, max_steps=None, regime=(0.2, 0.3), regime_label="the p
 
 
 _VARIABLE_TITLES = {
-    "success": "training success (last {window} of episodes, exploring)",
+    "success": "training success (last {window}, exploring)",
     "greedy_success_mean": "greedy test success, averaged table",
     "greedy_success": "greedy test success, last table",
 }
@@ -383,8 +383,8 @@ def param_heatmap(ds, x: str, y: str, fixed: dict | None = None, variable: str =
         ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
                 color="white" if (vmax is None or v < 0.6 * vmax) else "black")
     label = ", ".join(f"{k}={v:g}" if isinstance(v, (int, float, np.number)) else f"{k}={v}" for k, v in fixed.items())
-    what = f"last {window:.0%}" if isinstance(window, float) else ("last tenth" if window is None else
-                                                                   f"last {window}")
+    what = f"{window:.0%} of episodes" if isinstance(window, float) else (
+        "tenth of episodes" if window is None else f"{window} episodes")
     name = _VARIABLE_TITLES.get(variable, f"final {variable}").format(window=what)
     ax.set_title(f"{name}\n({label})", fontsize=8)
     fig.colorbar(image, ax=ax, shrink=0.85)

@@ -273,6 +273,39 @@ def test_plot_and_summarize_a_saved_sweep(finished, tmp_path, capsys):
     assert "IQM 95% CI" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("metric, lower_is_better", [("success", False), ("return", False), ("length", True),
+                                                     ("collisions", True)])
+def test_summarize_puts_the_best_first_in_each_metrics_direction(finished, metric, lower_is_better, capsys):
+    """Best first: the highest success and return, the shortest episodes, the fewest collisions;
+    the order checked against jq.summarize's IQM column, and the note says which way."""
+    import jaxqnav as jq
+
+    out, _ = finished
+    assert main(["summarize", str(out), "--format", "csv", "--metric", metric]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()[1:]
+    iqm = [float(r.split(",")[-4]) for r in rows]
+    assert iqm == sorted(iqm, reverse=not lower_is_better)
+    table = jq.summarize(jq.load(out), metric=metric)
+    values = np.sort(np.asarray(table["iqm"]).ravel())
+    assert np.allclose(iqm, values if lower_is_better else values[::-1], rtol=1e-5)
+    if metric in ("length", "return"):  # (this sweep's success is 1 and its collisions 0 everywhere)
+        assert len(set(iqm)) > 1, "the sweep's configurations should differ, or the order tests nothing"
+    assert main(["summarize", str(out), "--metric", metric]) == 0
+    assert ("lowest IQM first" if lower_is_better else "highest IQM first") in capsys.readouterr().out
+
+
+def test_help_texts_print_one_percent_sign(capsys):
+    """argparse %-formats help strings but not descriptions: neither prints '95%%'."""
+    for command in ("summarize", "plot", "sweep", "heatmap"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = capsys.readouterr().out
+        assert "%%" not in text, command
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "%%" not in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv, message", [
     (["summarize", "{out}", "--metric", "speed"], "--metric: 'speed' is not a metric"),
     (["summarize", "{tmp}/none"], "does not exist"),

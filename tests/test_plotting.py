@@ -107,7 +107,12 @@ def test_param_heatmaps(teleport):
 
     expected = final_window(sw["success"].sel(epsilon=0.1), 0.1).mean("seed").transpose("gamma", "alpha").values
     np.testing.assert_allclose(ax.images[0].get_array(), expected)
-    assert ax.get_title().startswith("training success")
+    assert ax.get_title().startswith("training success (last 10% of episodes, exploring)")
+    assert "last last" not in ax.get_title()
+    assert param_heatmap(sw, "alpha", "gamma", {"epsilon": 0.1}, window=3).axes[0].get_title().startswith(
+        "training success (last 3 episodes, exploring)")
+    assert param_heatmap(sw, "alpha", "gamma", {"epsilon": 0.1}, window=None).axes[0].get_title().startswith(
+        "training success (last tenth of episodes, exploring)")
     fig = param_heatmaps(sw, {"alpha": 0.1, "gamma": 0.9, "epsilon": 0.1})
     assert sum(1 for a in fig.axes if a.images) == 3
     # the test phase: one value per agent, no episode window
