@@ -491,9 +491,24 @@ class ShortestPath(NamedTuple):
     distance: np.ndarray
 
 
-def shortest_path(obstacle_map, start, goal, connectivity: int = 8, *, corner_cutting: bool = True) -> ShortestPath:
+# What a diagonal move costs in a path's length: its Euclidean length (seed 002's "29.4" is 11
+# diagonals at sqrt(2) ~ 1.4 plus 14 straight moves), or one move (the hop count: the reading of
+# seed 002's "the reward value of oblique motion [is] 1" under which a diagonal counts as one
+# move, the env's reward_diagonal_step = reward_step).
+DIAGONAL_COSTS = {"sqrt2": math.sqrt(2.0), "one": 1.0}
+
+
+def _diagonal_cost(diagonal_cost) -> float:
+    if not isinstance(diagonal_cost, str) or diagonal_cost not in DIAGONAL_COSTS:
+        raise ValueError(f"diagonal_cost: one of {sorted(DIAGONAL_COSTS)}, got {diagonal_cost!r}")
+    return DIAGONAL_COSTS[diagonal_cost]
+
+
+def shortest_path(obstacle_map, start, goal, connectivity: int = 8, *, corner_cutting: bool = True,
+                  diagonal_cost: str = "sqrt2") -> ShortestPath:
     """Exact shortest path on a static map (Dijkstra): orthogonal steps cost 1,
-    diagonal steps sqrt(2). The ground truth for seed 002's "29.4".
+    diagonal steps sqrt(2) (``diagonal_cost="sqrt2"``, the Euclidean length) or 1
+    (``"one"``: the number of moves). The ground truth for seed 002's "29.4".
 
     Args:
       obstacle_map: bool ``[H, W]``; start, goal: (row, col).
@@ -501,14 +516,16 @@ def shortest_path(obstacle_map, start, goal, connectivity: int = 8, *, corner_cu
       corner_cutting: True: a diagonal step needs only its target free
         (:class:`jaxqnav.GridWorld`'s default ``diagonal_rule``); False: also
         both orthogonal cells it passes (``"no_corner_cutting"``).
+      diagonal_cost: ``"sqrt2"`` or ``"one"`` (:data:`DIAGONAL_COSTS`).
     """
     if connectivity not in (4, 8):
         raise ValueError(f"connectivity: must be 4 or 8, got {connectivity!r}")
+    diagonal = _diagonal_cost(diagonal_cost)
     grid = np.asarray(obstacle_map, dtype=bool)
     h, w = grid.shape
     moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0)]
     if connectivity == 8:
-        moves += [(dr, dc, math.sqrt(2.0)) for dr in (-1, 1) for dc in (-1, 1)]
+        moves += [(dr, dc, diagonal) for dr in (-1, 1) for dc in (-1, 1)]
     dist = np.full((h, w), np.inf)
     prev = {}
     s = tuple(int(v) for v in start)
@@ -537,21 +554,24 @@ def shortest_path(obstacle_map, start, goal, connectivity: int = 8, *, corner_cu
     return ShortestPath(length=float(dist[g]), path=path[::-1], distance=dist)
 
 
-def move_lengths(env) -> np.ndarray:
+def move_lengths(env, diagonal_cost: str = "sqrt2") -> np.ndarray:
     """float32 ``[num_actions]``: the length of each move of a grid world (1
-    orthogonal, sqrt(2) diagonal)."""
-    return np.hypot(*np.asarray(env.action_deltas, np.float64).T).astype(np.float32)
+    orthogonal; a diagonal sqrt(2), or 1 with ``diagonal_cost="one"``)."""
+    deltas = np.asarray(env.action_deltas, np.float64)
+    diagonal = np.all(deltas != 0, axis=1)
+    return np.where(diagonal, _diagonal_cost(diagonal_cost), np.hypot(*deltas.T)).astype(np.float32)
 
 
-def cost_to_goal(env, params) -> np.ndarray:
+def cost_to_goal(env, params, diagonal_cost: str = "sqrt2") -> np.ndarray:
     """float64 ``[H*W]``: the exact shortest-path length from every cell to the
     goal of a static grid world (Dijkstra from the goal: moves are symmetric
-    under both diagonal rules), inf where the goal is unreachable."""
+    under both diagonal rules; a diagonal costs ``diagonal_cost``, see
+    :func:`shortest_path`), inf where the goal is unreachable."""
     if env.spec.motion != "static":
         raise ValueError(f"motion: cost_to_goal needs a static map, got {env.spec.motion!r}")
     goal = tuple(int(v) for v in np.asarray(params.goal))
     sp = shortest_path(np.asarray(params.obstacle_map), goal, goal, env.spec.connectivity,
-                       corner_cutting=env.spec.diagonal_rule == "corner_cutting")
+                       corner_cutting=env.spec.diagonal_rule == "corner_cutting", diagonal_cost=diagonal_cost)
     return sp.distance.reshape(-1)
 
 

@@ -3,8 +3,11 @@
 import importlib.util
 import os
 
+import math
+
 import numpy as np
 import pytest
+import jax.numpy as jnp
 
 # every test here runs a script or a notebook end to end
 pytestmark = pytest.mark.slow
@@ -141,10 +144,50 @@ def test_seed002_quick(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "exact shortest path: 29.5563" in out and "without corner cutting 31.8995" in out
     assert "paper: b = gamma" in out and "paper: b = epsilon" in out and "variant" in out
+    assert "the fewest moves: 25 (29 without corner cutting)" in out
+    # the value-iteration readings the quick run's worlds allow
+    assert "value iteration at gamma 0.6, moves -1/-sqrt(2), goal 100: all ties not all shortest; paper-tie path " \
+           "33.66 (not shortest)" in out
+    assert "value iteration at gamma 0.6, moves -1/-1, goal 0: all ties not all shortest; paper-tie path 29.56 " \
+           "(shortest); fewest moves" in out
     ds = xr.load_dataset(tmp_path / "seed002.nc")
-    assert ds["greedy_path_optimal"].dims == ("setting", "seed", "episode")
+    for name in ("greedy_path_optimal", "paper_tie_path_optimal", "greedy_path_fewest_moves"):
+        assert ds[name].dims == ("setting", "seed", "episode")
     for name in ("curves", "path"):
         assert (tmp_path / f"seed002_{name}.png").exists()
+
+
+def test_seed002_paper_action_order():
+    """The paper's list of moves, "upward, downward, left, right, right-lower, left-lower,
+    right-upper, left-upper", as jaxqnav's actions, and the model permuted to it: the first of
+    two tied actions in that order is the one the paper-tie path takes."""
+    import jaxqnav as jq
+    from jaxqnav import planning
+
+    module = _load("seed002_shortest_path")
+    env, params = jq.make("StaticGrid-20x20")
+    paper_words = {"upward": (-1, 0), "downward": (1, 0), "left": (0, -1), "right": (0, 1),
+                   "right-lower": (1, 1), "left-lower": (1, -1), "right-upper": (-1, 1), "left-upper": (-1, -1)}
+    deltas = [tuple(int(v) for v in d) for d in np.asarray(env.action_deltas)]
+    assert [deltas[i] for i in module.PAPER_ORDER] == list(paper_words.values())
+    model = planning.cell_model(env, params)
+    permuted = module.paper_order(model)
+    np.testing.assert_array_equal(np.asarray(permuted.target), np.asarray(model.target)[:, module.PAPER_ORDER])
+    # an open 5x5 room, start (0, 0), goal (4, 4): on the diagonal, Q ties down_right (jaxqnav 7,
+    # the paper's right-lower, its 5th) with down_left (jaxqnav 6, its left-lower, 6th)
+    open_env, open_params = jq.make("StaticGrid-20x20", height=5, width=5, obstacle_map=np.zeros((5, 5), bool),
+                                    start=(0, 0), goal=(4, 4))
+    m = planning.cell_model(open_env, open_params)
+    q = np.full((25, 8), -5.0, np.float32)
+    for cell in range(0, 24, 6):  # the diagonal cells 0, 6, 12, 18
+        q[cell, 7] = q[cell, 6] = 0.0
+    costs, lengths = planning.cost_to_goal(open_env, open_params), planning.move_lengths(open_env)
+    order = list(module.PAPER_ORDER)
+    paper = planning.greedy_path_check(module.paper_order(m), jnp.asarray(q[:, order]), 0, costs, lengths[order],
+                                       max_steps=20)
+    mine = planning.greedy_path_check(m, jnp.asarray(q), 0, costs, lengths, max_steps=20)
+    assert float(mine.length) == math.inf  # jaxqnav's first index (down_left) hits the wall: no goal
+    assert float(paper.length) == pytest.approx(4 * math.sqrt(2))  # the paper's right-lower first
 
 
 def test_seed000_quick(tmp_path, capsys):

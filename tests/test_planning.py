@@ -168,6 +168,62 @@ def test_shortest_path_seed002():
     assert sp4.length >= 36 and sp4.length == int(sp4.length)
 
 
+def _bfs_moves(omap, start, corner_cutting=True):
+    """The number of 8-connected moves from ``start`` to every cell (breadth-first search, every
+    move one hop; inf where unreachable): the hop count written out independently of
+    planning.shortest_path's Dijkstra."""
+    from collections import deque
+
+    h, w = omap.shape
+    dist = np.full((h, w), np.inf)
+    dist[start] = 0
+    todo = deque([start])
+    while todo:
+        r, c = todo.popleft()
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if (dr, dc) == (0, 0) or not (0 <= rr < h and 0 <= cc < w) or omap[rr, cc]:
+                    continue
+                if dr and dc and not corner_cutting and (omap[r + dr, c] or omap[r, c + dc]):
+                    continue
+                if dist[rr, cc] == np.inf:
+                    dist[rr, cc] = dist[r, c] + 1
+                    todo.append((rr, cc))
+    return dist
+
+
+def test_shortest_path_by_hop_count():
+    """diagonal_cost="one" (a diagonal counts as one move): on an open grid the distance is the
+    Chebyshev distance max(|dr|, |dc|) (the Euclidean length: sqrt(2) min + (max - min)); on
+    seed 002's map it equals a breadth-first search's move count from every cell, with and
+    without corner cutting, and the Euclidean shortest path (11 diagonal + 14 straight) is one
+    of the fewest-move paths there (25 moves)."""
+    open_map = np.zeros((6, 7), bool)
+    rows, cols = np.meshgrid(np.arange(6), np.arange(7), indexing="ij")
+    dr, dc = np.abs(rows - 1), np.abs(cols - 2)
+    hops = planning.shortest_path(open_map, (1, 2), (5, 6), 8, diagonal_cost="one")
+    np.testing.assert_array_equal(hops.distance, np.maximum(dr, dc))
+    assert hops.length == 4.0 and len(hops.path) == 5
+    euclid = planning.shortest_path(open_map, (1, 2), (5, 6), 8)
+    np.testing.assert_allclose(euclid.distance, math.sqrt(2) * np.minimum(dr, dc) + np.abs(dr - dc), atol=1e-12)
+    omap = parse_ascii_map(STATIC_20X20)
+    for cut in (True, False):
+        sp = planning.shortest_path(omap, (0, 1), (18, 19), 8, corner_cutting=cut, diagonal_cost="one")
+        np.testing.assert_array_equal(sp.distance, _bfs_moves(omap, (0, 1), cut))
+    assert planning.shortest_path(omap, (0, 1), (18, 19), 8, diagonal_cost="one").length == 25.0
+    assert len(planning.shortest_path(omap, (0, 1), (18, 19), 8).path) - 1 == 25
+    env, params = jq.make("StaticGrid-20x20")
+    np.testing.assert_array_equal(planning.move_lengths(env, "one"), np.ones(8, np.float32))
+    np.testing.assert_allclose(planning.move_lengths(env), [1, 1, 1, 1] + [math.sqrt(2)] * 4, rtol=1e-7)
+    to_goal = planning.cost_to_goal(env, params, diagonal_cost="one").reshape(20, 20)
+    np.testing.assert_array_equal(to_goal, _bfs_moves(omap, (18, 19)))
+    with pytest.raises(ValueError, match="diagonal_cost: one of \\['one', 'sqrt2'\\], got 'hops'"):
+        planning.shortest_path(omap, (0, 1), (18, 19), 8, diagonal_cost="hops")
+    with pytest.raises(ValueError, match="diagonal_cost"):
+        planning.move_lengths(env, 1.0)
+
+
 @pytest.mark.slow
 def test_value_iteration_recovers_shortest_path_length(static20):
     """With gamma = 1, step costs 1 / sqrt(2) and no goal reward, -V*(start) is
