@@ -26,6 +26,11 @@ iterations). Methods:
 * paper protocol: ``Q greedy zero``, ``Q greedy random`` (epsilon 0, Q = 0 or
   Q ~ U[0, 1], the paper's Table 2 range), ``VI learning end`` (Tests 1 and 4,
   and Test 6 with ``VI re-init``), ``VI no learning end`` (Test 5);
+* the paper protocol under the other reading of how a chosen heading becomes a street (the
+  paper does not say): ``Q greedy zero, streets`` and ``Q greedy random, streets`` choose only
+  among the headings of the streets at their intersection (``heading_rule="existing_streets"``:
+  each street's direction rounded to the nearest 10 degrees) instead of taking the street
+  nearest to any of the 36 headings;
 * extras: ``Q eps0.1 zero`` / ``Q eps0.1 random`` (epsilon-greedy 0.1),
   ``Q node eps0.1`` (state = intersection, as value iteration's) and
   ``VI no learning end g1`` (gamma 1: with -1 per street this robot is
@@ -68,18 +73,23 @@ METHODS = {
     "Q eps0.1 zero": ("Q", dict(view="heading", epsilon=0.1, init=(0.0, 0.0))),
     "Q eps0.1 random": ("Q", dict(view="heading", epsilon=0.1, init=(0.0, 1.0))),
     "Q node eps0.1": ("Q", dict(view="node", epsilon=0.1, init=(0.0, 0.0))),
+    # the paper's learner under the other reading of how a heading becomes a street: it chooses
+    # among the headings of the streets at its intersection (heading_rule "existing_streets")
+    "Q greedy zero, streets": ("Q", dict(view="heading", epsilon=0.0, init=(0.0, 0.0), rule="existing_streets")),
+    "Q greedy random, streets": ("Q", dict(view="heading", epsilon=0.0, init=(0.0, 1.0), rule="existing_streets")),
 }
+PAPER_Q = ("Q greedy zero", "Q greedy random", "Q greedy zero, streets", "Q greedy random, streets")
 REWARDS = {"pm1": {}, "step": dict(reward_nearer=-1.0, reward_farther=-1.0, reward_equal=-1.0)}
 TASKS = ("fixed goal", "moving goal")
 MOVING_GOALS = (49, 40, 9, 25)  # top right, top left, bottom right, centre
 # The paper's tests: (task, iterations, methods compared)
 TESTS = {
-    "Test 1": (0, 20, ("Q greedy zero", "Q greedy random", "VI learning end")),
-    "Test 2": (0, 20, ("Q greedy zero", "Q greedy random")),
-    "Test 3": (1, 40, ("Q greedy zero", "Q greedy random")),
-    "Test 4": (1, 40, ("Q greedy zero", "Q greedy random", "VI learning end")),
-    "Test 5": (1, 20, ("Q greedy zero", "Q greedy random", "VI no learning end")),
-    "Test 6": (1, 20, ("Q greedy zero", "Q greedy random", "VI re-init")),
+    "Test 1": (0, 20, PAPER_Q + ("VI learning end",)),
+    "Test 2": (0, 20, PAPER_Q),
+    "Test 3": (1, 40, PAPER_Q),
+    "Test 4": (1, 40, PAPER_Q + ("VI learning end",)),
+    "Test 5": (1, 20, PAPER_Q + ("VI no learning end",)),
+    "Test 6": (1, 20, PAPER_Q + ("VI re-init",)),
 }
 
 
@@ -98,6 +108,8 @@ def greedy_steps(env, params, tables, horizon):
     import jax
     import jax.numpy as jnp
 
+    from jaxqnav.envs.contract import env_allowed_actions
+
     params = params.replace(heading_error=jnp.float32(0.0))
 
     def one(q):
@@ -105,7 +117,9 @@ def greedy_steps(env, params, tables, horizon):
 
         def body(c):
             t, obs, state, _ = c
-            obs, state, _, term, _, _ = env.step(jax.random.key(0), state, jnp.argmax(q[obs]), params)
+            allowed = env_allowed_actions(env, state, params)  # the env's heading rule
+            row = q[obs] if allowed is None else jnp.where(allowed, q[obs], -jnp.inf)
+            obs, state, _, term, _, _ = env.step(jax.random.key(0), state, jnp.argmax(row), params)
             return t + 1, obs, state, term
 
         t, *_ = jax.lax.while_loop(lambda c: (c[0] < horizon) & ~c[3], body,
@@ -152,6 +166,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     env, base = jq.make("StreetGraph-Irregular")
     env_node, _ = jq.make("StreetGraph-Irregular", view="node")
+    env_streets, _ = jq.make("StreetGraph-Irregular", heading_rule="existing_streets")
     start, goal = int(base.start), int(base.goal)
     assert goal == MOVING_GOALS[0]
     next_goals = np.array(MOVING_GOALS[1:], np.int32)
@@ -186,8 +201,10 @@ def main(argv=None) -> int:
         return {f: np.stack([np.asarray(getattr(p, f)) for p in per]) for f in swept_fields}
 
     q_keys = seed_words(jax.random.key(4), seeds)
-    for view, view_env in (("heading", env), ("node", env_node)):
-        rows = [c for c in cells if METHODS[names[c[0]]][0] == "Q" and METHODS[names[c[0]]][1]["view"] == view]
+    for view, rule, view_env in (("heading", "nearest_street", env), ("node", "nearest_street", env_node),
+                                 ("heading", "existing_streets", env_streets)):
+        rows = [c for c in cells if METHODS[names[c[0]]][0] == "Q" and METHODS[names[c[0]]][1]["view"] == view
+                and METHODS[names[c[0]]][1].get("rule", "nearest_street") == rule]
         opts = [METHODS[names[c[0]]][1] for c in rows]
         hp = {f: np.full(len(rows), np.asarray(getattr(jq.HParams(), f))) for f in HPARAM_FIELDS}
         hp.update(alpha=np.full(len(rows), args.alpha), gamma=np.full(len(rows), args.gamma),
@@ -326,13 +343,13 @@ def main(argv=None) -> int:
             for name in shown:
                 m = names.index(name)
                 extra = f"   per goal {goal_rows(m, r, h, n)}" if task == 1 else ""
-                print(f"    {name:20s} {row(m, r, h, task, n)}{extra}")
+                print(f"    {name:26s} {row(m, r, h, task, n)}{extra}")
         print(f"  extras (fixed goal, {short} iterations; moving goal, {episodes}):")
         for name in ("Q eps0.1 zero", "Q eps0.1 random", "Q node eps0.1", "VI no learning end", "VI re-init",
                      "VI no learning end g1"):
             m = names.index(name)
-            print(f"    {name:20s} fixed {row(m, r, h, 0, short)}")
-            print(f"    {'':20s} moving {row(m, r, h, 1, episodes)}   per goal {goal_rows(m, r, h, episodes)}")
+            print(f"    {name:26s} fixed {row(m, r, h, 0, short)}")
+            print(f"    {'':26s} moving {row(m, r, h, 1, episodes)}   per goal {goal_rows(m, r, h, episodes)}")
         for name in names:
             m = names.index(name)
             if METHODS[name][0] == "Q":

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from ._devices import compiler_options
 from ._pytree import pytree_dataclass
 from . import rng
-from .envs.contract import DrawsRollouts, check_environment
+from .envs.contract import DrawsRollouts, check_environment, env_allowed_actions
 from .learning import exploration as explore
 
 __all__ = ["EvalResult", "Rollout", "evaluate", "rollout", "greedy_policy", "epsilon_greedy_policy",
@@ -111,7 +111,14 @@ def _policy_step(env, params, q, policy, reset_key, t, obs, state, done):
     reward, live, info)`` with ``live = ~done`` before the step."""
     env_key = rng.words_key(*rng.fold_words(*reset_key, 2 * t))
     words = rng.stream_words(*rng.fold_words(*reset_key, 2 * t + 1), 2)
-    action = policy(words, q[obs])
+    row = q[obs]
+    allowed = env_allowed_actions(env, state, params)
+    if allowed is None:
+        action = policy(words, row)
+    elif isinstance(policy, EpsilonGreedyPolicy):  # explore among the allowed actions too
+        action = explore.epsilon_greedy_action(words, row, policy.epsilon, allowed)
+    else:  # the greedy choice among the allowed actions
+        action = policy(words, jnp.where(allowed, row, -jnp.inf))
     new_obs, new_state, reward, terminated, _, info = env.step(env_key, state, action, params)
     live = ~done
     obs = jnp.where(live, new_obs, obs)

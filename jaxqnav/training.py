@@ -60,7 +60,7 @@ from ._fusion import materialize
 from ._select import pick, tree_where
 from ._pytree import pytree_dataclass
 from . import rng
-from .envs.contract import AutoResetOutput, HasTrackMemory, check_environment
+from .envs.contract import AutoResetOutput, HasTrackMemory, check_environment, env_allowed_actions
 from .hparams import TRACK_MEMORY, HParams, Variant, hparams_as_arrays, validate_hparams, variant_of
 from .learning import exploration as explore
 from .learning import rules
@@ -338,15 +338,20 @@ def _policy_words(state: AgentState, time):
     return rng.stream_words(*rng.fold_words(*state.episode_key, 2 * time + 1), 2)
 
 
-def _decide(env, state: AgentState, hp: HParams, variant: Variant):
+def _decide(env, state: AgentState, hp: HParams, variant: Variant, params=None):
     """The action of this step and the environment's keys (module docstring).
 
     The action is drawn from the current table, except under an on-policy
     rule (SARSA) after an episode's first step: it then takes the action its
     previous update bootstrapped from (drawn with these same words, before
-    that update).
+    that update). Where the env masks actions (``envs.contract.env_allowed_actions``) both the
+    exploring and the greedy choice are made among the allowed ones (the TD
+    target's max is not masked: the agent's state need not tell them apart).
     """
     allowed = _track_allowed(env, state.env_state, state.visited, hp) if _uses_track(env, variant) else None
+    mask = env_allowed_actions(env, state.env_state, params)
+    if mask is not None:
+        allowed = mask if allowed is None else jnp.where(jnp.any(allowed & mask), allowed & mask, mask)
     action = _action_from_words(_policy_words(state, state.time), state.row[:, 0], hp, state.episode, variant,
                                 allowed)
     if NEXT_ACTION in rules.reads_of(variant.rules):
@@ -360,7 +365,7 @@ def _decide(env, state: AgentState, hp: HParams, variant: Variant):
 
 def _agent_step(env, params, hp: HParams, num_episodes: int, variant: Variant, state: AgentState) -> AgentState:
     active = state.episode < state.limit
-    action, env_key, next_episode_key = _decide(env, state, hp, variant)
+    action, env_key, next_episode_key = _decide(env, state, hp, variant, params)
     time = state.time + 1
     truncated = time >= hp.max_steps
     obs, next_obs, env_state, reward, terminated, info = step_autoreset(
@@ -690,7 +695,7 @@ def _record_impl(env, params, hp, key, episode, *, max_steps, variant):
     def body(s, _):
         live = s.episode == episode
         # the state the step reaches, before any automatic reset
-        action, env_key, _ = _decide(env, s, hp, variant)
+        action, env_key, _ = _decide(env, s, hp, variant, params)
         reached = env.step(env_key, s.env_state, action, params).state
         s = _agent_step(env, params, hp, 1, variant, s)
         return s, (reached, live)

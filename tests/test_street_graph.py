@@ -452,3 +452,89 @@ def test_review_fixes_schedule_default_degree_and_planner_ranges():
         graph_value_iteration(params.neighbours, params.mask, rewards, 49, 1.5)
     with pytest.raises(ValueError, match=r"goal: 50 is outside the allowed range \[0, 50\)"):
         graph_value_iteration(params.neighbours, params.mask, rewards, 50, 0.9)
+
+
+# --------------------------------------------------------------- heading rule
+def test_existing_street_headings_by_hand():
+    """heading_rule="existing_streets": at the star's centre (streets at 0, 45, 135 and 270
+    degrees) the choosable headings are each street's direction rounded to the nearest 10
+    degrees, halves to even: 0, 40, 140, 270 (actions 0, 4, 14, 27), each of which takes the
+    street it came from; "nearest_street" allows all 36."""
+    xy, nb, mask = graph_from_edges(STAR_XY, STAR_EDGES, max_degree=4)
+    env = StreetGraph(StreetGraphSpec(num_nodes=5, max_degree=4, heading_rule="existing_streets"))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=2)
+    _, state = env.reset(jax.random.key(0), params)
+    allowed = np.asarray(env.allowed_actions(state, params))
+    assert np.flatnonzero(allowed).tolist() == [0, 4, 14, 27]
+    assert env.masks_actions
+    # node 1 at (1, 0): streets to the centre (180 degrees) and, on the ring, to node 2 (90) and
+    # node 4 at (0, -1) (225 degrees: 22.5, to even: 22)
+    at_one = np.asarray(env.allowed_actions(state.replace(node=jnp.int32(1)), params))
+    assert np.flatnonzero(at_one).tolist() == [9, 18, 22]
+    # each allowed heading takes the street it came from
+    for a, node in ((0, 1), (4, 2), (14, 3), (27, 4)):
+        assert int(params.neighbours[0, env.choose_street(params, jnp.int32(0), jnp.int32(a))]) == node
+    plain, plain_params = star_env()
+    assert not plain.masks_actions and np.asarray(plain.allowed_actions(state, plain_params)).all()
+    with pytest.raises(ValueError, match="heading_rule: must be one of"):
+        StreetGraphSpec(heading_rule="any")
+
+
+def test_greedy_evaluation_chooses_among_existing_streets():
+    """A Q-table whose best heading at the start (310 degrees) is not a street's: the nearest-
+    street robot takes the street at 270 (node 4); the existing-streets robot takes its best
+    street heading (40 degrees: node 2, the goal) and succeeds in one move."""
+    xy, nb, mask = graph_from_edges(STAR_XY, STAR_EDGES, max_degree=4)
+    results = {}
+    for rule in ("nearest_street", "existing_streets"):
+        env = StreetGraph(StreetGraphSpec(num_nodes=5, max_degree=4, heading_rule=rule))
+        params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=2)
+        obs, _ = env.reset(jax.random.key(0), params)
+        q = np.zeros((8, 36), np.float32)
+        q[int(obs), 31], q[int(obs), 4] = 1.0, 0.5
+        results[rule] = float(jq.evaluate(env, params, jnp.asarray(q), jax.random.key(1), 8, 1).success)
+    assert results == {"nearest_street": 0.0, "existing_streets": 1.0}
+
+
+def _replay_existing_streets(xy, nb, mask, q, start, goal, max_steps, rule):
+    """The greedy walk of a fixed table in NumPy: the argmax over the headings the rule allows
+    (existing streets: each street's direction rounded to the nearest 10 degrees), then
+    _numpy_step; returns (length, success, return)."""
+    node, obs, total = start, None, 0.0
+    dx, dy = xy[goal] - xy[start]
+    obs = 2 * ((0 if dx >= 0 else 1) if dy >= 0 else (2 if dx < 0 else 3))
+    for t in range(1, max_steps + 1):
+        row = q[obs].astype(np.float64)
+        if rule == "existing_streets":
+            ok = np.zeros(36, bool)
+            for d in range(nb.shape[1]):
+                if mask[node, d]:
+                    ex, ey = xy[nb[node, d]] - xy[node]
+                    ok[int(np.round(np.degrees(np.arctan2(ey, ex)) / 10.0)) % 36] = True
+            row = np.where(ok, row, -np.inf)
+        node, reward, obs, done = _numpy_step(xy, nb, mask, node, goal, int(np.argmax(row)))
+        total += reward
+        if done:
+            return t, True, total
+    return max_steps, False, total
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_trainer_chooses_among_existing_streets(seed):
+    """jq.train under heading_rule="existing_streets" with a random fixed table (alpha 1e-30,
+    epsilon 0) walks the greedy path a NumPy replay of the rule walks: the same length,
+    success and return in each episode; and the nearest-street rule's replay walks another."""
+    xy, nb, mask = random_street_graph(seed, 3, 4)
+    env = StreetGraph(StreetGraphSpec(num_nodes=12, max_degree=8, heading_rule="existing_streets"))
+    params = env.make_params(xy=xy, neighbours=nb, mask=mask, start=0, goal=11)
+    # alpha 1e-30: every update rounds back to the entry (the table stays its random init)
+    hp = jq.HParams(alpha=1e-30, gamma=0.9, epsilon=0.0, max_steps=25, q_init_low=0.0, q_init_high=1.0)
+    out = jq.train(env, params, hp, jax.random.key(seed), 3)
+    q = np.asarray(out.q)
+    xy64 = np.asarray(params.xy, np.float64)
+    want = _replay_existing_streets(xy64, nb, mask, q, 0, 11, 25, "existing_streets")
+    other = _replay_existing_streets(xy64, nb, mask, q, 0, 11, 25, "nearest_street")
+    for e in range(3):  # the table does not change: every episode walks the same path
+        got = (int(out.metrics["length"][e]), bool(out.metrics["success"][e]), float(out.metrics["return"][e]))
+        assert got == want
+    assert other != want, "the two rules should walk different paths here, or the test shows nothing"

@@ -56,7 +56,7 @@ import jax.numpy as jnp
 
 __all__ = ["Environment", "ResetOutput", "StepOutput", "AutoResetOutput", "StepInfo", "params_fields",
            "used_params", "check_environment", "HasExactModel", "HasTrackMemory", "DrawsRollouts", "CAPABILITIES",
-           "capabilities"]
+           "capabilities", "env_allowed_actions"]
 
 
 class StepInfo(NamedTuple):
@@ -177,6 +177,17 @@ class DrawsRollouts(Protocol):
 
     def occupancy(self, state, params) -> jax.Array:
         """bool ``[H, W]``: cells occupied by walls or obstacles."""
+
+
+def env_allowed_actions(env, state, params):
+    """bool ``[A]``: the actions ``env`` lets a policy choose in ``state``, or None (every
+    action). An env restricts them by a ``masks_actions`` attribute that is True and an
+    ``allowed_actions(state, params)`` method (a street graph with ``heading_rule=
+    "existing_streets"``); the trainer's epsilon-greedy and Boltzmann choices, the greedy
+    evaluations and rollouts choose among them."""
+    if getattr(env, "masks_actions", False):
+        return env.allowed_actions(state, params)
+    return None
 
 
 # capability name -> the protocol that declares it

@@ -54,6 +54,11 @@ __all__ = [
 ]
 
 VIEWS = ("heading", "node")
+# How a chosen heading becomes a street (seed 004 does not say): "nearest_street", every heading
+# is choosable and takes the street closest to it in direction; "existing_streets", only the
+# headings of the intersection's streets are (each street's direction rounded to the nearest
+# heading): the policy chooses among the streets there, as a robot that looks before it turns.
+HEADING_RULES = ("nearest_street", "existing_streets")
 # Angular distances are compared after rounding to this many degrees, so that
 # two streets symmetric about the heading tie exactly (float noise otherwise
 # picks one arbitrarily); ties go to the lowest neighbour slot.
@@ -72,12 +77,18 @@ class StreetGraphSpec:
         the intersection, as for seed 004's value iteration).
       n_headings: number of heading actions, evenly spaced from 0 degrees
         (36 = seed 004's 10-degree steps).
+      heading_rule: ``"nearest_street"`` (every heading may be chosen and
+        takes the street closest to it) or ``"existing_streets"`` (the policy
+        chooses only among the headings of the intersection's streets, each
+        street's direction rounded to the nearest heading:
+        :meth:`StreetGraph.allowed_actions`); see :data:`HEADING_RULES`.
     """
 
     num_nodes: int = 50
     max_degree: int = 8
     view: str = "heading"
     n_headings: int = 36
+    heading_rule: str = "nearest_street"
 
     def __post_init__(self):
         for name, low in (("num_nodes", 2), ("max_degree", 1), ("n_headings", 1)):
@@ -86,6 +97,8 @@ class StreetGraphSpec:
                 raise ValueError(f"{name}: must be an integer >= {low}, got {value!r}")
         if self.view not in VIEWS:
             raise ValueError(f"view: must be one of {VIEWS}, got {self.view!r}")
+        if self.heading_rule not in HEADING_RULES:
+            raise ValueError(f"heading_rule: must be one of {HEADING_RULES}, got {self.heading_rule!r}")
 
 
 @pytree_dataclass
@@ -385,6 +398,35 @@ class StreetGraph:
         (turned by ``heading_offset`` degrees: the heading error of this move)."""
         heading = action.astype(jnp.float32) * (360.0 / self.spec.n_headings) + heading_offset
         return closest_street(params, node, heading)
+
+    @property
+    def masks_actions(self) -> bool:
+        """Whether the policy chooses among :meth:`allowed_actions` only (``heading_rule``
+        ``"existing_streets"``); the trainer and the greedy evaluations read it."""
+        return self.spec.heading_rule == "existing_streets"
+
+    def street_headings(self, params: StreetGraphParams, node) -> jax.Array:
+        """int32 ``[D]``: the heading action nearest to each street's direction from ``node``
+        (``round(angle / step) mod n_headings``, halves to even as ``jnp.round``; padding
+        slots included, :meth:`allowed_actions` masks them). The closest street to such a
+        heading is one whose direction rounds to it, so each allowed heading takes a street
+        that owns it."""
+        xy = jnp.asarray(params.xy, jnp.float32)
+        other = xy[params.neighbours[node]]
+        angle = jnp.degrees(jnp.arctan2(other[:, 1] - xy[node, 1], other[:, 0] - xy[node, 0]))
+        step = 360.0 / self.spec.n_headings
+        return jnp.mod(jnp.round(angle / step), self.spec.n_headings).astype(jnp.int32)
+
+    def allowed_actions(self, state: StreetGraphState, params: StreetGraphParams) -> jax.Array:
+        """bool ``[n_headings]``: the headings the policy may choose at ``state.node``:
+        every one under ``"nearest_street"``; under ``"existing_streets"`` those nearest
+        to a street's direction (at least one: every node has a street)."""
+        if not self.masks_actions:
+            return jnp.ones((self.spec.n_headings,), bool)
+        headings = self.street_headings(params, state.node)
+        real = params.mask[state.node]
+        actions = jnp.arange(self.spec.n_headings)
+        return jnp.any((headings[None, :] == actions[:, None]) & real[None, :], axis=1)
 
     def observation(self, params: StreetGraphParams, state: StreetGraphState) -> jax.Array:
         """int32 state index of ``state`` (see the class docstring)."""
