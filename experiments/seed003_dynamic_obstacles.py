@@ -18,7 +18,9 @@ Markov when the obstacles are re-drawn every step):
   the walker among obstacles re-drawn every step (``random``), greedy
   learners tested on the averaged table (mean over seeds) and P*_T; learned
   success against the budget beside both walkers, with the paper's "2-3
-  times in 10 episodes" (success 0.2-0.3) marked;
+  times in 10 episodes" (success 0.2-0.3) marked; goal by goal, the learned map against both
+  walkers (mean absolute difference, correlation, success by distance from the start) and the
+  difference map;
 * the same learners tested on the last table instead of the averaged one;
 * the heatmap means with independently drawn obstacles
   (``obstacle_overlap=True``) beside the 20 distinct cells;
@@ -40,6 +42,7 @@ Outputs (in --out): ``seed003_heatmap.nc`` (averaged table, all budgets),
 ``seed003_sweep.nc`` (alpha x gamma x epsilon), ``seed003_horizon.nc`` (T),
 ``seed003_qtables.nc`` and ``seed003_heatmaps.png`` (largest budget),
 ``seed003_heatmaps_budget<first>.png`` (smallest budget), ``seed003_budget.png``,
+``seed003_difference.png`` (learned minus Algorithm 2 as written, goal by goal, T = 100),
 ``seed003_sensitivity.png``, ``seed003_param_heatmaps.png`` (training),
 ``seed003_param_heatmaps_test.png`` (test phase), ``seed003_learning_curves.png``,
 ``seed003_qtables.png``, ``seed003_rollout.png`` (+ ``seed003_rollout.gif``
@@ -173,6 +176,51 @@ def main(argv=None) -> int:
     regime_far = [(t, e) for (t, e), v in far.items() if REGIME[0] <= v <= REGIME[1]]
     lines.append(f"  the paper's regime (\"2-3 times in 10 episodes\": success {REGIME[0]}-{REGIME[1]}): "
                  f"mean over goals at (T, budget) {regime or 'none'}; far goal at {regime_far or 'none'}")
+
+    # Goal by goal: the learned map (each budget) against both readings of Algorithm 2 (as
+    # written, and with the obstacles re-drawn every step): mean |difference|, the correlation
+    # over goal cells, the share within 0.1, the shares of goals the learners nearly never /
+    # nearly always reach, and success by distance (row + col: the fewest moves) from the start.
+    distance = np.add.outer(np.arange(env.spec.height), np.arange(env.spec.width))
+    dist_bins = ((1, 6), (7, 13), (14, 18))
+    lines.append("  goal by goal (goal cells with a finite P*_T), learned (averaged table) vs Algorithm 2 as written "
+                 "(random_fixed) and re-drawn (random): mean |difference|, correlation, share within 0.1; shares of "
+                 "learned < 0.05 and > 0.95; mean success by moves from the start "
+                 + ", ".join(f"{a}-{b}" for a, b in dist_bins) + " (learned / as written / re-drawn):")
+    goal_by_goal = {}
+    for t in HORIZONS:
+        for e in budgets:
+            sub = hm["success"].sel(max_steps=t)
+            learned = np.asarray(sub.sel(policy="learned", num_episodes=e))
+            walkers = {p: np.asarray(sub.sel(policy=p).isel(num_episodes=0) if "num_episodes" in sub.sel(policy=p).dims
+                                     else sub.sel(policy=p)) for p in ("random_fixed", "random")}
+            ok = np.isfinite(learned) & np.isfinite(walkers["random_fixed"])
+            parts = []
+            for p in ("random_fixed", "random"):
+                diff = np.abs(learned[ok] - walkers[p][ok])
+                corr = float(np.corrcoef(learned[ok], walkers[p][ok])[0, 1]) if learned[ok].std() > 0 else float("nan")
+                goal_by_goal[t, e, p] = (float(diff.mean()), corr, float((diff <= 0.1).mean()))
+                parts.append(f"{p} {diff.mean():.3f}, r {corr:.2f}, {(diff <= 0.1).mean():.0%}")
+            by_distance = []
+            for a, b in dist_bins:
+                cells = ok & (distance >= a) & (distance <= b)
+                by_distance.append("/".join(f"{x[cells].mean():.3f}" for x in (learned, walkers["random_fixed"],
+                                                                           walkers["random"])))
+            lines.append(f"    T={t}, {e} episodes: {'; '.join(parts)}; learned < 0.05 on "
+                         f"{(learned[ok] < 0.05).mean():.0%}, > 0.95 on {(learned[ok] > 0.95).mean():.0%}; by moves "
+                         + ", ".join(f"{a}-{b}: {v}" for (a, b), v in zip(dist_bins, by_distance)))
+    # the difference map at T = 100 and the smallest budgets (the paper's 100 steps)
+    shown = budgets[:2]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.2 * len(shown), 3.6), squeeze=False)
+    fixed_100 = hm["success"].sel(policy="random_fixed", max_steps=HORIZONS[0])
+    fixed_100 = np.asarray(fixed_100.isel(num_episodes=0) if "num_episodes" in fixed_100.dims else fixed_100)
+    for ax, e in zip(axes[0], shown):
+        d = np.asarray(hm["success"].sel(policy="learned", max_steps=HORIZONS[0], num_episodes=e)) - fixed_100
+        image = ax.imshow(d, origin="upper", cmap="RdBu", vmin=-1, vmax=1)
+        ax.set_title(f"learned ({e} episodes) - Algorithm 2 as written, T = {HORIZONS[0]}", fontsize=8)
+        fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    save_figure(fig, out_path("seed003_difference.png"), dpi=100, bbox_inches="tight", close=True)
 
     hm_final = jq.success_heatmap(env, params, base_hp, jax.random.key(0), table="final",
                                   **{**hm_args, "policies": ("learned",)})

@@ -245,6 +245,14 @@ def test_seed003_quick(tmp_path, capsys):
     assert list(hm["policy"].values) == ["random_fixed", "random", "learned", "optimal"]
     assert list(hm["max_steps"].values) == [100, 200, 500, 1000]
     assert list(hm["num_episodes"].values) == [2, 10] and hm.attrs["table"] == "mean"
+    # goal by goal: the printed mean |learned - Algorithm 2 as written| at T = 100 after 10
+    # episodes is the saved maps' (recomputed here)
+    learned = hm["success"].sel(policy="learned", max_steps=100, num_episodes=10).values
+    written = hm["success"].sel(policy="random_fixed", max_steps=100).values
+    written = written[0] if written.ndim == 3 else written
+    ok = np.isfinite(learned) & np.isfinite(written)
+    assert f"T=100, 10 episodes: random_fixed {np.abs(learned[ok] - written[ok]).mean():.3f}, r " in out
+    assert (tmp_path / "seed003_difference.png").exists()
     assert xr.load_dataset(tmp_path / "seed003_heatmap_final.nc").attrs["table"] == "final"
     assert "obstacle_overlap': True" in xr.load_dataset(tmp_path / "seed003_heatmap_overlap.nc").attrs["env_spec"]
     sw = xr.load_dataset(tmp_path / "seed003_sweep.nc")
