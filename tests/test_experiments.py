@@ -322,3 +322,10 @@ def test_benchmark_kernel_tiny(capsys):
     assert bench.main(["--batch", "64", "--episodes", "3", "--repeat", "1"]) == 0
     out = capsys.readouterr().out
     assert "command:" in out and "machine:" in out and "distinct" in out and "full" in out
+
+
+def test_benchmark_tabular_quick(capsys):
+    """The tabular benchmark at toy size: both trainers, the same bits."""
+    assert _load("benchmark_tabular").main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "native / JAX:" in out and "the same bits: yes" in out
