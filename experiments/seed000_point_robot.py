@@ -55,7 +55,7 @@ PAPER_CYCLE = 237
 LATE_CYCLES = (200, 300)  # 1-based, inclusive
 PROTOCOLS = {"paper": "seed000_paper", "variant": "seed000"}
 # the variant's changes to the seed000 preset and the env options of the variant (params of
-# PointRobot-Goal-*; the paper's are the registry defaults): chosen here, the best measured
+# PointRobot-Goal-*; the paper's are the registry defaults): chosen here [000.2, 000.3], the best measured
 # candidate against the late standing still (README, departures table)
 VARIANT_HP = {"alpha": 0.1}
 VARIANT_ENV = {"reward_rotate": -0.5}

@@ -19,14 +19,14 @@ longer, with more epochs and more steps per epoch (Fig. 6). Here, on
 and for each:
 
 * the strategies softmax, epsilon-greedy with epsilon decaying (1 x 0.95 per
-  epoch, floor 0.01: chosen here, the rate of the softmax temperature) and
-  epsilon-greedy with constant epsilon 0.1 (chosen here), at alpha 0.3 (the
+  epoch, floor 0.01: chosen here [001.2], the rate of the softmax temperature) and
+  epsilon-greedy with constant epsilon 0.1 (chosen here [001.2]), at alpha 0.3 (the
   paper's comparison) and at alpha 0.5 (Table II);
 * softmax at alpha 0.1 / 0.3 / 0.5 (gamma 0.9) and gamma 0.5 / 0.7 / 0.9
   (alpha 0.5): the paper's studies (its three values are not all given:
-  chosen here);
+  chosen here [001.6]);
 * Table II's final training and its extension (Fig. 6: 1000 epochs of at
-  most 1000 steps, chosen here);
+  most 1000 steps, chosen here [001.6]);
 * per configuration over the last 20 epochs: steps per epoch, accumulated
   reward per epoch, the share of epochs without a collision; and what the
   learned (greedy) policy does in a 300-step episode: steps survived, reward,

@@ -37,7 +37,7 @@ iterations). Methods:
   LRTA*, which reaches the goal in every iteration and converges to a
   shortest path).
 
-Not in the paper, chosen here: alpha 0.5 and gamma 0.9 for Q-learning, gamma
+Not in the paper, chosen here [004.2, 004.4]: alpha 0.5 and gamma 0.9 for Q-learning, gamma
 0.9 for value iteration too (equal terms; with gamma 1 seed 004's +-1 reward
 makes values grow without bound on cycles of positive return), an iteration
 cut after 200 streets (a greedy learner on 8 aliased states can circle for
@@ -135,9 +135,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="toy sizes")
     parser.add_argument("--seeds", type=int, default=200)
     parser.add_argument("--period", type=int, default=10, help="iterations per goal (the paper: 10)")
-    parser.add_argument("--alpha", type=float, default=0.5, help="Q-learning's beta (not given: chosen here)")
-    parser.add_argument("--gamma", type=float, default=0.9, help="discount of both learners (chosen here)")
-    parser.add_argument("--horizon", type=int, default=200, help="streets per iteration at most (chosen here)")
+    parser.add_argument("--alpha", type=float, default=0.5, help="Q-learning's beta (not given: chosen here [004.2])")
+    parser.add_argument("--gamma", type=float, default=0.9, help="discount of both learners (chosen here [004.2])")
+    parser.add_argument("--horizon", type=int, default=200, help="streets per iteration at most (chosen here [004.4])")
     parser.add_argument("--heading-error", type=float, default=10.0, help="the extra runs' error (the robot: 10)")
     args = parser.parse_args(argv)
     from jaxqnav import use_cpu_cores

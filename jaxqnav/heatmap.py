@@ -11,7 +11,7 @@ the start within T steps, for four policies:
   fixed while the walker moves to a uniformly chosen in-grid neighbour and is
   bounced back by obstacles (Algorithm 2's "move robot to a valid adjacent
   cell": that "valid" means on the grid and the choice is uniform is chosen
-  here). Monte Carlo only (the layout persists, so the cell is not Markov),
+  here [003.8]). Monte Carlo only (the layout persists, so the cell is not Markov),
   with a 95 % Wilson interval;
 * ``"random"``: the same walker in the environment's own dynamics (on a
   teleport grid the obstacles are re-drawn after every step, as in the world

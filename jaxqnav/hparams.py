@@ -290,10 +290,10 @@ PRESETS = {
     # seed 001, Table II: softmax with T0 = 25 decaying by 0.95 per epoch
     "seed001_softmax": dict(exploration="boltzmann", temperature=25.0, temperature_schedule="exponential",
                             temperature_decay=0.95, temperature_end=0.0, alpha=0.5, gamma=0.9, max_steps=300),
-    # seed 001's epsilon-greedy comparison (its epsilon is not given: 0.1 chosen here)
+    # seed 001's epsilon-greedy comparison (its epsilon is not given: 0.1 chosen here [001.2])
     "seed001_egreedy": dict(exploration="epsilon_greedy", epsilon=0.1, alpha=0.5, gamma=0.9, max_steps=300),
     # seed 001's epsilon-greedy as it describes it, shrinking over training
-    # (values not given: 1 x 0.95 per epoch, the softmax temperature's rate, floor 0.01, chosen here)
+    # (values not given: 1 x 0.95 per epoch, the softmax temperature's rate, floor 0.01, chosen here [001.2])
     "seed001_egreedy_decaying": dict(exploration="epsilon_greedy", epsilon=1.0, epsilon_schedule="exponential",
                                      epsilon_decay=0.95, epsilon_end=0.01, alpha=0.5, gamma=0.9, max_steps=300),
     # seed 000 as written (Steps 5-6): Boltzmann selection, e(s, a) <- 1 and
@@ -306,7 +306,7 @@ PRESETS = {
                           max_steps=2000),
     # seed 000, jaxqnav's variant: Watkins' Q(lambda) (decay gamma * lambda, the
     # traces cut after an exploratory action and reset per cycle), gamma 0.95;
-    # temperature, alpha, lambda and the steps per cycle chosen here (the
+    # temperature, alpha, lambda and the steps per cycle chosen here [000.2] (the
     # README's departures table)
     "seed000": dict(exploration="boltzmann", temperature=1.0, temperature_schedule="exponential",
                     temperature_decay=0.99, temperature_end=0.05, alpha=0.5, gamma=0.95, lam=0.7,

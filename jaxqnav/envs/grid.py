@@ -238,7 +238,7 @@ class GridSpec:
 class GridParams:
     """Traced parameters of a grid world; every field may carry leading batch axes.
 
-    The reward defaults (goal +1, collision -0.1, step -0.01) are chosen here:
+    The reward defaults (goal +1, collision -0.1, step -0.01) are chosen here [003.6]:
     seed 003 gives their signs ("a positive reward ... a negative reward each
     time the robot collides ... a smaller reward for each step"), not values.
 
@@ -352,7 +352,7 @@ class GridWorld:
          (``obstacle_overlap=True``); a given such cell is then blocked with
          probability :func:`blocked_probability`. (Seed 003 says only that the
          new locations are "completely randomized"; that a layout avoids the
-         robot's cell and the goal is chosen here.)
+         robot's cell and the goal is chosen here [003.7].)
          ``wander`` / ``"von_neumann"``: obstacles move one at a time in index
          order; with probability ``move_probability`` each steps to a uniformly
          chosen 4-neighbour that is on the grid and not the robot's (new) cell,

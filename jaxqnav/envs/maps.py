@@ -31,7 +31,7 @@ __all__ = ["STATIC_20X20", "MAP_CHARACTERS", "TextMap", "from_text", "read_map",
 MAP_CHARACTERS = {"#": "wall", ".": "free", "S": "start", "G": "goal", "o": "moving obstacle (initial cell)"}
 
 # Seed 002's 20 x 20 world. The paper shows its map only as a picture, so this
-# one is ours (chosen here): walls that force detours between start (0, 1) and goal (18, 19)
+# one is ours (chosen here [002.1]): walls that force detours between start (0, 1) and goal (18, 19)
 # (0-based (row, col); the paper's SP(1,2) and EP(19,20)). Its exact shortest
 # 8-connected path is 11 diagonal + 14 orthogonal moves = 11*sqrt(2) + 14 =
 # 29.56, which is the paper's 29.4 when sqrt(2) is rounded to 1.4. (29.4 itself

@@ -14,7 +14,7 @@ Static choices (:class:`PointRobotSpec`):
 * ``discretiser="sectors"`` (seed 000): the minimum obstacle distance in the
   left ``[30, 90]``, front ``[-30, 30]`` and right ``[-90, -30]`` degree
   sectors of the 180 degrees ahead (the paper names the three directions; the
-  30-degree edges are chosen here, a constant of this module), each classed
+  30-degree edges are chosen here [000.6], a constant of this module), each classed
   far (> ``d_safe``), middle or near (< ``d_min``), times 8 sectors of 45
   degrees for the angle from the heading to the target (NVB, NB, NS, NVS on
   the left, PVS, PS, PB, PVB on the right): ``27 * 8 = 216`` states, each of
@@ -27,7 +27,7 @@ Static choices (:class:`PointRobotSpec`):
   heading), else 1 if within the second (25-50), else 2 if only in the outer
   third (50-75), else 3 (out of reach): the paper's priority order; its third
   label, "covers the entire front area", cannot occur under that order, so
-  the outer third is our reading (chosen here). The centre ray (0 degrees)
+  the outer third is our reading (chosen here [001.4]). The centre ray (0 degrees)
   belongs to both sides, so a mirrored scene swaps ``x1 <-> x2`` and ``x3 <->
   x4``. The index is ``((x1 * 3 + x2) * 4 + x3) * 4 + x4`` in ``[0, 144)``,
   but only 100 indices can occur: nothing in reach on a side (``x3 = 3``)
@@ -36,10 +36,10 @@ Static choices (:class:`PointRobotSpec`):
   forward ``step_length``, 3 rotate -15 deg, 4 rotate -45 deg (rotations in
   place). ``actions="vw3"`` (seed 001): 0 forward (v=0.9 m/s, w=0), 1 left
   (v=0.6, w=+0.7 rad/s), 2 right (v=0.6, w=-0.7), integrated exactly over
-  ``dt`` seconds (a circular arc; dt = 0.1 s chosen here).
+  ``dt`` seconds (a circular arc; dt = 0.1 s chosen here [001.3]).
 * ``task="goal"`` (seed 000): reach the target; a collision sends the robot
   back to the start (the episode goes on); reaching the target (within
-  ``target_radius`` = 1.5, chosen here) ends it. ``task="avoid"`` (seed 001):
+  ``target_radius`` = 1.5, chosen here [000.6]) ends it. ``task="avoid"`` (seed 001):
   roam without collision; a collision ends the episode with
   ``reward_collision`` (-100).
 
@@ -47,16 +47,16 @@ Collisions: a move collides when the straight segment from the old to the
 new position comes within ``collision_distance`` of a circle or a wall (for
 ``vw3`` arcs, the chord; arcs are short). Seed 000 says only "less than the
 safe distance", which cannot be its ``d_safe`` (the far/middle threshold):
-``collision_distance = 0.5`` is a third distance, chosen here. For the avoid
+``collision_distance = 0.5`` is a third distance, chosen here [000.5]. For the avoid
 task, also when the weighted minimum LIDAR distance after the move (eq. (8)),
 ``min_i w_i d_i`` with ``w_i = 1 + (lidar_collision_edge_weight - 1) *
 |angle_i| / 75 deg`` (smallest ahead, growing linearly, as the paper says;
-the edge weight 2 is chosen here), is below ``lidar_collision`` (0.14 m). A
+the edge weight 2 is chosen here [001.5]), is below ``lidar_collision`` (0.14 m). A
 colliding robot does not move (goal task: it is then put back at the start),
 so it never ends a step inside an obstacle or outside the arena.
 
 Rewards (goal task, seed 000; its equations (8)-(9) are lost, so the
-discrete values are chosen here): ``r_distance[class]`` for the nearest
+discrete values are chosen here [000.4]): ``r_distance[class]`` for the nearest
 sector's class (far, middle, near = 0, -0.2, -1) plus ``r_angle[k]`` for the
 target angle ``|a| in [45k, 45(k+1))`` degrees (0, -0.05, -0.1, -0.2), plus
 the continuous ``R0 * Step * cos(a_t) / d_t`` (eq. 10: ``Step`` the distance
@@ -76,7 +76,7 @@ Rewards (avoid task, seed 001): ``r1 + r2 + r3`` with ``r1 = +0.2`` for the
 straight action, ``-0.2`` for a turn (eq. (5)); ``r2`` (eq. (6)) compares the
 weighted sum of the LIDAR distances ``D = sum_i u_i min(d_i, lidar_range)``
 (``u_i = 1 - (1 - r2_edge_weight) * |angle_i| / 75 deg``, highest ahead and
-falling linearly, as the paper says; the edge weight 0.5 is chosen here)
+falling linearly, as the paper says; the edge weight 0.5 is chosen here [001.5])
 before and after the step: with ``r2_sign = +1`` (the default) ``r2 = +0.2``
 when D grew, i.e. the robot moved away from obstacles, else ``-0.2``; with
 ``r2_sign = -1`` it is eq. (6) as printed, ``+0.2`` when D shrank (``W Delta
@@ -128,7 +128,7 @@ TASKS = ("goal", "avoid")
 ROTATE5 = ("rotate_left_45", "rotate_left_15", "forward", "rotate_right_15", "rotate_right_45")
 VW3 = ("forward", "turn_left", "turn_right")
 ANGLE_SECTORS = ("NVB", "NB", "NS", "NVS", "PVS", "PS", "PB", "PVB")
-SECTOR_EDGE = 30.0  # degrees: left [30, 90], front (-30, 30), right [-90, -30] (chosen here)
+SECTOR_EDGE = 30.0  # degrees: left [30, 90], front (-30, 30), right [-90, -30] (chosen here [000.6])
 LIDAR_SEGMENT_EDGES = (25.0, 50.0)  # degrees: seed 001's thirds of 75
 STEP_FORWARD = ROTATE5.index("forward")  # the one rotate5 action that moves
 VW_FORWARD, VW_LEFT, VW_RIGHT = (VW3.index(a) for a in VW3)
@@ -182,21 +182,21 @@ class PointRobotParams:
       step_length: forward step of ``rotate5`` (seed 000: STEP = 1).
       turn_large, turn_small: rotations of ``rotate5`` (radians; 45, 15 deg).
       v_forward, v_turn, omega, dt: ``vw3`` velocities (m/s, rad/s; seed
-        001's 0.9, 0.6, 0.7) and time step (s; dt = 0.1 chosen here).
+        001's 0.9, 0.6, 0.7) and time step (s; dt = 0.1 chosen here [001.3]).
       sensor_range: maximum range of the rays.
       d_safe, d_min: the distance classes: ``sectors`` far above d_safe, near
-        below d_min (seed 000; 5 and 2 chosen here); ``lidar`` bin 0 up to
+        below d_min (seed 000; 5 and 2 chosen here [000.5]); ``lidar`` bin 0 up to
         d_min, 1 up to d_safe, else 2 (seed 001's 0.4 and 0.7 m, set by
         ``PointRobot-Lidar``).
       lidar_range: seed 001's state range (1 m); lidar_collision: 0.14 m.
       lidar_collision_edge_weight: the weight of the outermost rays in seed
-        001's collision test (1 ahead; >= 1; 2 chosen here).
+        001's collision test (1 ahead; >= 1; 2 chosen here [001.5]).
       r2_edge_weight: the weight of the outermost rays in seed 001's r2 sum
-        (1 ahead; in [0, 1]; 0.5 chosen here).
-      r2_sign: +1 (default, chosen here) rewards a growing weighted obstacle
+        (1 ahead; in [0, 1]; 0.5 chosen here [001.5]).
+      r2_sign: +1 (default, chosen here [001.1]) rewards a growing weighted obstacle
         distance, -1 a shrinking one (eq. (6) as printed).
       collision_distance: closest approach of the robot to a circle or wall
-        (0.5, chosen here: a third distance beside d_safe and d_min).
+        (0.5, chosen here [000.5]: a third distance beside d_safe and d_min).
       target_radius: the target counts as reached within this distance.
       r_distance: float32 ``[3]`` seed 000 rewards for far, middle, near.
       r_angle: float32 ``[4]`` seed 000 rewards for |target angle| in 45 deg bins.

@@ -213,7 +213,7 @@ PointRobot.params_class = PointRobotParams
 # circles are not given in the paper: a fixed random layout (radii 1-2.5),
 # the first of keys 0, 1, ... whose layout leaves a collision-free path.
 _GOAL = dict(arena=(50.0, 40.0), start=(10.0, 15.0), start_heading=0.0, target=(42.0, 30.0))
-# Seed 001: the Gazebo world is not given; chosen here: a 10 m x 10 m walled
+# Seed 001: the Gazebo world is not given; chosen here [001.3]: a 10 m x 10 m walled
 # arena with 12 circles of radius 0.2-0.5 m, the robot starting at the centre,
 # dt = 0.1 s. (With the paper's velocities the turning radius is 0.86 m
 # against a 1 m sensing range; in a 4 m arena even a hand-written reactive
@@ -225,7 +225,7 @@ _LIDAR = dict(arena=(10.0, 10.0), start=(5.0, 5.0), start_heading=0.0, target=(5
 
 # The paper's figures put circles across the straight route from start to
 # target (the first cycle wanders and fails): the registered goal layouts
-# centre GOAL_BLOCKING of their circles on that segment (chosen here).
+# centre GOAL_BLOCKING of their circles on that segment (chosen here [000.7]).
 GOAL_BLOCKING = 3
 
 

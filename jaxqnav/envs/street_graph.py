@@ -130,7 +130,7 @@ class StreetGraphParams:
       heading_error: degrees in [0, 180): the robot turns to the commanded
         heading plus an error drawn uniformly in ``[-heading_error,
         heading_error)`` at every move (seed 004's rotation sensor "could
-        obtain an error of +-10 degrees"; uniform: chosen here); 0, the
+        obtain an error of +-10 degrees"; uniform: chosen here [004.10]); 0, the
         default, is the paper's ideal simulated world.
     """
 
@@ -155,7 +155,7 @@ class StreetGraphState:
     Attributes:
       node: int32 the robot's intersection.
       nearer: bool, the last move brought the robot strictly nearer to the
-        goal (False at the start of an episode: chosen here).
+        goal (False at the start of an episode: chosen here [004.11]).
       goal: int32 this episode's goal node.
       episode: int32 episodes started before this one (drives the goal
         schedule; carried across :meth:`StreetGraph.step_autoreset`).
@@ -267,16 +267,16 @@ class StreetGraph:
       with ``quadrant`` the quadrant of the goal seen from the robot,
       ``dx = goal_x - x``, ``dy = goal_y - y``: 0 = I (dx >= 0, dy >= 0),
       1 = II (dx < 0, dy >= 0), 2 = III (dx < 0, dy < 0), 3 = IV (dx >= 0,
-      dy < 0) (axis cases: chosen here); ``nearer`` = 1 when the last move
+      dy < 0) (axis cases: chosen here [004.11]); ``nearer`` = 1 when the last move
       brought the robot strictly nearer to the goal, 0 when farther, equal, or
-      at the start of an episode (chosen here). ``view="node"`` (N): the
+      at the start of an episode (chosen here [004.11]). ``view="node"`` (N): the
       robot's intersection.
 
     Actions (``num_actions = n_headings``, 36): action ``a`` is the heading
       ``a * 360 / n_headings`` degrees, counter-clockwise from the +x axis
       (seed 004: 0, 10, ..., 350; its table's "360" column is the same heading
       as 0 and is dropped here). The node view uses the same headings (chosen
-      here), so both views have one action space and one dynamics.
+      here [004.13]), so both views have one action space and one dynamics.
 
     Dynamics of one step:
       The robot turns to the heading (plus a uniform error in
@@ -285,7 +285,7 @@ class StreetGraph:
       intersection has >= 1 street, so every action moves the robot).
       Distances are compared after rounding to 1e-3 degrees and ties (e.g.
       two streets symmetric about the heading) go to the lowest neighbour
-      slot (chosen here; :func:`random_street_graph` orders slots by
+      slot (chosen here [004.12]; :func:`random_street_graph` orders slots by
       direction, counter-clockwise from 0 degrees).
 
     Reward:
@@ -695,6 +695,6 @@ def random_street_graph(seed, rows: int = 5, cols: int = 10, *, jitter: float = 
 
 # The registered map `StreetGraph-Irregular`: 50 intersections (seed 004's
 # Table 3 numbers its intersections 1..50) on a 5 x 10 perturbed lattice (the
-# paper's map is shown only as a photograph: chosen here).
+# paper's map is shown only as a photograph: chosen here [004.1]).
 IRREGULAR_MAP = {"seed": 4, "rows": 5, "cols": 10, "jitter": 0.2, "diagonal": 0.3, "removal": 0.25,
                  "max_degree": 8}

@@ -5,7 +5,7 @@ base", Table 3), all 0 at first. At each intersection ``n`` it evaluates
 every street ``d`` to ``m = neighbours[n, d]`` as ``r(n, d) + gamma V(m)``
 (seed 004 eq. (3); ``V(goal) = 0``, the goal is terminal), replaces ``V(n)``
 by the largest and takes that street (ties broken uniformly at random:
-chosen here). The
+chosen here [004.8]). The
 reward ``r`` is the environment's own (:func:`jaxqnav.envs.street_graph.street_rewards`:
 ``reward_nearer`` / ``reward_farther`` / ``reward_equal`` by the change of
 Euclidean distance to the goal, plus ``reward_goal``), so the robot and the
@@ -21,7 +21,7 @@ Seed 004's variants, all here:
   ... to take the same road every time that arrives to that state"). The
   comparison is exact (float32 equality, "the error among them is zero")
   and counts from the first visit, when the previous ``V(n)`` is the
-  initial 0 (the literal reading: chosen here);
+  initial 0 (the literal reading: chosen here [004.7]);
 * no learning end (``learning_end=False``; Test 5): a backup at every visit;
 * re-initialised at each goal move (``reinit_on_goal_move=True``; Test 6):
   ``V`` and the frozen nodes are cleared when the goal changes.
