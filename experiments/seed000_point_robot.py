@@ -102,10 +102,32 @@ CAUSES = (
 )
 
 
-def run_causes(counts, seeds, cycles, toy, quick):
-    """The share of cycles 200-300 reaching the target cleanly for every row of
-    ``CAUSES`` on one feasible random layout per seed (the layouts of the main
-    study), all rows of one obstacle count in one batch."""
+# The departures of the variant from the paper's protocol, each alone on the paper's protocol and
+# then all together (the variant), with the near-class penalty r_distance[near] and the
+# collision distance varied on top of the variant (the env's values are chosen here [000.4,
+# 000.5]): (label, preset, HParams overrides, env overrides). The variant's traces: Watkins'
+# Q(lambda) as in the seed000 preset (lambda 0.7, decaying by gamma lambda, cut after an
+# exploratory action, reset each cycle).
+WATKINS = {"lam": 0.7, "trace_decay": "gamma_lambda", "trace_cut": "watkins", "trace_reset": "episode"}
+ABLATION = (
+    ("paper protocol (seed000_paper)", "seed000_paper", {}, {}),
+    ("paper + Watkins traces", "seed000_paper", WATKINS, {}),
+    ("paper + gamma 0.95", "seed000_paper", {"gamma": 0.95}, {}),
+    ("paper + alpha 0.1", "seed000_paper", {"alpha": 0.1}, {}),
+    ("paper + turning cost reward_rotate -0.5", "seed000_paper", {}, {"reward_rotate": -0.5}),
+    ("paper + near-class penalty -0.2", "seed000_paper", {}, {"r_distance": (0.0, -0.2, -0.2)}),
+    ("variant: all of them but the penalty (near -1)", "seed000", VARIANT_HP, VARIANT_ENV),
+    ("variant, near-class penalty -0.5", "seed000", VARIANT_HP, {**VARIANT_ENV, "r_distance": (0.0, -0.2, -0.5)}),
+    ("variant, near-class penalty -0.2", "seed000", VARIANT_HP, {**VARIANT_ENV, "r_distance": (0.0, -0.2, -0.2)}),
+    ("variant, collision distance 1.0", "seed000", VARIANT_HP, {**VARIANT_ENV, "collision_distance": 1.0}),
+)
+
+
+def run_causes(counts, seeds, cycles, toy, quick, rows=None):
+    """The share of cycles 200-300 reaching the target cleanly for every row of ``rows``
+    (``CAUSES`` by default: (label, HParams overrides, env overrides) on the seed000 preset; or
+    (label, preset, HParams overrides, env overrides)) on one feasible random layout per seed
+    (the layouts of the main study), all rows of one obstacle count in one batch."""
     import jax
 
     import jaxqnav as jq
@@ -113,42 +135,46 @@ def run_causes(counts, seeds, cycles, toy, quick):
     from jaxqnav.hparams import HPARAM_FIELDS
     from jaxqnav.sweeping import seed_words
 
-    base = jq.HParams.preset("seed000", **({"max_steps": 300} if quick else {}))
+    rows = [(label, "seed000", hp, env) for label, hp, env in CAUSES] if rows is None else list(rows)
     words = seed_words(jax.random.key(0), seeds)
     late = late_window(cycles)
     table = {}
     for k in counts:
         env, params = jq.make(f"PointRobot-Goal-{k}", **toy)
         centers, radii = feasible_layouts(jax.random.key(1), seeds, params)
-        hps = [base.replace(**hp) for _, hp, _ in CAUSES]
+        hps = [jq.HParams.preset(preset, **({"max_steps": 300} if quick else {})).replace(**hp)
+               for _, preset, hp, _ in rows]
         batch = jq.HParams(**{f: np.repeat([np.asarray(getattr(h, f)) for h in hps], seeds, axis=0)
                               for f in HPARAM_FIELDS})
-        swept = {"centers": np.tile(centers, (len(CAUSES), 1, 1)), "radii": np.tile(radii, (len(CAUSES), 1))}
-        for field in sorted({f for _, _, e in CAUSES for f in e}):
+        swept = {"centers": np.tile(centers, (len(rows), 1, 1)), "radii": np.tile(radii, (len(rows), 1))}
+        for field in sorted({f for *_, e in rows for f in e}):
             default = np.asarray(getattr(params, field), np.float32)
             swept[field] = np.concatenate([np.broadcast_to(np.asarray(e.get(field, default), np.float32),
-                                                           (seeds,) + default.shape) for _, _, e in CAUSES])
-        out = jq.run_batch(env, params, batch, np.tile(words, (len(CAUSES), 1)), cycles, swept_params=swept,
+                                                           (seeds,) + default.shape) for *_, e in rows])
+        out = jq.run_batch(env, params, batch, np.tile(words, (len(rows), 1)), cycles, swept_params=swept,
                            keep_q=False)
-        clean = (out["success"] & (out["collisions"] == 0)).reshape(len(CAUSES), seeds, cycles)[..., late]
-        success = out["success"].reshape(len(CAUSES), seeds, cycles)[..., late]
-        for i, (label, _, _) in enumerate(CAUSES):
-            table[env.spec.n_obstacles, label] = (clean[i].mean(), success[i].mean())
+        clean = (out["success"] & (out["collisions"] == 0)).reshape(len(rows), seeds, cycles)[..., late]
+        success = out["success"].reshape(len(rows), seeds, cycles)[..., late]
+        for i, (label, *_) in enumerate(rows):
+            per_seed = clean[i].mean(axis=-1)
+            table[env.spec.n_obstacles, label] = (clean[i].mean(), success[i].mean(), (per_seed >= 0.9).mean())
     return table, late
 
 
-def print_causes(counts, seeds, cycles, toy, quick):
+def print_causes(counts, seeds, cycles, toy, quick, rows=None, title="candidate causes of standing still"):
     """Run :func:`run_causes` and print its table."""
     t0 = time.perf_counter()
-    table, late = run_causes(counts, seeds, cycles, toy, quick)
+    table, late = run_causes(counts, seeds, cycles, toy, quick, rows)
     ks = sorted({k for k, _ in table})
-    print(f"candidate causes of standing still: one feasible random layout per seed, {seeds} seeds, share of "
-          f"cycles {late.start + 1}-{late.stop} reaching the target without a collision (reaching it at all); "
-          f"{time.perf_counter() - t0:.1f} s")
-    for label, _, _ in CAUSES:
-        cells = "   ".join(f"{k} circles {100 * table[k, label][0]:5.1f}% ({100 * table[k, label][1]:5.1f}%)"
-                           for k in ks)
+    labels = list(dict.fromkeys(label for _, label in table))
+    print(f"{title}: one feasible random layout per seed, {seeds} seeds, share of cycles {late.start + 1}-"
+          f"{late.stop} reaching the target without a collision (reaching it at all; share of seeds >= 90 % "
+          f"clean); {time.perf_counter() - t0:.1f} s")
+    for label in labels:
+        cells = "   ".join(f"{k} circles {100 * table[k, label][0]:5.1f}% ({100 * table[k, label][1]:5.1f}%; "
+                           f"{100 * table[k, label][2]:5.1f}%)" for k in ks)
         print(f"  {label:58} {cells}")
+    return table
 
 
 def main(argv=None) -> int:
@@ -161,6 +187,12 @@ def main(argv=None) -> int:
                         help="also measure the candidate causes of standing still (CAUSES) on random layouts")
     parser.add_argument("--causes-seeds", type=int, default=50, help="seeds per row of --causes")
     parser.add_argument("--causes-only", action="store_true", help="run --causes without the main study")
+    parser.add_argument("--ablation", action="store_true",
+                        help="run the ablation (ABLATION: each departure alone, then together, and the near-class "
+                             "penalty and collision distance on the variant) on random layouts, without the main study")
+    parser.add_argument("--ablation-seeds", type=int, default=200, help="seeds per row of --ablation")
+    parser.add_argument("--ablation-rows", default="",
+                        help="comma-separated row numbers of ABLATION to run (default: all)")
     args = parser.parse_args(argv)
     from jaxqnav import use_cpu_cores
 
@@ -172,6 +204,11 @@ def main(argv=None) -> int:
 
     if args.causes_only:
         print_causes(counts, 3 if args.quick else args.causes_seeds, args.cycles, toy, args.quick)
+        return 0
+    if args.ablation:
+        picked = [ABLATION[int(i)] for i in args.ablation_rows.split(",") if i.strip()] or list(ABLATION)
+        print_causes(counts, 3 if args.quick else args.ablation_seeds, args.cycles, toy, args.quick, picked,
+                     "ablation")
         return 0
 
     import jax
