@@ -204,6 +204,14 @@ def test_seed000_quick(tmp_path, capsys):
     assert list(ds["protocol"].values) == ["paper", "variant"]
     for name in ("paths", "late", "curves"):
         assert (tmp_path / f"seed000_{name}.png").exists()
+    # the ablation's variant row trains the same agents on the same random layouts as the main
+    # study's variant (one batch with other rows): the same late clean share, to the bit
+    module = _load("seed000_point_robot")
+    variant_row = [r for r in module.ABLATION if r[0].startswith("variant: all of them")]
+    table, late = module.run_causes((30,), 3, 6, {"n_obstacles": 6}, True, variant_row + [module.ABLATION[0]])
+    sub = ds.sel(protocol="variant", layout="random").isel(obstacles=0)
+    clean = (sub["success"] & (sub["collisions"] == 0)).values[:, late]
+    assert table[6, variant_row[0][0]][0] == clean.mean()
 
 
 def test_seed000_causes_quick(capsys):
@@ -212,6 +220,11 @@ def test_seed000_causes_quick(capsys):
     assert "candidate causes of standing still" in out
     for label in ("previous default", "reward_step -0.1", "temperature floor 0.2", "chosen: alpha 0.1"):
         assert label in out
+    assert _load("seed000_point_robot").main(["--quick", "--ablation", "--ablation-rows", "0,5,8"]) == 0
+    out = capsys.readouterr().out
+    assert "ablation:" in out and "paper protocol (seed000_paper)" in out
+    assert "paper + near-class penalty -0.2" in out and "variant, near-class penalty -0.2" in out
+    assert "paper + gamma 0.95" not in out  # only the rows asked for
 
 
 def test_seed001_quick(tmp_path, capsys):
