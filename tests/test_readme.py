@@ -1,0 +1,38 @@
+"""The README's code blocks marked ``<!-- runs in tests/test_readme.py -->`` run as written.
+
+Each marked ``python`` block is executed in a fresh namespace (so it must be self-contained:
+its own imports), and the numbers its comments quote (``# V*(start) = 0.542``) are checked
+where the test names them.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+MARK = "<!-- runs in tests/test_readme.py -->"
+
+
+def marked_blocks(text: str) -> list[str]:
+    """The ``python`` blocks right after the marker line, in order."""
+    return re.findall(re.escape(MARK) + r"\n```python\n(.*?)```", text, re.S)
+
+
+def test_marked_blocks_exist():
+    blocks = marked_blocks(README.read_text())
+    assert blocks, "no README block is marked to run"
+    # the marker sits right before a block: none is left dangling
+    assert README.read_text().count(MARK) == len(blocks)
+
+
+@pytest.mark.parametrize("index", range(len(marked_blocks(README.read_text()))))
+def test_marked_block_runs(index):
+    code = marked_blocks(README.read_text())[index]
+    namespace: dict = {}
+    exec(compile(code, f"README.md block {index}", "exec"), namespace)
+    if "frozen_lake()" in code:  # the tabular block: the value its comment quotes
+        planning, model = namespace["planning"], namespace["model"]
+        assert round(float(planning.value_iteration(model, gamma=0.99).v[0]), 3) == 0.542
