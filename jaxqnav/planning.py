@@ -439,7 +439,7 @@ def expected_steps_policy(model: CellModel, policy: jax.Array, max_steps) -> jax
     T steps (``tau`` = steps to the goal). DP ``E_{k+1}(s) = 1 + sum_a pi(a|s)
     [fail E_k(s) + (1 - fail) E_k(t)]``, ``E_k(goal) = 0``. Same shapes as
     :func:`success_probability_optimal`."""
-    scalar = jnp.ndim(max_steps) == 0
+    scalar = np.ndim(max_steps) == 0  # (a list of horizons too: np, not jnp)
     horizons, longest = _horizons(max_steps)
     n = _num_states(model)
     terminal = _terminal_mask(model)
@@ -462,7 +462,7 @@ def epsilon_greedy_policy_matrix(q: jax.Array, epsilon) -> jax.Array:
 
 
 def _finite_horizon(model: CellModel, max_steps, backup) -> jax.Array:
-    scalar = jnp.ndim(max_steps) == 0
+    scalar = np.ndim(max_steps) == 0
     horizons, longest = _horizons(max_steps)
     n = _num_states(model)
     is_goal = _success_mask(model)

@@ -33,6 +33,10 @@ def test_marked_block_runs(index):
     code = marked_blocks(README.read_text())[index]
     namespace: dict = {}
     exec(compile(code, f"README.md block {index}", "exec"), namespace)
+    planning = namespace.get("planning")
     if "frozen_lake()" in code:  # the tabular block: the value its comment quotes
-        planning, model = namespace["planning"], namespace["model"]
-        assert round(float(planning.value_iteration(model, gamma=0.99).v[0]), 3) == 0.542
+        assert round(float(planning.value_iteration(namespace["model"], gamma=0.99).v[0]), 3) == 0.542
+    if "StaticGrid-20x20" in code:  # the planners' block: its shortest paths, 29.56 and 31.90
+        omap = namespace["params"].obstacle_map
+        assert round(planning.shortest_path(omap, (0, 1), (18, 19), 8).length, 2) == 29.56
+        assert round(planning.shortest_path(omap, (0, 1), (18, 19), 8, corner_cutting=False).length, 2) == 31.90
