@@ -107,6 +107,9 @@ def _bytes(text: str) -> int:
 
 def _parser() -> _Parser:
     parser = _Parser(prog="jaxqnav", description="Tabular Q-learning navigation agents in JAX batches.")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"jaxqnav {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sw = sub.add_parser("sweep", help="train a grid of hyperparameters x seeds; write results and a figure",
@@ -157,7 +160,7 @@ def _parser() -> _Parser:
                     help="run only the chunks i with i %% COUNT == INDEX (default: jax.process_index())")
     sw.add_argument("--process-count", dest="process_count", type=_positive_int,
                     help="number of processes sharing --out (default: jax.process_count())")
-    sw.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress bar)")
+    sw.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
     hm = sub.add_parser("heatmap", help="success probability for every goal cell: random walkers, learned, optimal",
                         description="For every goal cell and horizon T: the success probability of seed 003's "
@@ -190,7 +193,7 @@ def _parser() -> _Parser:
     hm.add_argument("--quick", action="store_true",
                     help="toy sizes: 2 seeds, 50 episodes (unless --episodes is given), 50 trials, T 20,50")
     hm.add_argument("--out", default="results", help="output folder (default: %(default)s)")
-    hm.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    hm.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
 
     pl = sub.add_parser("plot", help="draw a saved sweep: learning curves, sensitivity curves, parameter heatmaps",
                         description="Read a sweep (DIR/sweep.nc, a sweep folder's chunks, or a netCDF file) and "
@@ -205,7 +208,7 @@ def _parser() -> _Parser:
                     help="final episodes each run's score averages: an integer, or a fraction in (0, 1] "
                          "(default: the last tenth)")
     pl.add_argument("--out", help="folder for the PNGs (default: DIR, or the file's folder)")
-    pl.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    pl.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
 
     sm = sub.add_parser("summarize", help="mean and IQM with 95%% intervals per configuration of a saved sweep",
                         description="Per configuration of a saved sweep: the mean and the interquartile mean "

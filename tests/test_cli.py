@@ -455,3 +455,16 @@ def test_heatmap_bad_values_one_line_exit_2(tmp_path, argv, message, capsys):
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_version_and_short_quiet(capsys):
+    """`jaxqnav --version` prints the package's version; -q is --quiet."""
+    import jaxqnav
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out.strip() == f"jaxqnav {jaxqnav.__version__}"
+    for command in ("sweep", "heatmap", "plot"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "-q, --quiet" in capsys.readouterr().out, command
