@@ -160,6 +160,7 @@ def sweep_configs(grid: Mapping[str, Sequence], base: HParams | None = None, par
             except ValueError as err:
                 raise ValueError(f"grid[{name!r}]: {err}") from None
     validate_hparams(stacked)
+    _check_hparams_read(names, values, hps)
     for name, vals in zip(names, values):
         if name in HPARAM_FIELDS:
             continue
@@ -222,6 +223,51 @@ def _check_layout(tile, block_steps) -> None:
     for name, value in (("tile", tile), ("block_steps", block_steps)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+
+
+# HParams fields that only some kinds read: field -> (the kind field, the codes that read it).
+# A grid over such a field where no configuration has a kind that reads it would run copies
+# of one run under several labels (the epsilon-greedy bound and the test phase read neither).
+_READ_BY = {
+    **{f: ("exploration", {"boltzmann"}) for f in ("temperature", "temperature_schedule")},
+    "temperature_end": ("temperature_schedule", {"exponential", "linear"}),
+    "temperature_decay": ("temperature_schedule", {"exponential"}),
+    "temperature_decay_episodes": ("temperature_schedule", {"linear"}),
+    "epsilon_end": ("epsilon_schedule", {"exponential", "linear"}),
+    "epsilon_decay": ("epsilon_schedule", {"exponential"}),
+    "epsilon_decay_episodes": ("epsilon_schedule", {"linear"}),
+}
+_EXPLORATION_OF = {"temperature": "boltzmann", "epsilon": "epsilon_greedy"}
+
+
+def _kind_name(field, value) -> str:
+    codes = CODE_FIELDS[field]
+    if isinstance(value, str):
+        return value
+    return {v: k for k, v in codes.items()}[int(np.asarray(value))]
+
+
+def _check_hparams_read(names, values, hps) -> None:
+    """``ValueError`` for a grid over an HParams field that no configuration's kinds read
+    (``temperature`` without Boltzmann exploration, ``epsilon_decay`` without an exponential
+    epsilon schedule, ...): every value would give the same run."""
+    for name, vals in zip(names, values):
+        if name not in _READ_BY or len(vals) < 2:
+            continue
+        kind_field, readers = _READ_BY[name]
+        family = name.split("_")[0]  # the schedule fields are read only under their exploration too
+
+        def reads(hp):
+            if family in _EXPLORATION_OF and _kind_name("exploration", hp.exploration) != _EXPLORATION_OF[family]:
+                return False
+            return _kind_name(kind_field, getattr(hp, kind_field)) in readers
+
+        if not any(reads(hp) for hp in hps):
+            kinds = sorted({_kind_name(kind_field, getattr(hp, kind_field)) for hp in hps})
+            explorations = sorted({_kind_name("exploration", hp.exploration) for hp in hps})
+            seen = f"{kind_field} {kinds}" + ("" if kind_field == "exploration" else f", exploration {explorations}")
+            raise ValueError(f"grid[{name!r}]: no configuration reads it ({seen}; it is read with {kind_field} in "
+                             f"{sorted(readers)}), so every value would give the same run")
 
 
 def _check_read(env, params, names, label: str) -> None:

@@ -139,6 +139,8 @@ def test_parse_errors_are_one_line_exit_2(argv, message, capsys):
         (["--gamma", "2"], "gamma: 2.0 is outside"),
         (["--env", "Nope"], "unknown env id 'Nope'"),
         (["--exploration", "greedy"], "unknown kind 'greedy'"),
+        # a grid over a field no configuration reads: copies of one run under several labels
+        (["--temperature", "0.5,1.0"], "grid['temperature']: no configuration reads it"),
     ],
 )
 def test_bad_values_are_one_line_exit_2(tmp_path, argv, message, capsys):

@@ -422,3 +422,30 @@ def test_the_test_phase_compiles_once_per_sweep(world, monkeypatch):
             p = planning.success_probability_policy(
                 model, planning.greedy_policy_matrix(jnp.asarray(cell[table].values)), t)
             assert float(cell[name]) == pytest.approx(float(weights @ np.asarray(p)), abs=1e-6)
+
+
+@pytest.mark.parametrize("grid, base, field", [
+    ({"temperature": [0.5, 1.0]}, {}, "temperature"),
+    ({"temperature_schedule": ["constant", "exponential"]}, {}, "temperature_schedule"),
+    ({"epsilon_decay": [0.9, 0.99]}, {}, "epsilon_decay"),
+    ({"epsilon_decay_episodes": [10, 20]}, {"epsilon_schedule": "exponential"}, "epsilon_decay_episodes"),
+    ({"temperature_decay": [0.9, 0.99]}, {"exploration": "boltzmann"}, "temperature_decay"),
+])
+def test_a_grid_over_a_field_no_configuration_reads_is_refused(grid, base, field):
+    """temperature under epsilon-greedy, a schedule's decay under a constant schedule (or the
+    linear schedule's length under an exponential one): every value would be the same run."""
+    env, params = jq.make("TeleportGrid-10x10")
+    with pytest.raises(ValueError, match=f"grid\\['{field}'\\]: no configuration reads it"):
+        jq.sweep(env, params, grid, num_seeds=2, num_episodes=2, hp=jq.HParams(**base))
+
+
+def test_a_grid_over_a_field_some_configuration_reads_runs():
+    """Where one configuration's kinds read the field, the grid runs (and the values differ)."""
+    env, params = jq.make("TeleportGrid-10x10")
+    ds = jq.sweep(env, params, {"exploration": ["epsilon_greedy", "boltzmann"], "temperature": [0.05, 5.0]},
+                  num_seeds=2, num_episodes=3, hp=jq.HParams(max_steps=30), greedy_success=False)
+    boltzmann = ds["return"].sel(exploration="boltzmann")
+    assert not np.array_equal(boltzmann.sel(temperature=0.05).values, boltzmann.sel(temperature=5.0).values)
+    ds = jq.sweep(env, params, {"epsilon_decay": [0.5, 0.99]}, num_seeds=2, num_episodes=3,
+                  hp=jq.HParams(max_steps=30, epsilon=1.0, epsilon_schedule="exponential"), greedy_success=False)
+    assert ds.sizes["epsilon_decay"] == 2
