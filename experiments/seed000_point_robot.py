@@ -108,6 +108,7 @@ CAUSES = (
 # 000.5]): (label, preset, HParams overrides, env overrides). The variant's traces: Watkins'
 # Q(lambda) as in the seed000 preset (lambda 0.7, decaying by gamma lambda, cut after an
 # exploratory action, reset each cycle).
+CLEARANCE_SPLIT = 2.0  # seed 000's d_min: the near class's edge
 WATKINS = {"lam": 0.7, "trace_decay": "gamma_lambda", "trace_cut": "watkins", "trace_reset": "episode"}
 ABLATION = (
     ("paper protocol (seed000_paper)", "seed000_paper", {}, {}),
@@ -131,7 +132,7 @@ def run_causes(counts, seeds, cycles, toy, quick, rows=None):
     import jax
 
     import jaxqnav as jq
-    from jaxqnav.envs import feasible_layouts
+    from jaxqnav.envs import feasible_layouts, route_clearance
     from jaxqnav.hparams import HPARAM_FIELDS
     from jaxqnav.sweeping import seed_words
 
@@ -155,9 +156,12 @@ def run_causes(counts, seeds, cycles, toy, quick, rows=None):
                            keep_q=False)
         clean = (out["success"] & (out["collisions"] == 0)).reshape(len(rows), seeds, cycles)[..., late]
         success = out["success"].reshape(len(rows), seeds, cycles)[..., late]
+        # the clearance of each layout's widest start-target route (envs.route_clearance)
+        width = np.array([route_clearance(params.replace(centers=c, radii=r)) for c, r in zip(centers, radii)])
         for i, (label, *_) in enumerate(rows):
             per_seed = clean[i].mean(axis=-1)
-            table[env.spec.n_obstacles, label] = (clean[i].mean(), success[i].mean(), (per_seed >= 0.9).mean())
+            table[env.spec.n_obstacles, label] = (clean[i].mean(), success[i].mean(), (per_seed >= 0.9).mean(),
+                                                  per_seed, width)
     return table, late
 
 
@@ -174,6 +178,18 @@ def print_causes(counts, seeds, cycles, toy, quick, rows=None, title="candidate 
         cells = "   ".join(f"{k} circles {100 * table[k, label][0]:5.1f}% ({100 * table[k, label][1]:5.1f}%; "
                            f"{100 * table[k, label][2]:5.1f}%)" for k in ks)
         print(f"  {label:58} {cells}")
+    print(f"  by the clearance of each layout's widest start-target route (envs.route_clearance), below or above "
+          f"d_min = {CLEARANCE_SPLIT:g}: mean late clean share (seeds), and its correlation with the clearance")
+    for label in labels:
+        parts = []
+        for k in ks:
+            per_seed, width = table[k, label][3], table[k, label][4]
+            narrow = width < CLEARANCE_SPLIT
+            corr = np.corrcoef(width, per_seed)[0, 1] if per_seed.std() > 0 and width.std() > 0 else float("nan")
+            share = lambda m: f"{100 * per_seed[m].mean():5.1f}%" if m.any() else "    -"  # noqa: E731
+            parts.append(f"{k} circles: < {CLEARANCE_SPLIT:g} {share(narrow)} ({int(narrow.sum())}), "
+                         f">= {CLEARANCE_SPLIT:g} {share(~narrow)} ({int((~narrow).sum())}), r {corr:.2f}")
+        print(f"  {label:58} " + "   ".join(parts))
     return table
 
 

@@ -225,6 +225,7 @@ def test_seed000_causes_quick(capsys):
     assert "ablation:" in out and "paper protocol (seed000_paper)" in out
     assert "paper + near-class penalty -0.2" in out and "variant, near-class penalty -0.2" in out
     assert "paper + gamma 0.95" not in out  # only the rows asked for
+    assert "by the clearance of each layout's widest start-target route" in out
 
 
 def test_seed001_quick(tmp_path, capsys):

@@ -597,3 +597,25 @@ def test_lambda_out_of_range():
     env, params = _ENVS["PointRobot-Lidar"]
     with pytest.raises(ValueError, match=r"lam: 1.5 is outside the allowed range \[0, 1\]"):
         jq.train(env, params, jq.HParams(lam=1.5), jax.random.key(0), 2)
+
+
+def test_route_clearance_of_hand_built_layouts():
+    """The widest start-target route, by hand: in an empty 20 x 10 arena from (5, 5) to (15, 5)
+    the route along y = 5 keeps 5 from every wall; a circle of radius 1 at (10, 5) forces it
+    around, and the best detour passes (10, 8) (or (10, 2)), 2 from the circle's edge and 2
+    from the wall; a circle of radius 4 at (10, 5) leaves a gap of 1 on each side: 0.5; a wall
+    of circles across the arena closes it (no route clears anything: the widest gap between
+    touching circles is 0)."""
+    from jaxqnav.envs import route_clearance
+
+    env, params = jq.make("PointRobot-Goal-30")
+    base = params.replace(arena=jnp.array([20.0, 10.0]), start=jnp.array([5.0, 5.0]),
+                          target=jnp.array([15.0, 5.0]))
+    one = lambda c, r: base.replace(centers=jnp.asarray(c, jnp.float32), radii=jnp.asarray(r, jnp.float32))
+    assert route_clearance(one(np.zeros((0, 2)), np.zeros(0))) == pytest.approx(5.0)
+    assert route_clearance(one([[10.0, 5.0]], [1.0])) == pytest.approx(2.0, abs=1e-6)
+    assert route_clearance(one([[10.0, 5.0]], [4.0])) == pytest.approx(0.5, abs=1e-6)
+    wall = [[10.0, y] for y in (1.0, 3.0, 5.0, 7.0, 9.0)]
+    assert route_clearance(one(wall, [1.0] * 5)) == pytest.approx(0.0, abs=1e-6)
+    # the registered layouts are feasible: their widest route clears the collision distance
+    assert route_clearance(params) > float(params.collision_distance)

@@ -117,6 +117,7 @@ __all__ = [
     "PointRobot",
     "random_layout",
     "layout_is_feasible",
+    "route_clearance",
     "feasible_layouts",
     "first_feasible_layout",
     "ray_distances",
@@ -758,6 +759,44 @@ def layout_is_feasible(params: PointRobotParams, resolution: float = 0.25) -> bo
                 seen[a, b] = True
                 queue.append((a, b))
     return False
+
+
+def route_clearance(params: PointRobotParams, resolution: float = 0.25) -> float:
+    """The clearance of the widest start-target route: the largest ``c`` such that a 4-connected
+    path on a grid of ``resolution`` joins start and target through points at least ``c`` from
+    every circle's edge and every wall (host-side; a maximin path by a best-first search, the
+    grid of :func:`layout_is_feasible`). A layout is feasible for the robot when this exceeds
+    ``collision_distance``; seed 000's ``d_min`` (2) is the near class's edge. 0 when start or
+    target is inside a circle.
+    """
+    import heapq
+
+    w, h = (float(v) for v in np.asarray(params.arena))
+    nx, ny = int(w / resolution) + 1, int(h / resolution) + 1
+    gx, gy = np.meshgrid(np.linspace(0, w, nx), np.linspace(0, h, ny), indexing="ij")
+    clear = np.minimum(np.minimum(gx, w - gx), np.minimum(gy, h - gy))
+    for (cx, cy), r in zip(np.asarray(params.centers, np.float64), np.asarray(params.radii, np.float64)):
+        clear = np.minimum(clear, np.hypot(gx - cx, gy - cy) - r)
+    clear = np.maximum(clear, 0.0)
+    s = (int(round(float(params.start[0]) / resolution)), int(round(float(params.start[1]) / resolution)))
+    t = (int(round(float(params.target[0]) / resolution)), int(round(float(params.target[1]) / resolution)))
+    best = np.full((nx, ny), -1.0)
+    best[s] = clear[s]
+    heap = [(-clear[s], s)]
+    while heap:
+        neg, (i, j) = heapq.heappop(heap)
+        width = -neg
+        if width < best[i, j]:
+            continue
+        if (i, j) == t:
+            return float(width)
+        for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            if 0 <= a < nx and 0 <= b < ny:
+                cand = min(width, clear[a, b])
+                if cand > best[a, b]:
+                    best[a, b] = cand
+                    heapq.heappush(heap, (-cand, (a, b)))
+    return float(best[t])
 
 
 def feasible_layouts(key: jax.Array, count: int, params: PointRobotParams, radius_range=(1.0, 2.5),
