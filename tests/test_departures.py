@@ -14,7 +14,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 ID = r"\d{3}\.\d+"
 # "chosen here", the words possibly wrapped across lines of a docstring or of # comments
-MARKER = re.compile(r"chosen(?:\s|#)+here(?:\s+\[(" + ID + r"(?:,\s*" + ID + r")*)\])?")
+MARKER = re.compile(r"chosen(?:\s|#)+here(?:\s+\[(" + ID + r"(?:,(?:\s|#)*" + ID + r")*)\])?")
 
 
 def table_ids(readme: str) -> list[str]:
@@ -36,7 +36,7 @@ def code_markers(root: Path = ROOT) -> list[tuple[str, int, list[str]]]:
         for path in sorted((root / folder).rglob("*.py")):
             text = path.read_text()
             for m in MARKER.finditer(text):
-                ids = [] if m.group(1) is None else [x.strip() for x in m.group(1).split(",")]
+                ids = [] if m.group(1) is None else [x.strip(" \n#") for x in m.group(1).split(",")]
                 found.append((str(path.relative_to(root)), text.count("\n", 0, m.start()) + 1, ids))
     return found
 
@@ -65,6 +65,8 @@ def test_the_check_sees_a_new_uncited_choice(tmp_path):
     (tmp_path / "jaxqnav").mkdir()
     (tmp_path / "experiments").mkdir()
     (tmp_path / "jaxqnav" / "a.py").write_text("x = 1  # 0.3, chosen\n# here\ny = 2  # chosen here [004.9]\n")
-    (tmp_path / "experiments" / "b.py").write_text('"""alpha (chosen here [000.2, 000.3])"""\n')
+    (tmp_path / "experiments" / "b.py").write_text('"""alpha (chosen here [000.2, 000.3])"""\n'
+                                                   '# (chosen here [000.4,\n# 000.5])\n')
     assert code_markers(tmp_path) == [("jaxqnav/a.py", 1, []), ("jaxqnav/a.py", 3, ["004.9"]),
-                                      ("experiments/b.py", 1, ["000.2", "000.3"])]
+                                      ("experiments/b.py", 1, ["000.2", "000.3"]),
+                                      ("experiments/b.py", 2, ["000.4", "000.5"])]

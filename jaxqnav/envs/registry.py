@@ -209,7 +209,7 @@ register(
 PointRobot.spec_class = PointRobotSpec
 PointRobot.params_class = PointRobotParams
 
-# Seed 000: arena 50 x 40, start (10, 15) heading 0, target (42, 30). The
+# Seed 000: arena 50 x 40 (chosen here [000.8]), start (10, 15) heading 0, target (42, 30). The
 # circles are not given in the paper: a fixed random layout (radii 1-2.5),
 # the first of keys 0, 1, ... whose layout leaves a collision-free path.
 _GOAL = dict(arena=(50.0, 40.0), start=(10.0, 15.0), start_heading=0.0, target=(42.0, 30.0))
