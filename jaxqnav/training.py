@@ -338,7 +338,7 @@ def _policy_words(state: AgentState, time):
     return rng.stream_words(*rng.fold_words(*state.episode_key, 2 * time + 1), 2)
 
 
-def _decide(env, state: AgentState, hp: HParams, variant: Variant, params=None):
+def _decide(env, state: AgentState, hp: HParams, variant: Variant, params):
     """The action of this step and the environment's keys (module docstring).
 
     The action is drawn from the current table, except under an on-policy

@@ -297,7 +297,7 @@ def _per_agent(name, value, n, dtype, tail=()):
                      f"got {x.shape}")
 
 
-def _grid_inputs(env, params, hp, swept, n, max_steps, limits, variant):
+def _grid_inputs(env, params, hp, swept, n, max_steps, limits):
     """The grid kernel's inputs after the keys: fparams, iparams, the map; and its attributes."""
     spec = env.spec
     h, w, a = spec.height, spec.width, env.num_actions
@@ -336,14 +336,14 @@ def _grid_inputs(env, params, hp, swept, n, max_steps, limits, variant):
 
     attrs = dict(height=h, width=w, n_obstacles=spec.n_obstacles, motion=_MOTIONS[spec.motion],
                  overlap=bool(spec.obstacle_overlap), sampling=_SAMPLINGS[spec.obstacle_sampling],
-                 blocked_threshold=blocked_threshold, random_init=bool(variant.random_q_init), n_actions=a,
+                 blocked_threshold=blocked_threshold, n_actions=a,
                  no_corner_cutting=spec.diagonal_rule == "no_corner_cutting",
                  walls=bool(spec.walls) and spec.motion != "static",
                  neighbours=spec.observation == "cell+neighbours", minigrid=spec.wander_rule == "minigrid")
     return (fparams, iparams, omap), attrs
 
 
-def _tabular_inputs(env, params, hp, n, max_steps, limits, variant):
+def _tabular_inputs(env, params, hp, n, max_steps, limits):
     """The tabular kernel's inputs after the keys: fparams, iparams, the MDP's tables (see
     ``TabularTables`` in grid_qlearning.cc); and its attributes.
 
@@ -369,7 +369,7 @@ def _tabular_inputs(env, params, hp, n, max_steps, limits, variant):
         [_per_agent("q_init_high", hp.q_init_high, n, jnp.float32), zero]
     fparams = jnp.stack(columns, axis=-1)
     iparams = jnp.stack([max_steps, limits, jnp.zeros((n,), jnp.int32), jnp.zeros((n,), jnp.int32)], axis=-1)
-    attrs = dict(num_states=s, n_actions=a, random_init=bool(variant.random_q_init))
+    attrs = dict(num_states=s, n_actions=a)
     return (fparams, iparams, cdf, rewards.reshape(-1), flags), attrs
 
 
@@ -488,11 +488,11 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
         eps_table = jax.vmap(one)(*per_agent).astype(jnp.float32)
 
     if isinstance(env, TabularMDP):
-        inputs, attrs = _tabular_inputs(env, params, hp, n, max_steps, limits, variant)
+        inputs, attrs = _tabular_inputs(env, params, hp, n, max_steps, limits)
         # one MDP per call: under vmap each mapped element is a call of its own
         target, vmap_method = TABULAR_TARGET_NAME, "sequential"
     else:
-        inputs, attrs = _grid_inputs(env, params, hp, swept, n, max_steps, limits, variant)
+        inputs, attrs = _grid_inputs(env, params, hp, swept, n, max_steps, limits)
         target, vmap_method = TARGET_NAME, "broadcast_all"
     if q_mean and not keep_q:
         raise ValueError("q_mean: the averaged table needs keep_q=True")
@@ -510,7 +510,7 @@ def run_agents_native(env, params, hp, keys, limits, *, num_episodes: int, swept
          jax.ShapeDtypeStruct(snap_shape, jnp.float32)),
         vmap_method=vmap_method,
     )
-    attrs.update(fma=_FMA, isa=ISAS[isa], threads=threads)
+    attrs.update(fma=_FMA, isa=ISAS[isa], threads=threads, random_init=bool(variant.random_q_init))
     q, mean, packed, q_snap, mean_snap = call(words, *inputs, eps_table, jnp.asarray(snapshots, jnp.int32).reshape(-1),
                                               **{k: np.int64(v) for k, v in attrs.items()})
     if not keep_q:
