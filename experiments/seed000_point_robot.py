@@ -172,11 +172,12 @@ def print_causes(counts, seeds, cycles, toy, quick, rows=None, title="candidate 
     ks = sorted({k for k, _ in table})
     labels = list(dict.fromkeys(label for _, label in table))
     print(f"{title}: one feasible random layout per seed, {seeds} seeds, share of cycles {late.start + 1}-"
-          f"{late.stop} reaching the target without a collision (reaching it at all; share of seeds >= 90 % "
-          f"clean); {time.perf_counter() - t0:.1f} s")
+          f"{late.stop} reaching the target without a collision (reaching it at all; per seed: share of seeds "
+          f">= 90 % clean, median, share of seeds < 50 % clean); {time.perf_counter() - t0:.1f} s")
     for label in labels:
         cells = "   ".join(f"{k} circles {100 * table[k, label][0]:5.1f}% ({100 * table[k, label][1]:5.1f}%; "
-                           f"{100 * table[k, label][2]:5.1f}%)" for k in ks)
+                           f"{100 * table[k, label][2]:5.1f}%, {100 * np.median(table[k, label][3]):5.1f}%, "
+                           f"{100 * (table[k, label][3] < 0.5).mean():5.1f}%)" for k in ks)
         print(f"  {label:58} {cells}")
     print(f"  by the clearance of each layout's widest start-target route (envs.route_clearance), below or above "
           f"d_min = {CLEARANCE_SPLIT:g}: mean late clean share (seeds), and its correlation with the clearance")
