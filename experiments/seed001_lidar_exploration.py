@@ -161,6 +161,9 @@ def main(argv=None) -> int:
     parser.add_argument("--epochs", type=int, default=200)
     parser.add_argument("--final-epochs", type=int, default=1000, help="extended training (Fig. 6): epochs")
     parser.add_argument("--final-steps", type=int, default=1000, help="extended training: steps per epoch")
+    parser.add_argument("--collision-distance", type=float, default=None,
+                        help="metres a move's segment must keep from a circle or a wall (default: the registered "
+                             "0.05, chosen here [001.7]; 0 counts only eq. (8)'s LIDAR test and contact)")
     args = parser.parse_args(argv)
     from jaxqnav import use_cpu_cores
 
@@ -181,6 +184,10 @@ def main(argv=None) -> int:
 
     os.makedirs(args.out, exist_ok=True)
     env, params = jq.make("PointRobot-Lidar", **toy)
+    if args.collision_distance is not None:
+        if args.collision_distance < 0:
+            parser.error(f"--collision-distance: {args.collision_distance} is negative (allowed: >= 0 m)")
+        params = params.replace(collision_distance=args.collision_distance)
     presets = {"softmax": jq.HParams.preset("seed001_softmax"),
                "epsilon decaying": jq.HParams.preset("seed001_egreedy_decaying"),
                "epsilon 0.1": jq.HParams.preset("seed001_egreedy")}

@@ -711,6 +711,7 @@ def _envs(verbose: bool = False) -> int:
     import dataclasses
 
     import jaxqnav as jq
+    from .envs import registry
     from .hparams import HParams
     from .sweeping import sweepable_params
 
@@ -721,7 +722,7 @@ def _envs(verbose: bool = False) -> int:
         env, params = jq.make(env_id)
         spec = env.spec
         spec_docs = _attribute_docs(type(spec))
-        if env_id == "Grid":
+        if env_id == registry.GRID_ID:
             print("    spec (static; height, width and walls come from the map, motion is 'static' unless given, or "
                   "'wander' with 'o' cells; shown for the default map, an open 10 x 10 room):")
         else:

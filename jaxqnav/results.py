@@ -478,6 +478,7 @@ def make_from(ds):
         raise ValueError(f"ds: attributes {missing} are missing, so the environment cannot be rebuilt "
                          "(not a jaxqnav sweep Dataset?)")
     from .envs import registry
+    from .envs.grid import GridWorld
 
     env_id = str(attrs["env"])
     name = attrs.get("env_class")
@@ -491,8 +492,9 @@ def make_from(ds):
             env_class = getattr(env_class, part, None)
         if env_class is None:
             raise ValueError(f"env_class: {name!r} not found")
-    elif env_id in registry.registered():
-        env_class = registry._REGISTRY[env_id][0]
+    elif env_id in registry.aliases() or env_id in registry.registered():
+        env_id = registry.resolve(env_id)  # files written before ids had versions name the alias
+        env_class = GridWorld if env_id == registry.GRID_ID else registry._REGISTRY[env_id][0]
     else:
         raise ValueError(f"env: {env_id!r} is not a registered id and the Dataset has no env_class attribute")
     spec_class = getattr(env_class, "spec_class", None)

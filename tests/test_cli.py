@@ -19,7 +19,7 @@ def test_sweep_smoke_writes_results_and_figure(tmp_path, capsys):
     ds = xr.load_dataset(out / "sweep.nc")
     assert tuple(ds["length"].dims) == ("alpha", "gamma", "epsilon", "max_steps", "seed", "episode")
     assert ds["success"].dtype == bool
-    assert ds.attrs["env"] == "TeleportGrid-10x10"
+    assert ds.attrs["env"] == "TeleportGrid-10x10-v0"
     png = (out / "sweep.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     text = capsys.readouterr().out
@@ -221,7 +221,7 @@ def test_set_and_map_sweep_any_field(finished):
     ds = xr.load_dataset(out / "sweep.nc")
     assert ds["success"].dims == ("alpha", "gamma", "epsilon", "max_steps", "lam", "reward_step", "seed", "episode")
     assert list(ds["lam"].values) == [0.0, 0.5] and list(ds["reward_step"].values) == [-0.01, -0.05]
-    assert ds.attrs["env"] == "Grid" and json.loads(ds.attrs["env_spec"])["width"] == 8
+    assert ds.attrs["env"] == "Grid-v0" and json.loads(ds.attrs["env_spec"])["width"] == 8
     assert (out / "optima.json").exists()
 
 

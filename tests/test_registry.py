@@ -1,5 +1,7 @@
 """make / registered: ids, overrides, errors."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -10,8 +12,40 @@ from jaxqnav.envs.maps import STATIC_20X20, parse_ascii_map
 
 def test_registered_ids():
     ids = jq.registered()
-    assert {"TeleportGrid-10x10", "StaticGrid-20x20", "WanderGrid-10x10"} <= set(ids)
+    assert {"TeleportGrid-10x10-v0", "StaticGrid-20x20-v0", "WanderGrid-10x10-v0"} <= set(ids)
     assert all(isinstance(v, str) and v for v in ids.values())
+
+
+def test_every_id_has_a_version_and_its_unversioned_alias():
+    ids = jq.registered()
+    assert all(re.fullmatch(r".+-v\d+", i) for i in ids), sorted(ids)
+    assert jq.envs.registry.aliases()["TeleportGrid-10x10"] == "TeleportGrid-10x10-v0"
+    assert jq.envs.registry.resolve("Grid") == "Grid-v0"
+    a, pa = jq.make("StaticGrid-20x20")
+    b, pb = jq.make("StaticGrid-20x20-v0")
+    assert a == b and np.array_equal(np.asarray(pa.obstacle_map), np.asarray(pb.obstacle_map))
+    with pytest.raises(ValueError, match="unknown env id 'StaticGrid-20x20-v9'"):
+        jq.make("StaticGrid-20x20-v9")
+
+
+def test_register_needs_a_version_and_the_newest_is_the_alias():
+    from jaxqnav.envs import GridWorld, registry
+
+    spec = dict(height=4, width=4, n_obstacles=0, connectivity=4, motion="static")
+    corners = lambda s: {"start": (0, 0), "goal": (3, 3)}  # noqa: E731
+    with pytest.raises(ValueError, match="env_id: 'Tiny' has no version; register it as 'Tiny-v0'"):
+        registry.register("Tiny", GridWorld, spec, corners, "a 4x4 room")
+    with pytest.raises(ValueError, match="has no class attribute 'spec_class'"):
+        registry.register("Tiny-v0", object, spec, corners, "a 4x4 room")
+    try:
+        registry.register("Tiny-v0", GridWorld, spec, corners, "a 4x4 room")
+        registry.register("Tiny-v1", GridWorld, {**spec, "connectivity": 8}, corners, "a 4x4 room, 8 moves")
+        env, _ = jq.make("Tiny")
+        assert env.name == "Tiny-v1" and env.num_actions == 8
+        assert jq.make("Tiny-v0")[0].num_actions == 4
+    finally:
+        registry._REGISTRY.pop("Tiny-v0", None)
+        registry._REGISTRY.pop("Tiny-v1", None)
 
 
 def test_teleport_defaults_seed003():
@@ -20,7 +54,7 @@ def test_teleport_defaults_seed003():
     assert (s.height, s.width, s.n_obstacles, s.connectivity, s.motion) == (10, 10, 20, 4, "teleport")
     assert tuple(np.asarray(params.start)) == (0, 0) and tuple(np.asarray(params.goal)) == (9, 9)
     assert env.num_states == 100 and env.num_actions == 4
-    assert env.name == "TeleportGrid-10x10"
+    assert env.name == "TeleportGrid-10x10-v0"
 
 
 def test_static_defaults_seed002():
@@ -80,7 +114,7 @@ S..#....
 def test_make_grid_from_text_and_file(tmp_path):
     env, params = jq.make("Grid", map=FLOOR.replace("o", "."))
     assert env.spec.motion == "static" and (env.spec.height, env.spec.width) == (3, 8)
-    assert env.name == "Grid" and tuple(np.asarray(params.goal)) == (2, 7)
+    assert env.name == "Grid-v0" and tuple(np.asarray(params.goal)) == (2, 7)
     path = tmp_path / "floor.txt"
     path.write_text(FLOOR)
     env, params = jq.make("Grid", map=str(path), connectivity=8)
@@ -90,7 +124,7 @@ def test_make_grid_from_text_and_file(tmp_path):
     env, params = jq.make("Grid", map=FLOOR.replace("o", "."), motion="teleport", n_obstacles=3, goal=(0, 7),
                           reward_step=-0.05)
     assert env.spec.walls and tuple(np.asarray(params.goal)) == (0, 7) and np.isclose(float(params.reward_step), -0.05)
-    assert "Grid" in jq.registered()
+    assert "Grid-v0" in jq.registered()
 
 
 @pytest.mark.parametrize("overrides, message", [

@@ -88,7 +88,7 @@ def test_generator_deterministic_and_irregular():
 
 def test_registered_map():
     env, params = jq.make("StreetGraph-Irregular")
-    assert "StreetGraph-Irregular" in jq.registered()
+    assert "StreetGraph-Irregular-v0" in jq.registered()
     assert env.num_states == 8 and env.num_actions == 36
     assert env.action_names[0] == "heading_0" and env.action_names[-1] == "heading_350"
     assert int(params.start) == 0 and int(params.goal) == 49

@@ -31,7 +31,7 @@ def test_dataset_layout(small):
     assert list(ds["action"].values) == ["up", "down", "left", "right"]
     for name, values in grid.items():
         np.testing.assert_allclose(ds[name].values, values)
-    assert ds.attrs["env"] == "TeleportGrid-10x10"
+    assert ds.attrs["env"] == "TeleportGrid-10x10-v0"
     assert ds.attrs["seed_key"] == "jax.random.fold_in(root_key, seed)"
     assert ds["length"].sel(max_steps=20).max() <= 20
 
@@ -173,7 +173,7 @@ def test_sweep_exploration_kinds_and_env_params(teleport):
         ({"exploration": ["greedy"]}, "unknown kind 'greedy'"),
         ({"exploration": ["boltzmann", "epsilon_greedy", "boltzmann"]}, r"grid\['exploration'\]: values repeat"),
         ({"traces": [0, 1]}, "unknown kind 0"),
-        ({"reward_diagonal_step": [-0.1, -0.2]}, r"grid\['reward_diagonal_step'\]: TeleportGrid-10x10 never reads"),
+        ({"reward_diagonal_step": [-0.1, -0.2]}, r"grid\['reward_diagonal_step'\]: TeleportGrid-10x10-v0 never reads"),
         ({"move_probability": [1.5]}, "move_probability"),
     ],
 )
@@ -236,7 +236,7 @@ def test_run_batch_validates_every_row_of_swept_params(static20):
     with pytest.raises(ValueError, match="swept_params: unknown field 'speed'"):
         jq.run_batch(env, params, hp, keys, 2, swept_params={"speed": np.zeros(4)})
     teleport_env, teleport_params = jq.make("TeleportGrid-10x10")
-    with pytest.raises(ValueError, match=r"swept_params\['obstacle_map'\]: TeleportGrid-10x10 never reads"):
+    with pytest.raises(ValueError, match=r"swept_params\['obstacle_map'\]: TeleportGrid-10x10-v0 never reads"):
         jq.run_batch(teleport_env, teleport_params, hp, keys, 2,
                      swept_params={"obstacle_map": np.zeros((4, 10, 10), bool)})
 
@@ -249,7 +249,7 @@ def test_a_swept_field_the_env_never_reads_is_refused():
              ("TeleportGrid-10x10", {"obstacle_sampling": "marginal"}, "move_probability")]  # must be 1, unread
     for env_id, spec, name in cases:
         env, params = jq.make(env_id, **spec)
-        with pytest.raises(ValueError, match=rf"grid\['{name}'\]: {env_id} never reads '{name}'"):
+        with pytest.raises(ValueError, match=rf"grid\['{name}'\]: {env_id}-v0 never reads '{name}'"):
             jq.sweep(env, params, {name: [0.5, 1.0] if name == "move_probability" else [-0.1, -0.2]},
                      num_seeds=2, num_episodes=2)
     env, params = jq.make("StaticGrid-20x20")  # 8-connected: the diagonal reward is read

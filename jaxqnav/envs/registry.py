@@ -1,8 +1,16 @@
-"""Registered environments: ``make(id, **overrides)`` and ``registered()``."""
+"""Registered environments: ``make(id, **overrides)`` and ``registered()``.
+
+Every id carries a version (``TeleportGrid-10x10-v0``): a change of an env's semantics (what a
+step does, its rewards, its default params) registers it again under the next version, so an id
+stored in a results file names one behaviour. The id without its version is an alias of the
+newest version (``jq.make("TeleportGrid-10x10")`` is ``TeleportGrid-10x10-v0``);
+:func:`resolve` turns either into the versioned id.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Callable
 
 import functools
@@ -14,18 +22,66 @@ from .maps import STATIC_20X20
 from .point_robot import PointRobot, PointRobotParams, PointRobotSpec, first_feasible_layout
 from .street_graph import IRREGULAR_MAP, StreetGraph, StreetGraphParams, StreetGraphSpec, random_street_graph
 
-__all__ = ["make", "make_grid", "registered", "register", "GRID_ID", "DEFAULT_GRID_MAP"]
+__all__ = ["make", "make_grid", "registered", "register", "resolve", "aliases", "GRID_ID", "DEFAULT_GRID_MAP"]
 
 _REGISTRY: dict[str, tuple[Callable[..., object], dict, Callable[[object], dict], str]] = {}
+_VERSIONED = re.compile(r"(?P<base>.+)-v(?P<version>\d+)")
 
 
 def register(env_id: str, env_class, spec: dict, params: Callable[[object], dict], doc: str) -> None:
-    """Register ``env_id``: ``env_class(spec_class(**spec))`` with default params
-    ``params(spec)`` (a dict of Python values)."""
+    """Register ``env_id``: ``env_class(env_class.spec_class(**spec))`` with default params
+    ``params(spec)`` (a dict of Python values).
+
+    Args:
+      env_id: a name ending in ``-v<N>`` (``MyGrid-v0``); the name without its version
+        becomes an alias of the newest version registered.
+      env_class: a class satisfying :class:`jaxqnav.envs.Environment`, built as
+        ``env_class(spec, name=env_id)``, with class attributes ``spec_class`` and
+        ``params_class`` (the dataclasses of its static settings and of its params).
+      spec: the ``spec_class`` fields of this id.
+      params: ``spec -> dict`` of ``params_class`` values (passed to ``env.make_params``).
+      doc: a one-line description (``jaxqnav envs`` prints it).
+
+    Raises:
+      ValueError: an id without a version, or a class without ``spec_class``/``params_class``.
+    """
+    if not isinstance(env_id, str) or not _VERSIONED.fullmatch(env_id):
+        raise ValueError(f"env_id: {env_id!r} has no version; register it as '{env_id}-v0' (a change of "
+                         "semantics registers the next version)")
+    for attr in ("spec_class", "params_class"):
+        if not isinstance(getattr(env_class, attr, None), type):
+            raise ValueError(f"env_class: {getattr(env_class, '__name__', env_class)!r} has no class attribute "
+                             f"{attr!r} (the dataclass jq.make builds from the id's spec / params)")
     _REGISTRY[env_id] = (env_class, spec, params, doc)
 
 
-GRID_ID = "Grid"
+def aliases() -> dict[str, str]:
+    """Each unversioned name and the newest versioned id it stands for."""
+    newest: dict[str, tuple[int, str]] = {}
+    for env_id in list(_REGISTRY) + [GRID_ID]:
+        m = _VERSIONED.fullmatch(env_id)
+        base, version = m["base"], int(m["version"])
+        if base not in newest or version > newest[base][0]:
+            newest[base] = (version, env_id)
+    return {base: env_id for base, (_, env_id) in sorted(newest.items())}
+
+
+def resolve(env_id: str) -> str:
+    """The versioned id of ``env_id`` (itself, or the id an unversioned alias stands for).
+
+    Raises:
+      ValueError: an id that is neither registered nor an alias (listing the registered ones).
+    """
+    if env_id in _REGISTRY or env_id == GRID_ID:
+        return env_id
+    target = aliases().get(env_id)
+    if target is None:
+        raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(registered())} (each also without its "
+                         "version, for the newest one)")
+    return target
+
+
+GRID_ID = "Grid-v0"
 _GRID_DOC = ("your own grid world from a text map: jq.make('Grid', map=TEXT_OR_PATH, motion='static'|'teleport'|"
              "'wander', connectivity=4|8); '#' wall, '.' free, 'S' start, 'G' goal, 'o' a wandering obstacle's start")
 
@@ -60,7 +116,7 @@ def make_grid(map=None, **overrides):  # noqa: A002 - the user-facing keyword is
         and ``goal``, as a sweep's stored params hold them.
 
     Returns:
-      ``(env, params)``; the env's name is ``"Grid"`` and its spec has
+      ``(env, params)``; the env's name is ``"Grid-v0"`` and its spec has
       ``walls=True`` when the map has walls and obstacles move.
 
     Raises:
@@ -137,7 +193,8 @@ def make(env_id: str, **overrides):
     """Build a registered environment and its default params.
 
     Args:
-      env_id: one of :func:`registered`; ``"Grid"`` builds your own grid
+      env_id: one of :func:`registered`, or its name without the version (the newest
+        version); ``"Grid"`` builds your own grid
         world from ``map=TEXT_OR_PATH`` (see :func:`make_grid`).
       **overrides: spec fields (e.g. ``n_obstacles=30``, ``connectivity=8``)
         and/or params fields (e.g. ``goal=(4, 7)``, ``reward_step=-0.05``).
@@ -149,10 +206,9 @@ def make(env_id: str, **overrides):
       ValueError: unknown id (listing the valid ones), unknown override, or a
         value out of range (naming the field).
     """
+    env_id = resolve(env_id)
     if env_id == GRID_ID:
         return make_grid(**overrides)
-    if env_id not in _REGISTRY:
-        raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(registered())}")
     env_class, spec_values, params_fn, _ = _REGISTRY[env_id]
     spec_class = env_class.spec_class
     spec_fields = {f.name for f in dataclasses.fields(spec_class)}
@@ -179,7 +235,7 @@ def _corners(spec):
 
 
 register(
-    "TeleportGrid-10x10",
+    "TeleportGrid-10x10-v0",
     GridWorld,
     dict(height=10, width=10, n_obstacles=20, connectivity=4, motion="teleport", obstacle_overlap=False),
     _corners,
@@ -187,7 +243,7 @@ register(
     "start (0,0), goal (9,9)",
 )
 register(
-    "StaticGrid-20x20",
+    "StaticGrid-20x20-v0",
     GridWorld,
     dict(height=20, width=20, n_obstacles=0, connectivity=8, motion="static"),
     lambda spec: {"start": (0, 1), "goal": (18, 19), "obstacle_map": STATIC_20X20},
@@ -195,7 +251,7 @@ register(
     "diagonals, start (0,1), goal (18,19)",
 )
 register(
-    "WanderGrid-10x10",
+    "WanderGrid-10x10-v0",
     GridWorld,
     dict(height=10, width=10, n_obstacles=6, connectivity=4, motion="wander",
          observation="cell+neighbours", wander_rule="minigrid"),
@@ -218,6 +274,8 @@ _GOAL = dict(arena=(50.0, 40.0), start=(10.0, 15.0), start_heading=0.0, target=(
 # dt = 0.1 s. (With the paper's velocities the turning radius is 0.86 m
 # against a 1 m sensing range; in a 4 m arena even a hand-written reactive
 # policy collided within ~20 steps, here it survives most 300-step episodes.)
+# Beside eq. (8)'s LIDAR test, a move also collides when its segment comes within
+# collision_distance = 0.05 m of a circle or a wall (chosen here [001.7]).
 _LIDAR = dict(arena=(10.0, 10.0), start=(5.0, 5.0), start_heading=0.0, target=(5.0, 5.0), sensor_range=3.5,
               lidar_range=1.0, lidar_collision=0.14, collision_distance=0.05, reward_collision=-100.0,
               dt=0.1, d_safe=0.7, d_min=0.4)
@@ -252,7 +310,7 @@ def _lidar_params(spec):
 
 for _k in (30, 40):
     register(
-        f"PointRobot-Goal-{_k}",
+        f"PointRobot-Goal-{_k}-v0",
         PointRobot,
         dict(n_obstacles=_k, discretiser="sectors", actions="rotate5", task="goal", n_rays=19),
         _goal_params,
@@ -260,7 +318,7 @@ for _k in (30, 40):
         "target (42,30); 216 sector states, 5 rotate/step actions; a collision returns it to the start",
     )
 register(
-    "PointRobot-Lidar",
+    "PointRobot-Lidar-v0",
     PointRobot,
     dict(n_obstacles=12, discretiser="lidar", actions="vw3", task="avoid", n_rays=31),
     _lidar_params,
@@ -296,7 +354,7 @@ def _street_params(spec):
 
 
 register(
-    "StreetGraph-Irregular",
+    "StreetGraph-Irregular-v0",
     StreetGraph,
     {"num_nodes": 50, "max_degree": 8, "view": "heading", "n_headings": 36},
     _street_params,
