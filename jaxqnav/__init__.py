@@ -18,6 +18,7 @@ from .evaluation import EvalResult, evaluate, rollout
 from .heatmap import success_heatmap
 from .results import load, make_from
 from .summary import summarize
+from .policies import export_policies, greedy_policy
 from . import planning
 
 __version__ = "0.1.0"
@@ -33,6 +34,8 @@ __all__ = [
     "TrainOutput",
     "make",
     "evaluate",
+    "export_policies",
+    "greedy_policy",
     "load",
     "make_from",
     "registered",

@@ -42,7 +42,7 @@ GRID_FLAGS = ("alpha", "gamma", "epsilon", "max_steps", "temperature", "explorat
 # Keys of a --config TOML file: the sweep flags (dashes as underscores) and a
 # [set] table of NAME = [values] (as --set).
 CONFIG_KEYS = ("preset", "env", "map", "motion", "connectivity", "n_obstacles", "seeds", "episodes", "root_seed",
-               "out", "memory_budget", "chunk_agents") + GRID_FLAGS + ("set",)
+               "out", "memory_budget", "chunk_agents", "keep_q") + GRID_FLAGS + ("set",)
 # the exact references' cache (jaxqnav.references)
 from .references import (CACHE_FILE as OPTIMA_FILE, CACHE_VERSION as OPTIMA_VERSION,  # noqa: E402
                          ReferenceCache, figure_references)
@@ -160,6 +160,9 @@ def _parser() -> _Parser:
                     help="run only the chunks i with i %% COUNT == INDEX (default: jax.process_index())")
     sw.add_argument("--process-count", dest="process_count", type=_positive_int,
                     help="number of processes sharing --out (default: jax.process_count())")
+    sw.add_argument("--keep-q", dest="keep_q", action="store_true", default=None,
+                    help="also store every agent's final and averaged Q-table (q, q_mean) in the results, for "
+                         "`jaxqnav export` and jq.greedy_policy (memory: 8 bytes per state and action per agent)")
     sw.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
     hm = sub.add_parser("heatmap", help="success probability for every goal cell: random walkers, learned, optimal",
@@ -224,6 +227,19 @@ def _parser() -> _Parser:
     sm.add_argument("--format", dest="fmt", choices=("table", "csv", "markdown"), default="table",
                     help="output format (default: table)")
 
+    ex = sub.add_parser("export", help="write the Q-tables and greedy policies of a saved --keep-q sweep",
+                        description="Write the final and averaged Q-tables (q, q_mean) and their greedy policies "
+                                    "(policy_final / policy_mean: the first greedy action per state; "
+                                    "policy_probabilities_*: uniform over tied actions, as the test phase breaks "
+                                    "ties) of the selected cells of a sweep run with --keep-q, with the dims, "
+                                    "coordinates, action names and the env's spec and params.")
+    ex.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --keep-q --out DIR) or a results file")
+    ex.add_argument("--select", metavar="NAME=VALUE,...",
+                    help="cells to export, e.g. alpha=0.1,epsilon=0.1 (default: every cell)")
+    ex.add_argument("--format", dest="fmt", choices=("npz", "json"), default="npz",
+                    help="file format (default: npz)")
+    ex.add_argument("--out", metavar="FILE", help="file to write (default: DIR/policies.npz or .json)")
+
     ev = sub.add_parser("envs", help="list the registered environments",
                         description="List the registered environment ids; with --verbose, every spec field "
                                     "(static) and params field (traced, sweepable when scalar) with its "
@@ -281,10 +297,12 @@ def _read_config(path: str) -> dict:
     if unknown:
         raise ValueError(f"--config {path}: unknown key(s) {unknown}; valid keys: {list(CONFIG_KEYS)}")
     checks = {"preset": str, "env": str, "map": str, "motion": str, "out": str, "connectivity": int,
-              "n_obstacles": int, "seeds": int, "episodes": int, "root_seed": int, "chunk_agents": int}
+              "n_obstacles": int, "seeds": int, "episodes": int, "root_seed": int, "chunk_agents": int,
+              "keep_q": bool}
     for key, kind in checks.items():
-        if key in config and (not isinstance(config[key], kind) or isinstance(config[key], bool)):
-            raise ValueError(f"--config {path}: {key}: expected {'a string' if kind is str else 'an integer'}, "
+        if key in config and (not isinstance(config[key], kind) or (kind is not bool and isinstance(config[key], bool))):
+            raise ValueError(f"--config {path}: {key}: expected "
+                             f"{ {str: 'a string', int: 'an integer', bool: 'true or false'}[kind]}, "
                              f"got {config[key]!r}")
     if "map" in config and not os.path.isabs(config["map"]):
         beside = os.path.join(os.path.dirname(os.path.abspath(path)), config["map"])
@@ -381,6 +399,7 @@ def _resolve(args) -> dict:
         "seeds": pick("seeds", preset["seeds"]), "episodes": pick("episodes", preset["episodes"]),
         "root_seed": pick("root_seed", 0), "out": pick("out", "results"),
         "memory_budget": pick("memory_budget"), "chunk_agents": pick("chunk_agents"),
+        "keep_q": bool(pick("keep_q", False)),
         "config": config,
     }
     # the world: --env or --map on the command line win over the file's env or map
@@ -476,8 +495,9 @@ def _sweep(args) -> int:
         if index >= count:
             raise ValueError(f"--process-index: must be < --process-count = {count}, got {index}")
         key = jax.random.key(root_seed)
-        wanted = sweep_manifest(env, params, grid, seeds, episodes, key=key)
+        wanted = sweep_manifest(env, params, grid, seeds, episodes, key=key, keep_q=settings["keep_q"])
         finished = None if args.overwrite else results_lib.finished_result(out, wanted)
+        created = not os.path.exists(out)
         if finished is None:
             try:
                 os.makedirs(out, exist_ok=True)
@@ -509,9 +529,11 @@ def _sweep(args) -> int:
                       memory_budget=settings["memory_budget"], chunk_agents=settings["chunk_agents"],
                       progress=False if args.quiet else None, process_index=index, process_count=count,
                       metadata={k: v for k, v in metadata.items() if k != "command"},
-                      backend=args.backend)
+                      backend=args.backend, keep_q=settings["keep_q"])
     except ValueError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
+        if created and os.path.isdir(out) and not os.listdir(out):
+            os.rmdir(out)  # refused before anything was written: leave no empty folder behind
         return 2
     except OSError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err.strerror if err.filename is None and err.strerror else err}\n")
@@ -881,6 +903,32 @@ def _plot(args) -> int:
 LOWER_IS_BETTER = ("length", "collisions")
 
 
+def _export(args) -> int:
+    from .policies import export_policies
+    from .selection import parse_selection
+
+    try:
+        selection = parse_selection(args.select) if args.select else None
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav export: error: {err}\n")
+        return 2
+    ds = _load_saved(args.dir, "export")
+    if ds is None:
+        return 2
+    folder = args.dir if os.path.isdir(args.dir) else os.path.dirname(os.path.abspath(args.dir))
+    path = args.out or os.path.join(folder, f"policies.{args.fmt}")
+    try:
+        export_policies(ds, path, selection=selection, fmt=args.fmt)
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav export: error: {err}\n")
+        return 2
+    except OSError as err:
+        sys.stderr.write(f"jaxqnav export: error: {err}\n")
+        return 1
+    print(f"wrote {path}")
+    return 0
+
+
 def _summarize(args) -> int:
     import jaxqnav as jq
 
@@ -1041,6 +1089,8 @@ def _main(argv=None) -> int:
         return _plot(args)
     if args.command == "summarize":
         return _summarize(args)
+    if args.command == "export":
+        return _export(args)
     return _envs(args.verbose)
 
 
