@@ -163,6 +163,9 @@ def _parser() -> _Parser:
     sw.add_argument("--keep-q", dest="keep_q", action="store_true", default=None,
                     help="also store every agent's final and averaged Q-table (q, q_mean) in the results, for "
                          "`jaxqnav export` and jq.greedy_policy (memory: 8 bytes per state and action per agent)")
+    sw.add_argument("--log", metavar="KIND",
+                    help="also report each finished chunk and the learning curves to an experiment tracker: jsonl, "
+                         "csv or tensorboard (needs the tensorboard package), written under OUT/logs/KIND")
     sw.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
     hm = sub.add_parser("heatmap", help="success probability for every goal cell: random walkers, learned, optimal",
@@ -494,6 +497,17 @@ def _sweep(args) -> int:
         index = args.process_index if args.process_index is not None else jax.process_index()
         if index >= count:
             raise ValueError(f"--process-index: must be < --process-count = {count}, got {index}")
+        if args.log is not None:
+            from .tracking import KINDS
+
+            if args.log not in KINDS:
+                raise ValueError(f"--log: unknown logger {args.log!r}; valid: {', '.join(KINDS)}")
+            if args.log == "tensorboard":
+                import importlib.util
+
+                if importlib.util.find_spec("tensorboard") is None:
+                    raise ValueError("--log tensorboard: the tensorboard package is missing; pip install "
+                                     "'jaxqnav[tensorboard]' (or pip install tensorboard)")
         key = jax.random.key(root_seed)
         wanted = sweep_manifest(env, params, grid, seeds, episodes, key=key, keep_q=settings["keep_q"])
         finished = None if args.overwrite else results_lib.finished_result(out, wanted)
@@ -523,13 +537,18 @@ def _sweep(args) -> int:
         print(f"jaxqnav sweep: {env_label}, {n_configs} configurations x {seeds} seeds x {episodes} episodes "
               f"on {len(jax.local_devices())} {jax.default_backend()} device(s){share}")
     t0 = time.perf_counter()
+    logger = None
+    if args.log is not None:
+        from .tracking import make_logger
+
+        logger = make_logger(args.log, os.path.join(out, "logs", args.log))
     try:
         ds = jq.sweep(env, params, grid=grid, num_seeds=seeds, num_episodes=episodes,
                       key=key, out=out, overwrite=args.overwrite,
                       memory_budget=settings["memory_budget"], chunk_agents=settings["chunk_agents"],
                       progress=False if args.quiet else None, process_index=index, process_count=count,
                       metadata={k: v for k, v in metadata.items() if k != "command"},
-                      backend=args.backend, keep_q=settings["keep_q"])
+                      backend=args.backend, keep_q=settings["keep_q"], logger=logger)
     except ValueError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err}\n")
         if created and os.path.isdir(out) and not os.listdir(out):
@@ -538,6 +557,9 @@ def _sweep(args) -> int:
     except OSError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err.strerror if err.filename is None and err.strerror else err}\n")
         return 1
+    finally:
+        if logger is not None:
+            logger.close()
     elapsed = time.perf_counter() - t0
     if ds is None:
         if not args.quiet:

@@ -553,7 +553,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
           progress: bool | None = None, chunk_agents: int | None = None,
           process_index: int | None = None, process_count: int | None = None,
           per_seed_params: Mapping[str, np.ndarray] | None = None, metadata: Mapping[str, str] | None = None,
-          greedy_success: bool = True, greedy_trials: int = 100, backend: str = "auto"):
+          greedy_success: bool = True, greedy_trials: int = 100, backend: str = "auto", logger=None):
     """Train every configuration of ``grid`` x ``num_seeds`` seeds in one batch.
 
     Args:
@@ -598,6 +598,10 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
       metadata: extra string attributes stored in the manifest and the
         Dataset's attrs (not part of the sweep's identity; e.g. the CLI's
         config file).
+      logger: an experiment tracker (:class:`jaxqnav.tracking.Logger`, e.g.
+        ``jaxqnav.tracking.make_logger("csv", folder)``): ``log_chunk`` after each
+        chunk this call computes, ``log_sweep`` with the finished Dataset; it never
+        changes a result.
       greedy_success: record each agent's test phase at the end of training
         (:mod:`jaxqnav.greedy_success`): the probability that the greedy
         policy of its last table (``greedy_success``) and of its averaged
@@ -633,6 +637,12 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     _check_layout(tile, block_steps)
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
     per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
+    if logger is not None:
+        from .tracking import Logger
+
+        if not isinstance(logger, Logger):
+            raise ValueError(f"logger: {type(logger).__name__} has no log_chunk, log_sweep and close methods "
+                             "(see jaxqnav.tracking.Logger)")
     test_method = _test_method(env, params, names, values, greedy_success, greedy_trials)
     need_q = bool(keep_q) or test_method is not None
     for config_hp in hps:
@@ -693,21 +703,31 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     rate = _Rate()
     try:
         for i in todo:
+            t_chunk = time.perf_counter()
             part = _run_chunk(run, chunks[i], bar, rate, f"chunk {i + 1}/{num_chunks}")
             if store is not None:
                 store.write_chunk(i, part)
             else:
                 collected[i] = part
+            if logger is not None:  # after the chunk is safe: a logger's failure loses no work
+                from .tracking import chunk_record
+
+                logger.log_chunk(chunk_record(i, num_chunks, chunks[i][0][0], chunks[i][-1][1], part,
+                                              time.perf_counter() - t_chunk))
     finally:
         bar.close()
     if store is not None:
         if process_count > 1 and store.missing():
             return None
-        return store.load()
-    arrays = {k: np.concatenate([collected[i][k] for i in range(num_chunks)]) if num_chunks > 1
-              else collected[0][k] for k in collected[0]}
-    del collected
-    return store_lib.assemble_dataset(manifest, arrays)
+        ds = store.load()
+    else:
+        arrays = {k: np.concatenate([collected[i][k] for i in range(num_chunks)]) if num_chunks > 1
+                  else collected[0][k] for k in collected[0]}
+        del collected
+        ds = store_lib.assemble_dataset(manifest, arrays)
+    if logger is not None:
+        logger.log_sweep(ds)
+    return ds
 
 
 def _process_share(process_index, process_count, out) -> tuple[int, int]:

@@ -1,0 +1,107 @@
+"""jaxqnav.tracking: loggers called per chunk and per sweep, read back independently."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import jaxqnav as jq
+from jaxqnav import tracking
+from jaxqnav.cli import main
+
+
+def _sweep(logger=None, out=None):
+    env, params = jq.make("TeleportGrid-10x10")
+    return jq.sweep(env, params, grid={"alpha": [0.1, 0.5], "gamma": [0.9]}, num_seeds=3, num_episodes=12,
+                    hp=jq.HParams(epsilon=0.1, max_steps=20), chunk_agents=2, out=out, logger=logger,
+                    progress=False)
+
+
+class _Recorder:
+    def __init__(self):
+        self.chunks, self.sweeps, self.closed = [], [], False
+
+    def log_chunk(self, record):
+        self.chunks.append(dict(record))
+
+    def log_sweep(self, ds):
+        self.sweeps.append(ds)
+
+    def close(self):
+        self.closed = True
+
+
+def test_logging_never_changes_results_and_sees_every_chunk(tmp_path):
+    plain = _sweep()
+    rec = _Recorder()
+    logged = _sweep(rec, out=str(tmp_path / "run"))
+    for name in plain.data_vars:
+        np.testing.assert_array_equal(plain[name].values, logged[name].values, name)
+    assert [c["chunk"] for c in rec.chunks] == [0, 1, 2] and len(rec.sweeps) == 1
+    assert sum(c["agent_steps"] for c in rec.chunks) == int(plain["length"].sum())
+    assert [(c["agent_start"], c["agent_stop"]) for c in rec.chunks] == [(0, 2), (2, 4), (4, 6)]
+    # chunk 1 holds agents 2-3: config alpha=0.1 seed 2 and alpha=0.5 seed 0
+    by_hand = np.concatenate([plain["success"].values[0, 0, 2:], plain["success"].values[1, 0, :1]])
+    assert rec.chunks[1]["mean_success"] == pytest.approx(float(by_hand.mean()))
+    # a resumed sweep computes (and logs) nothing more
+    again = _Recorder()
+    _sweep(again, out=str(tmp_path / "run"))
+    assert again.chunks == [] and len(again.sweeps) == 1
+
+
+def _curves_by_hand(ds):
+    mean = ds["success"].astype(float).mean("seed")
+    return {(float(a), e): float(mean.sel(alpha=a, gamma=0.9)[e]) for a in ds["alpha"].values
+            for e in range(ds.sizes["episode"])}
+
+
+def test_jsonl_and_csv_curves_are_the_seed_means(tmp_path):
+    ds = _sweep()
+    expected = _curves_by_hand(ds)
+    for kind in ("jsonl", "csv"):
+        logger = tracking.make_logger(kind, str(tmp_path / kind))
+        _sweep(logger)
+        logger.close()
+        if kind == "jsonl":
+            rows = [json.loads(line) for line in (tmp_path / kind / "curves.jsonl").read_text().splitlines()]
+            chunks = [json.loads(line) for line in (tmp_path / kind / "chunks.jsonl").read_text().splitlines()]
+        else:
+            with open(tmp_path / kind / "curves.csv") as f:
+                rows = list(csv.DictReader(f))
+            with open(tmp_path / kind / "chunks.csv") as f:
+                chunks = list(csv.DictReader(f))
+        got = {(float(r["alpha"]), int(r["episode"])): float(r["success"]) for r in rows}
+        assert got.keys() == expected.keys()
+        assert all(got[k] == pytest.approx(v) for k, v in expected.items())
+        assert len(chunks) == 3
+
+
+def test_tensorboard_events_read_back_with_tensorboards_reader(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    logger = tracking.make_logger("tensorboard", str(tmp_path / "tb"))
+    ds = _sweep(logger)
+    logger.close()
+    acc = EventAccumulator(str(tmp_path / "tb"))
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert "success/alpha=0.1,gamma=0.9" in tags and "chunk/agent_steps" in tags
+    expected = _curves_by_hand(ds)
+    got = [(e.step, e.value) for e in acc.Scalars("success/alpha=0.5,gamma=0.9")]
+    assert [s for s, _ in got] == list(range(12))
+    assert all(v == pytest.approx(expected[(0.5, s)], abs=1e-6) for s, v in got)
+    assert sum(e.value for e in acc.Scalars("chunk/agent_steps")) == int(ds["length"].sum())
+
+
+def test_bad_loggers(tmp_path, capsys):
+    with pytest.raises(ValueError, match="logger: object has no log_chunk"):
+        _sweep(object())
+    with pytest.raises(ValueError, match="--log: unknown logger 'wandb'; valid: jsonl, csv, tensorboard"):
+        tracking.make_logger("wandb", str(tmp_path))
+    out = tmp_path / "cli"
+    assert main(["sweep", "--preset", "smoke", "--out", str(out), "--log", "mlflow", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "--log: unknown logger 'mlflow'" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
