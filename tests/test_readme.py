@@ -29,11 +29,25 @@ def test_marked_blocks_exist():
 
 
 @pytest.mark.parametrize("index", range(len(marked_blocks(README.read_text()))))
-def test_marked_block_runs(index):
+def test_marked_block_runs(index, tmp_path, monkeypatch):
+    from jaxqnav.envs import registry
+
     code = marked_blocks(README.read_text())[index]
+    if "gymnasium" in code:
+        pytest.importorskip("gymnasium")
+    monkeypatch.chdir(tmp_path)  # files a block writes land in a fresh folder
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # a block's register() stays here
     namespace: dict = {}
     exec(compile(code, f"README.md block {index}", "exec"), namespace)
     planning = namespace.get("planning")
+    if "from_gymnasium" in code:  # FrozenLake through Gymnasium: the value jq.envs.frozen_lake() gives
+        model = namespace["model"]
+        assert round(float(namespace["jq"].planning.value_iteration(model, gamma=0.99).v[0]), 3) == 0.542
+    if "export_policies" in code:
+        assert (tmp_path / "policies.npz").exists() and (tmp_path / "logs" / "curves.csv").exists()
+        assert namespace["policies"]["policy"].dims == ("alpha", "seed", "state")
+    if "register(" in code:
+        assert namespace["env"].name == "Corridor-v0" and namespace["env"].num_states == 36
     if "frozen_lake()" in code:  # the tabular block: the value its comment quotes
         assert round(float(planning.value_iteration(namespace["model"], gamma=0.99).v[0]), 3) == 0.542
     if "StaticGrid-20x20" in code:  # the planners' block: its shortest paths, 29.56 and 31.90
