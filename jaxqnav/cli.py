@@ -165,7 +165,8 @@ def _parser() -> _Parser:
                          "`jaxqnav export` and jq.greedy_policy (memory: 8 bytes per state and action per agent)")
     sw.add_argument("--log", metavar="KIND",
                     help="also report each finished chunk and the learning curves to an experiment tracker: jsonl, "
-                         "csv or tensorboard (needs the tensorboard package), written under OUT/logs/KIND")
+                         "csv, tensorboard or wandb (offline unless WANDB_MODE says otherwise; each of the last two "
+                         "needs its package), written under OUT/logs/KIND")
     sw.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors (no progress bar)")
 
     hm = sub.add_parser("heatmap", help="success probability for every goal cell: random walkers, learned, optimal",
@@ -498,16 +499,16 @@ def _sweep(args) -> int:
         if index >= count:
             raise ValueError(f"--process-index: must be < --process-count = {count}, got {index}")
         if args.log is not None:
-            from .tracking import KINDS
+            import importlib.util
+
+            from .tracking import EXTRAS, KINDS
 
             if args.log not in KINDS:
                 raise ValueError(f"--log: unknown logger {args.log!r}; valid: {', '.join(KINDS)}")
-            if args.log == "tensorboard":
-                import importlib.util
-
-                if importlib.util.find_spec("tensorboard") is None:
-                    raise ValueError("--log tensorboard: the tensorboard package is missing; pip install "
-                                     "'jaxqnav[tensorboard]' (or pip install tensorboard)")
+            extra = EXTRAS[args.log]
+            if extra is not None and importlib.util.find_spec(extra) is None:
+                raise ValueError(f"--log {args.log}: the {extra} package is missing; pip install "
+                                 f"'jaxqnav[{extra}]' (or pip install {extra})")
         key = jax.random.key(root_seed)
         wanted = sweep_manifest(env, params, grid, seeds, episodes, key=key, keep_q=settings["keep_q"])
         finished = None if args.overwrite else results_lib.finished_result(out, wanted)

@@ -15,6 +15,11 @@ Built in (:func:`make_logger`, ``jaxqnav sweep --log KIND``), each writing under
   ``pip install "jaxqnav[tensorboard]"``): scalars ``chunk/<field>`` at step = chunk index and
   ``<metric>/<configuration>`` at step = episode, one tag per configuration
   (``success/alpha=0.1,gamma=0.95``).
+* ``"wandb"``: a Weights & Biases run (``pip install "jaxqnav[wandb]"``), the same keys, the
+  chunk fields against ``chunk`` and the curves against ``episode`` (``define_metric``), the
+  sweep's grid, base hyperparameters and env in the run's config. Offline unless ``WANDB_MODE``
+  says otherwise (files under the folder; ``wandb sync`` uploads them), so a sweep never waits on
+  the network or a login prompt.
 """
 
 from __future__ import annotations
@@ -28,9 +33,9 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 import numpy as np
 
 __all__ = ["Logger", "make_logger", "chunk_record", "curve_records", "JsonLinesLogger", "CsvLogger",
-           "TensorBoardLogger", "KINDS"]
+           "TensorBoardLogger", "WandbLogger", "KINDS", "EXTRAS"]
 
-KINDS = ("jsonl", "csv", "tensorboard")
+KINDS = ("jsonl", "csv", "tensorboard", "wandb")
 CURVE_METRICS = ("success", "return", "length", "collisions")
 
 
@@ -178,6 +183,61 @@ class TensorBoardLogger(_FileLogger):
             self._writer.close()
 
 
+class WandbLogger(_FileLogger):
+    """A Weights & Biases run under ``folder`` (see the module docstring)."""
+
+    def __init__(self, folder: str, project: str = "jaxqnav"):
+        try:
+            import wandb
+        except ImportError:
+            raise ValueError("--log wandb: the wandb package is missing; pip install 'jaxqnav[wandb]' "
+                             "(or pip install wandb)") from None
+        super().__init__(folder)
+        self._wandb, self._project, self._run = wandb, project, None
+
+    def _start(self):
+        if self._run is None:
+            mode = os.environ.get("WANDB_MODE", "offline")
+            self._run = self._wandb.init(project=self._project, dir=os.path.dirname(self._path("x")), mode=mode,
+                                         reinit="create_new")
+            self._run.define_metric("chunk")
+            self._run.define_metric("chunk/*", step_metric="chunk")
+            self._run.define_metric("episode")
+            for m in CURVE_METRICS:
+                self._run.define_metric(f"{m}/*", step_metric="episode")
+        return self._run
+
+    def log_chunk(self, record):
+        run = self._start()
+        run.log({"chunk": record["chunk"], **{f"chunk/{k}": v for k, v in record.items()
+                                              if k != "chunk" and isinstance(v, (int, float))}})
+
+    def log_sweep(self, ds):
+        run = self._start()
+        dims = [d for d in ds["success"].dims if d not in ("seed", "episode")]
+        run.config.update({"env": ds.attrs.get("env", ""), "grid": {d: ds[d].values.tolist() for d in dims},
+                           "base_hparams": ds.attrs.get("base_hparams", ""),
+                           "num_seeds": int(ds.sizes["seed"]), "num_episodes": int(ds.sizes["episode"])},
+                          allow_val_change=True)
+        rows = curve_records(ds)
+        for e in range(ds.sizes["episode"]):
+            values = {"episode": e}
+            for row in rows:
+                if row["episode"] == e:
+                    label = _label({d: row[d] for d in dims})
+                    values.update({f"{m}/{label}": row[m] for m in CURVE_METRICS if m in row})
+            run.log(values)
+
+    def close(self):
+        if self._run is not None:
+            self._run.finish()
+            self._run = None
+
+
+# the optional extra each kind needs (None: built in)
+EXTRAS = {"jsonl": None, "csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}
+
+
 def make_logger(kind: str, folder: str) -> Logger:
     """A built-in logger of ``kind`` (one of :data:`KINDS`) writing under ``folder``.
 
@@ -185,7 +245,7 @@ def make_logger(kind: str, folder: str) -> Logger:
       ValueError: an unknown kind (listing them), or a kind whose package is missing (naming
         the extra to install).
     """
-    loggers = {"jsonl": JsonLinesLogger, "csv": CsvLogger, "tensorboard": TensorBoardLogger}
+    loggers = {"jsonl": JsonLinesLogger, "csv": CsvLogger, "tensorboard": TensorBoardLogger, "wandb": WandbLogger}
     if kind not in loggers:
         raise ValueError(f"--log: unknown logger {kind!r}; valid: {', '.join(KINDS)}")
     return loggers[kind](folder)

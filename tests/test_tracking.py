@@ -98,10 +98,68 @@ def test_tensorboard_events_read_back_with_tensorboards_reader(tmp_path):
 def test_bad_loggers(tmp_path, capsys):
     with pytest.raises(ValueError, match="logger: object has no log_chunk"):
         _sweep(object())
-    with pytest.raises(ValueError, match="--log: unknown logger 'wandb'; valid: jsonl, csv, tensorboard"):
-        tracking.make_logger("wandb", str(tmp_path))
+    with pytest.raises(ValueError, match="--log: unknown logger 'mlflow'; valid: jsonl, csv, tensorboard, wandb"):
+        tracking.make_logger("mlflow", str(tmp_path))
     out = tmp_path / "cli"
     assert main(["sweep", "--preset", "smoke", "--out", str(out), "--log", "mlflow", "-q"]) == 2
     err = capsys.readouterr().err
     assert "--log: unknown logger 'mlflow'" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def read_wandb_records(path):
+    """The protobuf records of a W&B run file (``run-*.wandb``), read here from its format: a
+    7-byte header (``:W&B``, a 2-byte magic, a version byte), then LevelDB-log blocks of 32 KiB
+    holding records (4-byte checksum, 2-byte length, 1-byte type: 1 full, 2 first, 3 middle,
+    4 last)."""
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    data = open(path, "rb").read()
+    assert data[:4] == b":W&B"
+    pos, block, out, pending = 7, 32768, [], b""
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:  # a block's tail too short for a header is padding
+            pos += block - pos % block
+            continue
+        length, kind = int.from_bytes(data[pos + 4:pos + 6], "little"), data[pos + 6]
+        chunk = data[pos + 7:pos + 7 + length]
+        pos += 7 + length
+        if kind == 1:
+            out.append(chunk)
+        elif kind == 2:
+            pending = chunk
+        elif kind == 3:
+            pending += chunk
+        elif kind == 4:
+            out.append(pending + chunk)
+    records = []
+    for raw in out:
+        r = pb.Record()
+        r.ParseFromString(raw)
+        records.append(r)
+    return records
+
+
+def test_wandb_offline_run_read_back(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    logger = tracking.make_logger("wandb", str(tmp_path / "wb"))
+    ds = _sweep(logger)
+    logger.close()
+    (path,) = (tmp_path / "wb").glob("wandb/offline-run-*/run-*.wandb")
+    history = []
+    config = {}
+    for r in read_wandb_records(path):
+        if r.WhichOneof("record_type") == "history":
+            history.append({"/".join(i.nested_key) or i.key: json.loads(i.value_json) for i in r.history.item})
+        if r.WhichOneof("record_type") == "config":
+            config.update({i.key: json.loads(i.value_json) for i in r.config.update})
+    chunks = [h for h in history if "chunk/agent_steps" in h]
+    assert [h["chunk"] for h in chunks] == [0, 1, 2]
+    assert sum(h["chunk/agent_steps"] for h in chunks) == int(ds["length"].sum())
+    expected = _curves_by_hand(ds)
+    curve = {h["episode"]: h["success/alpha=0.5,gamma=0.9"] for h in history if "episode" in h}
+    assert sorted(curve) == list(range(12))
+    assert all(curve[e] == pytest.approx(expected[(0.5, e)]) for e in curve)
+    assert config["grid"] == {"alpha": [0.1, 0.5], "gamma": [0.9]} and config["env"] == "TeleportGrid-10x10-v0"
