@@ -577,7 +577,7 @@ def _sweep(args) -> int:
     from .results import save_netcdf
 
     try:
-        save_netcdf(ds, nc_path)
+        save_netcdf(ds, nc_path, command=ds.attrs["command"])
         save_figure(_figure(ds, grid, optima=optima), png_path, bbox_inches="tight")
     except OSError as err:
         sys.stderr.write(f"jaxqnav sweep: error: could not write {out}: {err.strerror or err} "
@@ -1060,7 +1060,7 @@ def _heatmap(args) -> int:
     from .plotting import save_figure, success_heatmaps
     from .results import save_netcdf
 
-    save_netcdf(ds, nc_path, compress=False)
+    save_netcdf(ds, nc_path, compress=False, command=ds.attrs["command"])
     save_figure(success_heatmaps(ds), png_path, bbox_inches="tight")
     if not args.quiet:
         first = ds["success"].isel(policy=0, max_steps=0)

@@ -48,9 +48,14 @@ def write_atomic(path: str, write) -> None:
             os.remove(tmp)
 
 
-def save_netcdf(ds, path: str, compress: bool = True) -> None:
+def save_netcdf(ds, path: str, compress: bool = True, command: str | None = None) -> None:
     """Write an ``xarray.Dataset`` to ``path`` (netCDF4, zlib level 4 when
-    ``compress``) atomically."""
+    ``compress``) atomically, self-described (:func:`jaxqnav.metadata.describe`:
+    units, long names, ``Conventions``, ``history`` with ``command`` or the
+    process's command line, versions and git revision)."""
+    from .metadata import describe
+
+    ds = describe(ds, command)
     encoding = {name: {"zlib": True, "complevel": 4} for name in ds.data_vars} if compress else None
     write_atomic(path, lambda p: ds.to_netcdf(p, engine="netcdf4", encoding=encoding))
 

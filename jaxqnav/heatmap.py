@@ -45,7 +45,7 @@ then the trial.
 
 from __future__ import annotations
 
-import dataclasses
+import json
 import functools
 from typing import NamedTuple, Sequence
 
@@ -60,6 +60,7 @@ from .evaluation import _evaluate_impl, greedy_policy
 from .greedy_success import greedy_success_probability
 from .backends import resolve_backend
 from .hparams import HPARAM_FIELDS, HParams, validate_hparams, variant_of
+from .results import env_attrs
 from .sweeping import run_batch, seed_key
 
 __all__ = ["POLICIES", "TABLES", "success_heatmap", "bootstrap_interval", "wilson_interval", "goal_cells",
@@ -554,19 +555,20 @@ def _heatmap_dataset(setup: _Setup, maps: _Maps, policies) -> "xr.Dataset":
         },
         coords=coords,
         attrs={
-            "env": getattr(env, "name", type(env).__name__),
-            "env_spec": str(dataclasses.asdict(spec)),
+            # the env's id, class, spec and base params as JSON (jq.make_from rebuilds the world;
+            # each cell's goal is its row and col)
+            **env_attrs(env, params),
             "start": [int(v) for v in np.asarray(params.start)],
             "exact": int(setup.exact),
-            "masked_unreachable_goals": str(masked),
+            "masked_unreachable_goals": json.dumps(masked),
             "num_seeds": setup.num_seeds, "num_episodes": budgets if setup.budget_dim else budgets[0],
             "num_trials": setup.num_trials,
             "table": setup.table,
             "table_meaning": ("the average of the per-episode Q-tables (seed 003's test phase)"
                               if setup.table == "mean" else "the last Q-table"),
-            "hparams": str({f: (np.asarray(getattr(hp, f)).item()) for f in HPARAM_FIELDS}),
+            "hparams": json.dumps({f: (np.asarray(getattr(hp, f)).item()) for f in HPARAM_FIELDS}),
             "definition": "P(reach the goal cell from the start within max_steps steps)",
-            "policies_meaning": str({p: _POLICY_MEANING[p] for p in policies}),
+            "policies_meaning": json.dumps({p: _POLICY_MEANING[p] for p in policies}),
         },
     )
     ds["success"].attrs["long_name"] = "success probability"

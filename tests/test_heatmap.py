@@ -1,5 +1,6 @@
 """success_heatmap: layout, exact vs Monte Carlo, masking, intervals, bad input."""
 
+import json
 import math
 
 import numpy as np
@@ -92,7 +93,7 @@ def test_static_map_unreachable_goals_are_masked_and_reported():
                             policies=("random", "optimal"))
     s = ds["success"].sel(policy="optimal", max_steps=10).values
     assert s[0, 1] == pytest.approx(1.0) and np.isnan(s[0, 3]) and np.isnan(s[2, 0])  # wall cell and walled-off
-    assert "(0, 3)" in ds.attrs["masked_unreachable_goals"]
+    assert [0, 3] in json.loads(ds.attrs["masked_unreachable_goals"])
 
 
 @pytest.mark.slow
