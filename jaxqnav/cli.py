@@ -122,7 +122,9 @@ def _parser() -> _Parser:
                     help="a TOML file with any of these settings (keys: " + ", ".join(CONFIG_KEYS[:-1]) +
                          "; and a [set] table of NAME = [values]); flags given here override it; stored in "
                          "the manifest")
-    sw.add_argument("--env", help="registered environment id (see `jaxqnav envs`)")
+    sw.add_argument("--env", help="registered environment id (see `jaxqnav envs`), or MODULE:ID / MODULE:FACTORY: "
+                                  "import MODULE (from the working folder too), then an id it registered or a "
+                                  "function of it returning (env, params)")
     _map_flags(sw)
     sw.add_argument("--set", dest="set", action="append", default=None, metavar="NAME=V1,V2",
                     help="sweep any HParams field (alpha, gamma, epsilon, temperature, max_steps, exploration, rule, "
@@ -443,8 +445,48 @@ def _make_env(settings):
     if settings.get("map") is not None:
         env, params = jq.make("Grid", map=settings["map"], **spec_overrides)
         return env, params, f"Grid from {settings['map']}"
+    if ":" in str(settings["env"]):
+        env, params = _env_from_module(settings["env"], spec_overrides)
+        return env, params, settings["env"]
     env, params = jq.make(settings["env"], **spec_overrides)
     return env, params, settings["env"]
+
+
+def _env_from_module(text: str, overrides: dict):
+    """``--env MODULE:NAME``: import MODULE (from the working folder too, as ``python -m``
+    does), then NAME is an id it registered (``jaxqnav.envs.register``) or a function
+    returning ``(env, params)`` (called with the spec overrides given on the command line)."""
+    import importlib
+
+    import jaxqnav as jq
+    from .envs import registry
+    from .envs.contract import Environment
+
+    module_name, _, name = str(text).partition(":")
+    if not module_name or not name:
+        raise ValueError(f"--env: {text!r}: expected MODULE:ID or MODULE:FACTORY")
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(f"--env: cannot import module {module_name!r} ({type(err).__name__}: {err})") from None
+    if name in registry.registered() or name in registry.aliases():
+        return jq.make(name, **overrides)
+    factory = getattr(module, name, None)
+    if not callable(factory):
+        raise ValueError(f"--env: {name!r} is neither an id registered by {module_name!r} nor a function in it "
+                         f"(registered ids: {sorted(registry.registered())})")
+    try:
+        made = factory(**overrides)
+    except TypeError as err:
+        raise ValueError(f"--env: {text}({', '.join(f'{k}={v!r}' for k, v in overrides.items())}) failed: "
+                         f"{err}") from None
+    if not (isinstance(made, tuple) and len(made) == 2 and isinstance(made[0], Environment)):
+        raise ValueError(f"--env: {text} returned {type(made).__name__}, not (env, params) with a jaxqnav "
+                         "environment")
+    made[0].validate_params(made[1])
+    return made
 
 
 def _grid_of(raw: dict, env, params) -> dict:

@@ -470,3 +470,47 @@ def test_version_and_short_quiet(capsys):
         with pytest.raises(SystemExit):
             main([command, "--help"])
         assert "-q, --quiet" in capsys.readouterr().out, command
+
+
+_MY_ENVS = '''
+import jaxqnav as jq
+from jaxqnav.envs import GridWorld, register
+
+register("Corridor-v0", GridWorld, dict(height=3, width=12, n_obstacles=0, connectivity=4, motion="static"),
+         lambda spec: {"start": (1, 0), "goal": (1, 11)}, "a 3 x 12 corridor")
+
+
+def small_room(connectivity=4):
+    return jq.make("Grid", map="S...\\n....\\n...G\\n", connectivity=connectivity)
+
+
+def not_an_env():
+    return 42
+'''
+
+
+def test_your_own_env_on_the_cli(tmp_path, monkeypatch, capsys):
+    import sys as _sys
+
+    from jaxqnav.envs import registry
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my_envs_for_cli.py").write_text(_MY_ENVS)
+    monkeypatch.delitem(_sys.modules, "my_envs_for_cli", raising=False)
+    smoke = ["--alpha", "0.5", "--gamma", "0.9", "--epsilon", "0.1", "--max-steps", "30", "--seeds", "2",
+             "--episodes", "5", "-q"]
+    assert main(["sweep", "--env", "my_envs_for_cli:Corridor-v0", "--out", "a", *smoke]) == 0
+    ds = xr.load_dataset("a/sweep.nc")
+    assert ds.attrs["env"] == "Corridor-v0" and json.loads(ds.attrs["env_spec"])["width"] == 12
+    assert main(["sweep", "--env", "my_envs_for_cli:small_room", "--connectivity", "8", "--out", "b", *smoke]) == 0
+    assert json.loads(xr.load_dataset("b/sweep.nc").attrs["env_spec"])["connectivity"] == 8
+    capsys.readouterr()
+    for env, message in (("no_such_module_here:X", "cannot import module 'no_such_module_here'"),
+                         ("my_envs_for_cli:Missing-v0", "neither an id registered by 'my_envs_for_cli'"),
+                         ("my_envs_for_cli:not_an_env", "returned int, not (env, params)"),
+                         ("my_envs_for_cli:", "expected MODULE:ID or MODULE:FACTORY")):
+        assert main(["sweep", "--env", env, "--out", "c", *smoke]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "c").exists()
