@@ -163,3 +163,16 @@ def test_wandb_offline_run_read_back(tmp_path, monkeypatch):
     assert sorted(curve) == list(range(12))
     assert all(curve[e] == pytest.approx(expected[(0.5, e)]) for e in curve)
     assert config["grid"] == {"alpha": [0.1, 0.5], "gamma": [0.9]} and config["env"] == "TeleportGrid-10x10-v0"
+
+
+@pytest.mark.parametrize("kind", ["tensorboard", "wandb"])
+def test_a_missing_extra_is_named(kind, tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == kind else real(name, *a))
+    out = tmp_path / "run"
+    assert main(["sweep", "--preset", "smoke", "--out", str(out), "--log", kind, "-q"]) == 2
+    err = capsys.readouterr().err
+    assert f"the {kind} package is missing; pip install 'jaxqnav[{kind}]'" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
