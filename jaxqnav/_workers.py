@@ -103,14 +103,25 @@ class WorkerPool:
                     return
                 results[i] = value
 
-        threads = [threading.Thread(target=drive, args=(w,)) for w in range(min(self.size, len(tasks)))]
+        threads = [threading.Thread(target=drive, args=(w,), daemon=True) for w in range(min(self.size, len(tasks)))]
         for t in threads:
             t.start()
-        for t in threads:
-            t.join()
+        try:
+            for t in threads:
+                t.join()
+        except KeyboardInterrupt:  # Ctrl-C: the workers (which ignore it) stop now, not after their task
+            self.kill()
+            raise
         if errors:
             raise errors[0]
         return results
+
+    def kill(self) -> None:
+        """Stop every worker at once (their tasks are lost)."""
+        for proc in self.procs:
+            proc.kill()
+            proc.wait()
+        self.procs = []
 
     def close(self) -> None:
         for proc in self.procs:
@@ -138,7 +149,7 @@ def get_pool(n: int) -> WorkerPool:
     """The shared pool with ``n`` workers (restarted if the size changes)."""
     global _POOL
     with _LOCK:
-        if _POOL is None or _POOL.size != n or any(p.poll() is not None for p in _POOL.procs):
+        if _POOL is None or _POOL.size != n or not _POOL.procs or any(p.poll() is not None for p in _POOL.procs):
             if _POOL is not None:
                 _POOL.close()
             _POOL = WorkerPool(n)
@@ -166,6 +177,11 @@ def _resolve(name: str):
 
 
 def _serve() -> None:
+    import signal
+
+    # Ctrl-C reaches the whole process group: the parent handles it (and stops the workers),
+    # so a worker prints no traceback of its own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     core = os.environ.get("JAXQNAV_WORKER_CORE")
     if core is not None and hasattr(os, "sched_setaffinity"):
         try:

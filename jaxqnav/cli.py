@@ -575,10 +575,15 @@ def _sweep(args) -> int:
     if finished is not None:
         return _report_finished(args, finished, grid, optima, png_path, env_id, n_configs, seeds, episodes)
 
+    before = None if args.overwrite else _chunk_status(out)
     if not args.quiet:
         share = f", process {index} of {count}" if count > 1 else ""
         print(f"jaxqnav sweep: {env_label}, {n_configs} configurations x {seeds} seeds x {episodes} episodes "
               f"on {len(jax.local_devices())} {jax.default_backend()} device(s){share}")
+        if before is not None and before[0]:
+            print(f"resuming: {before[0]} of {before[1]} chunks are already in {out}")
+        print("compiling the training program (the progress bar moves once the first block is trained) ...",
+              flush=True)
     t0 = time.perf_counter()
     logger = None
     if args.log is not None:
@@ -600,6 +605,11 @@ def _sweep(args) -> int:
     except OSError as err:
         sys.stderr.write(f"jaxqnav sweep: error: {err.strerror if err.filename is None and err.strerror else err}\n")
         return 1
+    except KeyboardInterrupt:
+        status = _chunk_status(out)
+        kept = f"{status[0]} of {status[1]} chunks kept in {out}" if status else "no chunk was finished"
+        sys.stderr.write(f"\njaxqnav sweep: interrupted: {kept}; run the same command again to resume\n")
+        return 130
     finally:
         if logger is not None:
             logger.close()
@@ -629,6 +639,8 @@ def _sweep(args) -> int:
     if not args.quiet:
         print(f"trained {ds['length'].size // episodes} agents, {steps:,} agent-steps in {elapsed:.1f} s "
               f"({steps / elapsed / 1e6:.1f} M agent-steps/s, compile and any resumed chunks included)")
+        if before is not None and before[0]:
+            print(f"resumed: {before[0]} of {before[1]} chunks came from the earlier run")
     lines = _summary(ds, grid, optima=optima, echo=False)  # also fills the optima cache for a re-run
     optima.set_report(lines)
     if not args.quiet:
@@ -636,6 +648,20 @@ def _sweep(args) -> int:
         print(f"wrote {nc_path} and {png_path} (chunks in {os.path.join(out, 'chunks')})")
     optima.save()
     return 0
+
+
+def _chunk_status(out: str):
+    """``(done, total)`` chunks of the sweep folder ``out``, or None where it holds no sweep."""
+    from . import results as results_lib
+
+    try:
+        with open(os.path.join(out, results_lib.MANIFEST), encoding="utf-8") as f:
+            manifest = json.load(f)
+        store = results_lib.SweepStore(out, manifest)
+        total = store.num_chunks
+        return total - len(store.missing()), total
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _report_finished(args, nc_path, grid, optima, png_path, env_id, n_configs, seeds, episodes) -> int:
@@ -1130,9 +1156,30 @@ def _heatmap(args) -> int:
     return 0
 
 
+def _redeliver_interrupts() -> None:
+    """A Ctrl-C that lands inside a callback Python cannot raise from (a garbage-collector hook
+    of JAX's) is printed as "Exception ignored" and lost; deliver it to the main thread instead,
+    where :func:`main` turns it into one line."""
+    import _thread
+
+    default = sys.unraisablehook
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            _thread.interrupt_main()
+        else:
+            default(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def main(argv=None) -> int:
+    _redeliver_interrupts()
     try:
         return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C outside a sweep's chunks: one line, no traceback
+        sys.stderr.write("\njaxqnav: interrupted\n")
+        return 130
     except BrokenPipeError:  # e.g. `jaxqnav summarize DIR | head`: the reader left
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

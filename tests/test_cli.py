@@ -514,3 +514,32 @@ def test_your_own_env_on_the_cli(tmp_path, monkeypatch, capsys):
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1, err
         assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_is_one_line_and_the_rerun_resumes(tmp_path):
+    import signal
+    import sys as _sys
+    import time
+
+    out = tmp_path / "run"
+    cmd = [_sys.executable, "-m", "jaxqnav.cli", "sweep", "--preset", "smoke", "--episodes", "3000", "--seeds", "64",
+           "--chunk-agents", "16", "--backend", "jax", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "chunks").glob("*.nc.sha256"))) < 2:
+        time.sleep(0.5)
+    assert proc.poll() is None, "the sweep finished before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    kept = [line for line in stderr.replace("\r", "\n").splitlines() if "interrupted" in line]
+    assert len(kept) == 1 and "chunks kept in" in kept[0] and "run the same command again to resume" in kept[0]
+    done = int(kept[0].split("interrupted: ")[1].split(" of ")[0])
+    assert done >= 2
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"resuming: {done} of 8 chunks are already in" in again.stdout
+    assert f"resumed: {done} of 8 chunks came from the earlier run" in again.stdout
+    assert "compiling the training program" in again.stdout
