@@ -210,7 +210,11 @@ def _parser() -> _Parser:
                                     "mean and 95% band over seeds), sensitivity.png (final metric against each "
                                     "swept value) and, when two numeric values are swept, param_heatmaps.png. "
                                     "Exact optima are drawn where the sweep's folder has them (optima.json).")
-    pl.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --out DIR) or a results file")
+    pl.add_argument("dir", metavar="DIR", nargs="+",
+                    help="a sweep folder (jaxqnav sweep --out DIR) or a results file; several folders of one sweep "
+                         "(e.g. one per process) are merged as jq.load merges them")
+    pl.add_argument("--select", metavar="NAME=VALUE,...",
+                    help="draw only these cells, e.g. alpha=0.1 (the named dims are fixed; default: every cell)")
     pl.add_argument("--metric", default="success", help="metric of the sensitivity and heatmap panels "
                                                           "(success, return, length, collisions; default success)")
     pl.add_argument("--window", type=_window,
@@ -224,9 +228,14 @@ def _parser() -> _Parser:
                                     "(IQM) over seeds of each run's final-window score, each with a 95% "
                                     "stratified-bootstrap interval (jaxqnav.summarize), best first (the "
                                     "highest success or return, the shortest length, the fewest collisions).")
-    sm.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --out DIR) or a results file")
+    sm.add_argument("dir", metavar="DIR", nargs="+",
+                    help="a sweep folder (jaxqnav sweep --out DIR) or a results file; several folders of one sweep "
+                         "are merged")
     sm.add_argument("--metric", default="success",
-                    help="success, return, length or collisions (default: success)")
+                    help="success, return, length or collisions (the last episodes of training), or "
+                         "greedy_success / greedy_success_mean (the test phase on the last / averaged table) "
+                         "(default: success)")
+    sm.add_argument("--select", metavar="NAME=VALUE,...", help="only these cells, e.g. alpha=0.1")
     sm.add_argument("--window", type=_window,
                     help="final episodes each run's score averages: an integer, or a fraction in (0, 1] "
                          "(default: the last tenth)")
@@ -239,7 +248,9 @@ def _parser() -> _Parser:
                                     "policy_probabilities_*: uniform over tied actions, as the test phase breaks "
                                     "ties) of the selected cells of a sweep run with --keep-q, with the dims, "
                                     "coordinates, action names and the env's spec and params.")
-    ex.add_argument("dir", metavar="DIR", help="a sweep folder (jaxqnav sweep --keep-q --out DIR) or a results file")
+    ex.add_argument("dir", metavar="DIR", nargs="+",
+                    help="a sweep folder (jaxqnav sweep --keep-q --out DIR) or a results file; several folders of "
+                         "one sweep are merged")
     ex.add_argument("--select", metavar="NAME=VALUE,...",
                     help="cells to export, e.g. alpha=0.1,epsilon=0.1 (default: every cell)")
     ex.add_argument("--format", dest="fmt", choices=("npz", "json"), default="npz",
@@ -650,6 +661,20 @@ def _sweep(args) -> int:
     return 0
 
 
+def _selected(ds, text, command: str):
+    """``ds`` at the cells of ``--select`` (or ``ds`` when none is given), or None after a
+    one-line error."""
+    if not text:
+        return ds
+    from .selection import parse_selection, select
+
+    try:
+        return select(ds, parse_selection(text))
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav {command}: error: {err}\n")
+        return None
+
+
 def _chunk_status(out: str):
     """``(done, total)`` chunks of the sweep folder ``out``, or None where it holds no sweep."""
     from . import results as results_lib
@@ -872,14 +897,20 @@ def _envs(verbose: bool = False) -> int:
 
 
 # ------------------------------------------------------------- plot, summarize
-def _load_saved(path: str, command: str):
-    """The Dataset of a saved sweep (sweep.nc, a folder's chunks, a file), or
-    None after printing a one-line error."""
+def _load_saved(path, command: str):
+    """The Dataset of a saved sweep (sweep.nc, a folder's chunks, a file, or a list of
+    folders of one sweep, merged), or None after printing a one-line error."""
     import jaxqnav as jq
 
-    target = path
-    if os.path.isdir(path) and os.path.isfile(os.path.join(path, "sweep.nc")):
-        target = os.path.join(path, "sweep.nc")
+    paths = [path] if isinstance(path, str) else list(path)
+    if len(paths) == 1:
+        path = paths[0]
+        target = path
+        if os.path.isdir(path) and os.path.isfile(os.path.join(path, "sweep.nc")):
+            target = os.path.join(path, "sweep.nc")
+    else:
+        path = " ".join(paths)
+        target = paths
     try:
         ds = jq.load(target)
     except (ValueError, FileNotFoundError, OSError) as err:
@@ -924,6 +955,9 @@ def _plot(args) -> int:
     ds = _load_saved(args.dir, "plot")
     if ds is None:
         return 2
+    ds = _selected(ds, args.select, "plot")
+    if ds is None:
+        return 2
     if args.metric not in ("success", "return", "length", "collisions") or args.metric not in ds:
         sys.stderr.write(f"jaxqnav plot: error: --metric: {args.metric!r} is not a metric of the sweep; "
                          "valid: success, return, length, collisions\n")
@@ -933,7 +967,8 @@ def _plot(args) -> int:
     except ValueError as err:
         sys.stderr.write(f"jaxqnav plot: error: --window: {err}\n")
         return 2
-    folder = args.dir if os.path.isdir(args.dir) else (os.path.dirname(args.dir) or ".")
+    first = args.dir[0]
+    folder = first if os.path.isdir(first) else (os.path.dirname(first) or ".")
     out = args.out or folder
     try:
         os.makedirs(out, exist_ok=True)
@@ -1006,7 +1041,8 @@ def _export(args) -> int:
     ds = _load_saved(args.dir, "export")
     if ds is None:
         return 2
-    folder = args.dir if os.path.isdir(args.dir) else os.path.dirname(os.path.abspath(args.dir))
+    first = args.dir[0]
+    folder = first if os.path.isdir(first) else os.path.dirname(os.path.abspath(first))
     path = args.out or os.path.join(folder, f"policies.{args.fmt}")
     try:
         export_policies(ds, path, selection=selection, fmt=args.fmt)
@@ -1026,9 +1062,14 @@ def _summarize(args) -> int:
     ds = _load_saved(args.dir, "summarize")
     if ds is None:
         return 2
-    if args.metric not in ("success", "return", "length", "collisions") or args.metric not in ds:
+    metrics = [m for m in ("success", "return", "length", "collisions", "greedy_success", "greedy_success_mean")
+               if m in ds]
+    if args.metric not in metrics:
         sys.stderr.write(f"jaxqnav summarize: error: --metric: {args.metric!r} is not a metric of the sweep; "
-                         "valid: success, return, length, collisions\n")
+                         f"valid: {', '.join(metrics)}\n")
+        return 2
+    ds = _selected(ds, args.select, "summarize")
+    if ds is None:
         return 2
     try:
         table = jq.summarize(ds, metric=args.metric, window=args.window)
@@ -1051,7 +1092,9 @@ def _summarize(args) -> int:
                     [f"{rec['mean']:.4f}", f"[{rec['mean_low']:.4f}, {rec['mean_high']:.4f}]",
                      f"{rec['iqm']:.4f}", f"[{rec['iqm_low']:.4f}, {rec['iqm_high']:.4f}]"])
     runs, window = int(table["num_runs"]), int(table.attrs["window"])
-    note = (f"{args.metric}: per run the mean over the last {window} episodes; {runs} runs (seeds) per "
+    per_run = (f"per run the mean over the last {window} episodes" if window else
+               "per run its test phase after training (the greedy policy's success probability)")
+    note = (f"{args.metric}: {per_run}; {runs} runs (seeds) per "
             f"configuration; 95% stratified-bootstrap intervals ({table.attrs['reps']} resamples); best first "
             f"({'lowest' if args.metric in LOWER_IS_BETTER else 'highest'} IQM first)")
     if args.fmt == "csv":

@@ -271,7 +271,9 @@ class SweepStore:
         if absent:
             listed = ", ".join(map(str, absent[:10])) + (" ..." if len(absent) > 10 else "")
             raise ValueError(f"{self.folder}: {len(absent)} of {self.num_chunks} chunks missing or corrupt "
-                             f"({listed}); run the sweep (all its processes) to finish them")
+                             f"({listed}); run the sweep (all its processes) to finish them, or, where its processes "
+                             "wrote to separate folders, load them together (jq.load([DIR1, DIR2]); jaxqnav "
+                             "summarize DIR1 DIR2)")
         m = self.manifest
         n, e = int(m["num_agents"]), int(m["num_episodes"])
         arrays = {k: np.empty((n, e), d) for k, d in

@@ -543,3 +543,37 @@ def test_ctrl_c_is_one_line_and_the_rerun_resumes(tmp_path):
     assert f"resuming: {done} of 8 chunks are already in" in again.stdout
     assert f"resumed: {done} of 8 chunks came from the earlier run" in again.stdout
     assert "compiling the training program" in again.stdout
+
+
+def test_summarize_plot_select_test_phase_metrics_and_several_folders(tmp_path, capsys):
+    out = tmp_path / "run"
+    smoke = ["--alpha", "0.1,0.5", "--gamma", "0.9", "--epsilon", "0.1", "--max-steps", "30", "--seeds", "4",
+             "--episodes", "6", "-q"]
+    assert main(["sweep", "--out", str(out), *smoke]) == 0
+    capsys.readouterr()
+    assert main(["summarize", str(out), "--metric", "greedy_success_mean"]) == 0
+    text = capsys.readouterr().out
+    assert "greedy_success_mean: per run its test phase after training" in text
+    assert main(["summarize", str(out), "--select", "alpha=0.5", "--format", "csv"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line]
+    assert rows[0].startswith("gamma,") and len(rows) == 2  # header and the one cell left
+    assert main(["plot", str(out), "--select", "alpha=0.1", "--out", str(tmp_path / "fig"), "-q"]) == 0
+    assert (tmp_path / "fig" / "learning_curves.png").exists()
+    for args, message in ((["summarize", str(out), "--select", "beta=1"], "'beta' is not a dimension"),
+                          (["plot", str(out), "--select", "alpha=0.7"], "alpha=0.7 is not among its values"),
+                          (["summarize", str(out), "--metric", "speed"], "valid: success, return, length")):
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    # one sweep split over two processes, each writing its own folder: merged by summarize
+    parts = [tmp_path / "p0", tmp_path / "p1"]
+    for i, part in enumerate(parts):
+        assert main(["sweep", "--out", str(part), "--chunk-agents", "2", "--process-index", str(i),
+                     "--process-count", "2", *smoke]) == 0
+    capsys.readouterr()
+    assert main(["summarize", str(parts[0])]) == 2
+    assert "load them together" in capsys.readouterr().err
+    assert main(["summarize", *map(str, parts), "--format", "csv"]) == 0
+    merged = capsys.readouterr().out
+    assert main(["summarize", str(out), "--format", "csv"]) == 0
+    assert merged == capsys.readouterr().out  # the same sweep, the same table
