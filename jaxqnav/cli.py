@@ -39,10 +39,10 @@ PRESETS = {
                     max_steps=[100, 200, 500, 1000], seeds=100, episodes=500),
 }
 GRID_FLAGS = ("alpha", "gamma", "epsilon", "max_steps", "temperature", "exploration")
-# Keys of a --config TOML file: the sweep flags (dashes as underscores) and a
-# [set] table of NAME = [values] (as --set).
+# Keys of a --config TOML file: the sweep flags (dashes as underscores), a
+# [set] table of NAME = [values] (as --set) and a [spec] table of NAME = value (as --spec).
 CONFIG_KEYS = ("preset", "env", "map", "motion", "connectivity", "n_obstacles", "seeds", "episodes", "root_seed",
-               "out", "memory_budget", "chunk_agents", "keep_q") + GRID_FLAGS + ("set",)
+               "out", "memory_budget", "chunk_agents", "keep_q") + GRID_FLAGS + ("set", "spec")
 # the exact references' cache (jaxqnav.references)
 from .references import (CACHE_FILE as OPTIMA_FILE, CACHE_VERSION as OPTIMA_VERSION,  # noqa: E402
                          ReferenceCache, figure_references)
@@ -277,6 +277,10 @@ def _map_flags(p) -> None:
                    help="4 or 8 moves (with --map: default 4; with --env: overrides the env's)")
     p.add_argument("--n-obstacles", dest="n_obstacles", type=int,
                    help="moving obstacles K (with --map: needed for teleport, and for wander without 'o' cells)")
+    p.add_argument("--spec", dest="spec", action="append", default=None, metavar="NAME=VALUE",
+                   help="set a static spec field of the world, e.g. observation=cell+neighbours or "
+                        "obstacle_sampling=marginal (see `jaxqnav envs --verbose`); repeat for several; changing "
+                        "one recompiles, so it is one setting, not a sweep axis")
 
 
 def _window(text: str):
@@ -344,6 +348,8 @@ def _read_config(path: str) -> dict:
             if key in config.get("set", {}):
                 raise ValueError(f"--config {path}: {key} is given both as a key and in [set]")
             table[key] = config.pop(key)
+    from .hparams import CODE_FIELDS
+
     swept = {}
     for name, values in table.items():
         values = values if isinstance(values, list) else [values]
@@ -351,8 +357,18 @@ def _read_config(path: str) -> dict:
                              for v in values):
             raise ValueError(f"--config {path}: {name}: expected a value or a list of numbers or names, "
                              f"got {table[name]!r}")
+        # a value has the type of its field: names for the kinds, numbers for everything else
+        if name in CODE_FIELDS and not all(isinstance(v, str) for v in values):
+            raise ValueError(f"--config {path}: {name}: expected names (strings), got {table[name]!r}")
+        if name not in CODE_FIELDS and any(isinstance(v, str) for v in values):
+            raise ValueError(f"--config {path}: {name}: expected numbers, got {table[name]!r} (write them "
+                             "without quotes)")
         swept[name] = values
     config["set"] = swept
+    spec = config.get("spec", {})
+    if not isinstance(spec, dict) or any(isinstance(v, (dict, list)) for v in spec.values()):
+        raise ValueError(f"--config {path}: spec: expected a table of NAME = value, got {spec!r}")
+    config["spec"] = dict(spec)
     return config
 
 
@@ -417,6 +433,7 @@ def _resolve(args) -> dict:
         "root_seed": pick("root_seed", 0), "out": pick("out", "results"),
         "memory_budget": pick("memory_budget"), "chunk_agents": pick("chunk_agents"),
         "keep_q": bool(pick("keep_q", False)),
+        "spec": {**config.get("spec", {}), **_spec_values(args.spec)},
         "config": config,
     }
     # the world: --env or --map on the command line win over the file's env or map
@@ -448,11 +465,92 @@ def _resolve(args) -> dict:
     return settings
 
 
+def _warn_blind(env, settings, command: str) -> None:
+    """On your own map: warn when obstacles move but the observation cannot show them."""
+    spec = getattr(env, "spec", None)
+    if settings.get("map") is None or getattr(spec, "motion", "static") == "static":
+        return
+    if getattr(spec, "observation", None) == "cell":
+        sys.stderr.write(f"jaxqnav {command}: warning: the obstacles move ({spec.motion}) but observation='cell' "
+                         "shows an agent only its own cell, so no policy can see them coming; "
+                         "--spec observation=cell+neighbours shows it its four neighbours\n")
+
+
+def _spec_values(items) -> dict:
+    """``--spec NAME=VALUE`` flags -> ``{name: text}`` (typed by :func:`_typed_spec`)."""
+    out = {}
+    for text in items or []:
+        name, sep, value = str(text).partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name or not value:
+            raise ValueError(f"--spec: expected NAME=VALUE, got {text!r}")
+        if name in out:
+            raise ValueError(f"--spec {name}: given twice")
+        out[name] = value
+    return out
+
+
+def _typed_spec(spec_class, values: dict) -> dict:
+    """``values`` typed as the fields of ``spec_class`` (the type of each field's default).
+
+    Raises:
+      ValueError: an unknown field (listing them) or a value that is not of the field's type.
+    """
+    import dataclasses
+
+    fields = {f.name: f for f in dataclasses.fields(spec_class)}
+    out = {}
+    for name, value in values.items():
+        if name not in fields:
+            raise ValueError(f"--spec {name}: not a spec field of {spec_class.__name__}; valid: {sorted(fields)}")
+        default = fields[name].default
+        kind = type(default) if default is not dataclasses.MISSING else str
+        try:
+            if kind is bool:
+                if isinstance(value, bool):
+                    out[name] = value
+                elif str(value).lower() in ("true", "1", "yes"):
+                    out[name] = True
+                elif str(value).lower() in ("false", "0", "no"):
+                    out[name] = False
+                else:
+                    raise ValueError
+            elif kind in (int, float):
+                if isinstance(value, bool) or (isinstance(value, str) and not value.strip()):
+                    raise ValueError
+                number = float(value)
+                if kind is int and number != int(number):
+                    raise ValueError
+                out[name] = kind(number) if kind is float else int(number)
+            else:
+                if not isinstance(value, str):
+                    raise ValueError
+                out[name] = value
+        except (TypeError, ValueError):
+            raise ValueError(f"--spec {name}: expected {'true or false' if kind is bool else kind.__name__ + ' value'},"
+                             f" got {value!r}") from None
+    return out
+
+
 def _make_env(settings):
     """``(env, params, label)`` for the sweep/heatmap settings."""
     import jaxqnav as jq
 
     spec_overrides = {k: settings[k] for k in ("motion", "connectivity", "n_obstacles") if settings.get(k) is not None}
+    if settings.get("spec"):
+        from .envs import registry
+        from .envs.grid import GridSpec
+
+        if settings.get("map") is not None or ":" in str(settings.get("env")):
+            spec_class = GridSpec if settings.get("map") is not None else None
+        else:
+            entry = registry._REGISTRY.get(registry.resolve(settings["env"]))
+            spec_class = GridSpec if entry is None else entry[0].spec_class
+        typed = _typed_spec(spec_class, settings["spec"]) if spec_class is not None else dict(settings["spec"])
+        clash = sorted(set(typed) & set(spec_overrides))
+        if clash:
+            raise ValueError(f"--spec {clash[0]}: also given as --{clash[0].replace('_', '-')}; use one")
+        spec_overrides.update(typed)
     if settings.get("map") is not None:
         env, params = jq.make("Grid", map=settings["map"], **spec_overrides)
         return env, params, f"Grid from {settings['map']}"
@@ -502,12 +600,19 @@ def _env_from_module(text: str, overrides: dict):
 
 def _grid_of(raw: dict, env, params) -> dict:
     """The typed grid, every name checked (HParams fields or scalar env params)."""
+    import dataclasses
+
     from .hparams import HPARAM_FIELDS
     from .sweeping import sweepable_params
 
     env_fields = sweepable_params(params)
     grid = {}
     for name, values in raw.items():
+        spec = getattr(env, "spec", None)
+        if name not in HPARAM_FIELDS and name not in env_fields and dataclasses.is_dataclass(spec) and \
+                name in {f.name for f in dataclasses.fields(spec)}:
+            raise ValueError(f"--set {name}: a static spec field of the world (one value per sweep): use "
+                             f"--spec {name}=VALUE (or a [spec] table in --config)")
         if name not in HPARAM_FIELDS and name not in env_fields:
             raise ValueError(f"--set {name}: unknown name; valid: HParams fields {list(HPARAM_FIELDS)} and "
                              f"scalar env params of {getattr(env, 'name', 'the env')} {list(env_fields)}")
@@ -537,6 +642,8 @@ def _sweep(args) -> int:
     try:
         env, params, env_label = _make_env(settings)
         env_id = getattr(env, "name", env_label)
+        if not args.quiet:
+            _warn_blind(env, settings, "sweep")
         grid = _grid_of(settings["raw_grid"], env, params)
         # Validate the whole grid before anything is compiled or written.
         sweep_configs(grid, None, params, env)
@@ -759,9 +866,26 @@ def _summary(ds, grid, env=None, params=None, optima=None, echo=True) -> list[st
             else:
                 lines.append(f"      exact: epsilon-greedy on Q* (the limit of epsilon-greedy Q-learning) "
                              f"{limit_s:.3f}, {limit_l:.1f} steps; best epsilon-greedy (bound) {bound:.3f}")
+    lines += _degenerate_notes(ds, flat_s, flat_l, order[0])
     if echo:
         print("\n".join(lines))
     return lines
+
+
+def _degenerate_notes(ds, flat_s, flat_l, best) -> list[str]:
+    """Warnings for a sweep whose results say the setup, not the learner, decided them: no
+    agent of any configuration ever reached the goal, or the best configuration's episodes end
+    within two steps (a policy that ends the episode at once, e.g. by walking into a wall that
+    ends it)."""
+    notes = []
+    if not bool(ds["success"].any()):
+        notes.append("  note: no agent of any configuration reached the goal in any episode; check the goal is "
+                     "reachable within max_steps and the rewards lead to it")
+    if flat_l[best] <= 2:
+        notes.append(f"  note: the best configuration's episodes end within {flat_l[best]:.1f} steps: the agents "
+                     "learn to end each episode at once (a collision that ends it costs less than the way to the "
+                     "goal?); check reward_collision, reward_step and the observation")
+    return notes
 
 
 def _grid_dims(ds) -> dict:
@@ -1138,7 +1262,7 @@ def _heatmap(args) -> int:
     episodes = args.episodes[0] if len(args.episodes) == 1 else args.episodes
     try:
         settings = {"env": args.env, "map": args.map, "motion": args.motion, "connectivity": args.connectivity,
-                    "n_obstacles": args.n_obstacles}
+                    "n_obstacles": args.n_obstacles, "spec": _spec_values(args.spec)}
         env, params, env_label = _make_env(settings)
         from .envs.grid import GridWorld
 

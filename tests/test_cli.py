@@ -577,3 +577,64 @@ def test_summarize_plot_select_test_phase_metrics_and_several_folders(tmp_path, 
     merged = capsys.readouterr().out
     assert main(["summarize", str(out), "--format", "csv"]) == 0
     assert merged == capsys.readouterr().out  # the same sweep, the same table
+
+
+def test_spec_fields_from_the_cli_and_toml_and_the_blind_observation_warning(tmp_path, capsys):
+    room = tmp_path / "room.txt"
+    room.write_text("S....\n.o...\n....G\n")
+    smoke = ["--alpha", "0.5", "--gamma", "0.9", "--epsilon", "0.1", "--max-steps", "20", "--seeds", "2",
+             "--episodes", "4"]
+    assert main(["sweep", "--map", str(room), "--out", str(tmp_path / "a"), *smoke]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the obstacles move (wander) but observation='cell'" in err
+    assert "--spec observation=cell+neighbours" in err
+    assert main(["sweep", "--map", str(room), "--spec", "observation=cell+neighbours", "--out", str(tmp_path / "b"),
+                 *smoke]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert json.loads(xr.load_dataset(tmp_path / "b" / "sweep.nc").attrs["env_spec"])["observation"] == \
+        "cell+neighbours"
+    config = tmp_path / "c.toml"
+    config.write_text('env = "TeleportGrid-10x10"\nseeds = 2\nepisodes = 3\nalpha = [0.5]\ngamma = [0.9]\n'
+                      'epsilon = [0.1]\nmax_steps = [10]\n[spec]\nobstacle_sampling = "marginal"\n')
+    assert main(["sweep", "--config", str(config), "--out", str(tmp_path / "c"), "-q"]) == 0
+    assert json.loads(xr.load_dataset(tmp_path / "c" / "sweep.nc").attrs["env_spec"])["obstacle_sampling"] == \
+        "marginal"
+    capsys.readouterr()
+    bad_toml = tmp_path / "bad.toml"
+    for body, message in (('alpha = ["0.1"]\n', "alpha: expected numbers, got ['0.1']"),
+                          ('[set]\nexploration = [1]\n', "exploration: expected names (strings)"),
+                          ('[spec]\nconnectivity = [4, 8]\n', "spec: expected a table of NAME = value")):
+        bad_toml.write_text(body)
+        assert main(["sweep", "--config", str(bad_toml), "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    for args, message in ((["--spec", "colour=red"], "--spec colour: not a spec field of GridSpec"),
+                          (["--spec", "walls=maybe"], "--spec walls: expected true or false"),
+                          (["--spec", "connectivity=8", "--connectivity", "4"], "also given as --connectivity"),
+                          (["--spec", "observation"], "--spec: expected NAME=VALUE"),
+                          (["--set", "observation=cell"], "a static spec field of the world (one value per sweep): "
+                                                          "use --spec observation=VALUE")):
+        assert main(["sweep", "--preset", "smoke", *args, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_degenerate_sweeps_say_so(capsys):
+    import jaxqnav as jq
+    from jaxqnav.cli import _summary
+
+    # the goal is 18 moves away but every episode is cut after 3 steps: nothing ever succeeds
+    env, params = jq.make("TeleportGrid-10x10")
+    ds = jq.sweep(env, params, grid={"alpha": [0.5]}, num_seeds=2, num_episodes=3, hp=jq.HParams(max_steps=3),
+                  progress=False)
+    lines = _summary(ds, {"alpha": [0.5]}, echo=False)
+    assert any("no agent of any configuration reached the goal" in line for line in lines)
+    # a room with a wandering obstacle (so walls end an episode) where a step costs ten times a
+    # collision and the goal pays nothing: the agents learn to crash at once
+    env, params = jq.make("Grid", map="S.#.......\n..#..o....\n..#.......\n.........G\n", reward_step=-1.0,
+                          reward_collision=-0.1, reward_goal=0.0)
+    ds = jq.sweep(env, params, grid={"alpha": [0.5]}, num_seeds=4, num_episodes=200,
+                  hp=jq.HParams(max_steps=60, epsilon=0.05, gamma=0.9), progress=False)
+    lines = _summary(ds, {"alpha": [0.5]}, echo=False)
+    assert any("episodes end within" in line for line in lines), lines

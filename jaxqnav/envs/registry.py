@@ -169,7 +169,8 @@ def make_grid(map=None, **overrides):  # noqa: A002 - the user-facing keyword is
     elif "n_obstacles" in overrides:
         default_k = overrides["n_obstacles"]
     else:
-        raise ValueError(f"n_obstacles: required for motion={motion!r} on a map without 'o' cells")
+        raise ValueError(f"n_obstacles: required for motion={motion!r} on a map without 'o' cells (give "
+                         "n_obstacles=K, --n-obstacles K on the command line, or mark the obstacles' starts 'o')")
     k = overrides.get("n_obstacles", default_k)
     if o_cells and k != len(o_cells):
         raise ValueError(f"n_obstacles: the map marks {len(o_cells)} 'o' cells, got n_obstacles={k!r}")
