@@ -1311,7 +1311,11 @@ def _heatmap(args) -> int:
             for t in sub["max_steps"].values:
                 parts = []
                 for p in sub["policy"].values:
-                    parts.append(f"{p} {float(sub['success'].sel(policy=p, max_steps=t).mean()):.3f}")
+                    values = sub["success"].sel(policy=p, max_steps=t).values
+                    if np.isfinite(values).any():
+                        parts.append(f"{p} {float(np.nanmean(values)):.3f}")
+                    else:  # the optimum needs an exact model (none for wandering obstacles)
+                        parts.append(f"{p} n/a (no exact model)")
                 line = f"  T={t}: mean success " + ", ".join(parts)
                 if {"learned", "optimal"} <= set(sub["policy"].values) and ds.attrs.get("exact"):
                     gap = (sub["success"].sel(policy="optimal", max_steps=t)

@@ -107,7 +107,8 @@ def wilson_interval(successes: np.ndarray, trials: int, level: float = 0.95) -> 
 
 
 def goal_cells(env, params) -> tuple[np.ndarray, np.ndarray]:
-    """Goal cells of a heatmap: every cell but the start and static obstacles,
+    """Goal cells of a heatmap: every cell but the start, static obstacles and the
+    wandering obstacles' start cells (a goal there would start under an obstacle),
     and the subset reachable from the start (static maps).
 
     Returns:
@@ -116,8 +117,10 @@ def goal_cells(env, params) -> tuple[np.ndarray, np.ndarray]:
     spec = env.spec
     omap = np.asarray(params.obstacle_map, bool)
     start = tuple(int(v) for v in np.asarray(params.start))
+    starts = np.asarray(getattr(params, "obstacle_start", np.zeros((0, 2))), np.int64).reshape(-1, 2)
+    occupied = {tuple(int(v) for v in rc) for rc in starts if spec.motion == "wander" and (rc >= 0).all()}
     cells = [(r, c) for r in range(spec.height) for c in range(spec.width)
-             if (r, c) != start and not omap[r, c]]
+             if (r, c) != start and not omap[r, c] and (r, c) not in occupied]
     reach = reachable_cells(omap, start, spec.connectivity, corner_cutting=spec.diagonal_rule == "corner_cutting")
     return np.array(cells, np.int32).reshape(-1, 2), np.array([reach[r, c] for r, c in cells], bool)
 
@@ -309,8 +312,9 @@ def success_heatmap(env, params, hp: HParams | None = None, key: jax.Array | Non
       for exact policies), ``success_mc``, and ``learned_by_seed``
       ``([num_episodes,] max_steps, seed, row, col)``. Policies other than
       ``learned`` do not depend on the budget (the same values along
-      ``num_episodes``). Masked cells (the start, static obstacles, goals
-      unreachable on a static map) are NaN; attributes list them.
+      ``num_episodes``). Masked cells (the start, static obstacles, the
+      wandering obstacles' start cells, goals unreachable on a static map) are
+      NaN; attributes list them.
 
     Raises:
       ValueError: naming the argument (an unknown policy or table, bad

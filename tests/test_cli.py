@@ -638,3 +638,19 @@ def test_degenerate_sweeps_say_so(capsys):
                   hp=jq.HParams(max_steps=60, epsilon=0.05, gamma=0.9), progress=False)
     lines = _summary(ds, {"alpha": [0.5]}, echo=False)
     assert any("episodes end within" in line for line in lines), lines
+
+
+def test_heatmap_on_a_map_with_wandering_obstacles_and_a_map_folder(tmp_path, capsys):
+    room = tmp_path / "room.txt"
+    room.write_text("S....\n.o...\n....G\n")
+    out = tmp_path / "hm"
+    assert main(["heatmap", "--map", str(room), "--quick", "--policies", "random,optimal", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "optimal n/a (no exact model)" in text
+    ds = xr.load_dataset(out / "heatmap.nc")
+    success = ds["success"].sel(policy="random").isel(max_steps=0)
+    assert np.isnan(success.values[1, 1]) and np.isnan(success.values[0, 0])  # the obstacle's start, the start
+    assert np.isfinite(success.values[2, 4])
+    assert main(["sweep", "--map", str(tmp_path), "--preset", "smoke", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder; give a map file in it" in err and len(err.strip().splitlines()) == 1

@@ -195,6 +195,9 @@ def read_map(source, require_start_goal: bool = True) -> TextMap:
             raise ValueError(f"{path}: {err}") from None
     if isinstance(source, str):
         stripped = source.strip()
+        if "\n" not in stripped and os.path.isdir(stripped):
+            raise ValueError(f"map: {source!r} is a folder; give a map file in it (a text file of "
+                             f"{', '.join(repr(k) for k in MAP_CHARACTERS)})")
         if "\n" not in stripped and not set(stripped) <= set(MAP_CHARACTERS):
             raise ValueError(f"map: no such file {source!r}, and it is not a map either (map characters: "
                              f"{', '.join(repr(k) for k in MAP_CHARACTERS)})")
