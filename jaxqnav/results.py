@@ -221,6 +221,64 @@ class SweepStore:
     def missing(self) -> list[int]:
         return [i for i in range(self.num_chunks) if not self.is_done(i)]
 
+    # ------------------------------------------------------------ claims
+    def _claim_path(self, i: int) -> str:
+        return self.chunk_path(i) + ".claim"
+
+    def claim(self, i: int) -> bool:
+        """Claim chunk ``i`` for this process (an exclusively created ``chunk-i.nc.claim``
+        holding the host name and process id), so that two runs sharing the folder split
+        the chunks instead of both computing each. A claim whose process is gone (same
+        host, no such pid) is taken over. False: another live run holds it."""
+        import socket
+
+        path = self._claim_path(i)
+        me = f"{socket.gethostname()} {os.getpid()}\n"
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                if self.claim_alive(i):
+                    return False
+                try:  # a stale claim: its run died; remove it and try once more
+                    os.remove(path)
+                except FileNotFoundError:
+                    pass
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(me)
+            return True
+        return False
+
+    def claim_alive(self, i: int) -> bool:
+        """Whether chunk ``i``'s claim belongs to a running process (on another host: assumed
+        so, as long as its file exists)."""
+        import socket
+
+        try:
+            with open(self._claim_path(i)) as f:
+                host, pid = f.read().split()
+        except (OSError, ValueError):
+            return os.path.exists(self._claim_path(i))
+        if host != socket.gethostname():
+            return True
+        if int(pid) == os.getpid():
+            return True
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+    def release(self, i: int) -> None:
+        """Drop this process's claim of chunk ``i`` (after writing it, or when interrupted)."""
+        try:
+            os.remove(self._claim_path(i))
+        except FileNotFoundError:
+            pass
+
     # ------------------------------------------------------------ writing
     def write_chunk(self, i: int, results: dict) -> None:
         """Write chunk ``i`` (a dict of arrays with leading axis = its agents)

@@ -701,20 +701,42 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     collected = {}
     bar = _progress_bar(sum(size[i] for i in mine), sum(size[i] for i in mine if i not in todo), progress)
     rate = _Rate()
+    claimed = []
     try:
-        for i in todo:
-            t_chunk = time.perf_counter()
-            part = _run_chunk(run, chunks[i], bar, rate, f"chunk {i + 1}/{num_chunks}")
-            if store is not None:
-                store.write_chunk(i, part)
-            else:
-                collected[i] = part
-            if logger is not None:  # after the chunk is safe: a logger's failure loses no work
-                from .tracking import chunk_record
+        queue = list(todo)
+        while queue:
+            elsewhere = []  # chunks another run sharing the folder is computing
+            for i in queue:
+                if store is not None:
+                    if store.is_done(i):  # another run finished it meanwhile
+                        bar.update(size[i])
+                        continue
+                    if not store.claim(i):
+                        elsewhere.append(i)
+                        continue
+                    if store.is_done(i):  # finished by another run between the check and the claim
+                        store.release(i)
+                        bar.update(size[i])
+                        continue
+                    claimed.append(i)
+                t_chunk = time.perf_counter()
+                part = _run_chunk(run, chunks[i], bar, rate, f"chunk {i + 1}/{num_chunks}")
+                if store is not None:
+                    store.write_chunk(i, part)
+                    store.release(i)
+                    claimed.remove(i)
+                else:
+                    collected[i] = part
+                if logger is not None:  # after the chunk is safe: a logger's failure loses no work
+                    from .tracking import chunk_record
 
-                logger.log_chunk(chunk_record(i, num_chunks, chunks[i][0][0], chunks[i][-1][1], part,
-                                              time.perf_counter() - t_chunk))
+                    logger.log_chunk(chunk_record(i, num_chunks, chunks[i][0][0], chunks[i][-1][1], part,
+                                                  time.perf_counter() - t_chunk))
+            # wait for the other run's chunks; those whose run died are computed here
+            queue = _wait_for_claims(store, elsewhere, bar, size, progress) if elsewhere else []
     finally:
+        for i in claimed:  # interrupted: leave nothing claimed
+            store.release(i)
         bar.close()
     if store is not None:
         if process_count > 1 and store.missing():
@@ -728,6 +750,28 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     if logger is not None:
         logger.log_sweep(ds)
     return ds
+
+
+def _wait_for_claims(store, chunks: list[int], bar, size, progress, poll: float = 0.5) -> list[int]:
+    """Wait while another run sharing the folder computes ``chunks`` (their claim files);
+    returns those whose run died before finishing them (to be computed here)."""
+    import sys
+
+    if progress is not False:
+        print(f"waiting for {len(chunks)} chunk(s) another run sharing {store.folder} is computing ...",
+              file=sys.stderr, flush=True)
+    pending, orphaned = list(chunks), []
+    while pending:
+        for i in list(pending):
+            if store.is_done(i):
+                pending.remove(i)
+                bar.update(size[i])
+            elif not store.claim_alive(i):
+                pending.remove(i)
+                orphaned.append(i)
+        if pending:
+            time.sleep(poll)
+    return orphaned
 
 
 def _process_share(process_index, process_count, out) -> tuple[int, int]:

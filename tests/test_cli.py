@@ -654,3 +654,24 @@ def test_heatmap_on_a_map_with_wandering_obstacles_and_a_map_folder(tmp_path, ca
     assert main(["sweep", "--map", str(tmp_path), "--preset", "smoke", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "is a folder; give a map file in it" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_two_runs_on_one_out_split_the_chunks(tmp_path):
+    import sys as _sys
+
+    out = tmp_path / "shared"
+    cmd = [_sys.executable, "-m", "jaxqnav.cli", "sweep", "--preset", "smoke", "--episodes", "2000", "--seeds", "64",
+           "--chunk-agents", "16", "--backend", "jax", "--out", str(out)]
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    second = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    (o1, e1), (o2, e2) = first.communicate(timeout=600), second.communicate(timeout=600)
+    assert first.returncode == 0 and second.returncode == 0, (e1, e2)
+    # one of them found chunks the other had claimed and waited for them
+    assert "another run sharing" in e1 + e2
+    alone = subprocess.run(cmd[:-1] + [str(tmp_path / "alone"), "-q"], capture_output=True, text=True, timeout=600)
+    assert alone.returncode == 0
+    a, b = xr.load_dataset(out / "sweep.nc"), xr.load_dataset(tmp_path / "alone" / "sweep.nc")
+    for name in b.data_vars:
+        np.testing.assert_array_equal(a[name].values, b[name].values)
+    assert not list((out / "chunks").glob("*.claim"))

@@ -505,3 +505,51 @@ def test_make_from_refuses_what_cannot_be_rebuilt():
         jq.make_from(dict(attrs, env_class="nowhere.module:World"))
     with pytest.raises(ValueError, match="env_spec/env_params: they do not rebuild"):
         jq.make_from(dict(attrs, env_spec='{"height": 1}'))
+
+
+def test_chunk_claims_split_the_work_and_stale_ones_are_taken_over(tmp_path):
+    """Two runs sharing a folder claim chunks (an exclusive chunk-i.nc.claim naming host and
+    pid); a claim of a live process is respected, one whose process is gone is taken over."""
+    import socket
+    import subprocess as sp
+    import sys as _sys
+
+    import jaxqnav as jq
+    from jaxqnav.results import SweepStore
+
+    env, params = jq.make("TeleportGrid-10x10")
+    kwargs = dict(grid={"alpha": [0.1, 0.5]}, num_seeds=4, num_episodes=5, hp=jq.HParams(max_steps=10),
+                  chunk_agents=2, progress=False)
+    reference = jq.sweep(env, params, **kwargs)
+    out = str(tmp_path / "run")
+    jq.sweep(env, params, **kwargs, out=str(tmp_path / "prep"))  # a manifest to open the store with
+    import json as _json
+
+    manifest = _json.loads((tmp_path / "prep" / "sweep.json").read_text())
+    store = SweepStore.open(out, manifest)
+    live = sp.Popen([_sys.executable, "-c", "import time; time.sleep(60)"])
+    dead = sp.Popen([_sys.executable, "-c", "pass"])
+    dead.wait()
+    try:
+        host = socket.gethostname()
+        with open(store.chunk_path(1) + ".claim", "w") as f:
+            f.write(f"{host} {live.pid}\n")
+        with open(store.chunk_path(2) + ".claim", "w") as f:
+            f.write(f"{host} {dead.pid}\n")
+        assert store.claim_alive(1) and not store.claim_alive(2)
+        assert not store.claim(1)  # a live run holds it
+        assert store.claim(2)  # its run is gone: taken over
+        store.release(2)
+        live.kill()
+        live.wait()
+        assert store.claim(1)  # now its run is gone too
+        store.release(1)
+        # a sweep waits for a live claim and finishes once the chunk appears; a dead one it takes over
+        with open(store.chunk_path(3) + ".claim", "w") as f:
+            f.write(f"{host} {dead.pid}\n")
+        ds = jq.sweep(env, params, **kwargs, out=out)
+    finally:
+        live.kill()
+    for name in reference.data_vars:
+        np.testing.assert_array_equal(ds[name].values, reference[name].values)
+    assert not list((tmp_path / "run" / "chunks").glob("*.claim"))
