@@ -38,8 +38,17 @@ def test_notebook_executes_at_toy_size(path, tmp_path, monkeypatch):
     limit = TIMEOUT_S.get(path.name, 120)
     client = nbclient.NotebookClient(nb, timeout=limit, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
+    before = sorted(p.name for p in path.parent.iterdir())
     client.execute()  # the timeout is per cell: a guard against a hang, not a speed test
     errors = [o for c in code_cells for o in c.outputs if o.output_type == "error"]
     assert not errors, errors
+    # files go under results/, never beside the notebooks
+    assert sorted(p.name for p in path.parent.iterdir()) == before
+    if path.name == "02_sweep_analysis.ipynb":
+        assert (tmp_path / "results" / "notebook02-quick" / "sweep.json").exists()
+    # no deprecated call (its warning would show on stderr)
+    warned = [o.get("text", "") for c in code_cells for o in c.outputs
+              if o.output_type == "stream" and "deprecat" in o.get("text", "").lower()]
+    assert not warned, warned
     images = sum("image/png" in o.get("data", {}) for c in code_cells for o in c.outputs)
     assert images >= 2, f"{path.name} showed {images} figures"
