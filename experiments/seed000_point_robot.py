@@ -19,7 +19,7 @@ condition and 300 learning cycles of at most 2,000 steps:
   cycle) with alpha 0.1 (``VARIANT_HP``) and the env option
   ``reward_rotate=-0.5`` (``VARIANT_ENV``: a cost of turning in place), the
   best of the measured candidate fixes of the late standing still (see the
-  README's departures table for why and ``--causes`` for the candidates);
+  departures table (docs/departures.md) for why and ``--causes`` for the candidates);
 
 each on four layouts: the registered one (``PointRobot-Goal-30/-40``, 3
 circles on the straight segment from start to target, as in the paper's
@@ -56,7 +56,7 @@ LATE_CYCLES = (200, 300)  # 1-based, inclusive
 PROTOCOLS = {"paper": "seed000_paper", "variant": "seed000"}
 # the variant's changes to the seed000 preset and the env options of the variant (params of
 # PointRobot-Goal-*; the paper's are the registry defaults): chosen here [000.2, 000.3], the best measured
-# candidate against the late standing still (README, departures table)
+# candidate against the late standing still (docs/departures.md)
 VARIANT_HP = {"alpha": 0.1}
 VARIANT_ENV = {"reward_rotate": -0.5}
 LAYOUTS = ("registered", "old registered (corridor)", "random", "random, blocked")

@@ -1,7 +1,7 @@
-"""Every "chosen here" in the code cites a row of the README's departures table.
+"""Every "chosen here" in the code cites a row of the departures table (docs/departures.md).
 
 A value the papers do not give is chosen in the code and marked ``chosen here [002.2]`` (the
-table's id: seed and row); the README's *Departures from the papers* table holds one row per id
+table's id: seed and row); the table in docs/departures.md holds one row per id
 with the measured effect or why it was not measured. This test reads both, so that a new choice
 cannot be added without its row and a row cannot be renumbered under the code.
 """
@@ -42,7 +42,7 @@ def code_markers(root: Path = ROOT) -> list[tuple[str, int, list[str]]]:
 
 
 def test_the_departures_table_has_unique_ids_in_order():
-    ids = table_ids((ROOT / "README.md").read_text())
+    ids = table_ids((ROOT / "docs" / "departures.md").read_text())
     assert len(ids) >= 40 and len(set(ids)) == len(ids)
     for seed in sorted({i.split(".")[0] for i in ids}):
         rows = [int(i.split(".")[1]) for i in ids if i.startswith(seed + ".")]
@@ -50,13 +50,13 @@ def test_the_departures_table_has_unique_ids_in_order():
 
 
 def test_every_chosen_here_cites_a_row():
-    ids = set(table_ids((ROOT / "README.md").read_text()))
+    ids = set(table_ids((ROOT / "docs" / "departures.md").read_text()))
     markers = code_markers()
     assert len(markers) >= 40  # the markers exist (the pattern finds them)
     uncited = [f"{f}:{n}" for f, n, cited in markers if not cited]
     assert not uncited, f"'chosen here' without a departures-table id: {uncited}"
     unknown = [f"{f}:{n} [{i}]" for f, n, cited in markers for i in cited if i not in ids]
-    assert not unknown, f"ids that are not rows of the README's departures table: {unknown}"
+    assert not unknown, f"ids that are not rows of the departures table: {unknown}"
 
 
 def test_the_check_sees_a_new_uncited_choice(tmp_path):

@@ -12,8 +12,12 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+# the README and every page of the docs site
+PAGES = [README] + sorted((ROOT / "docs").glob("*.md"))
 MARK = "<!-- runs in tests/test_readme.py -->"
+NOT_RUN = re.compile(r"<!-- not run: (.+?) -->")
 
 
 def marked_blocks(text: str) -> list[str]:
@@ -21,24 +25,40 @@ def marked_blocks(text: str) -> list[str]:
     return re.findall(re.escape(MARK) + r"\n```python\n(.*?)```", text, re.S)
 
 
+def _all_blocks():
+    return [(page.relative_to(ROOT).as_posix(), i, code) for page in PAGES
+            for i, code in enumerate(marked_blocks(page.read_text()))]
+
+
 def test_marked_blocks_exist():
     blocks = marked_blocks(README.read_text())
     assert blocks, "no README block is marked to run"
-    # the marker sits right before a block: none is left dangling
-    assert README.read_text().count(MARK) == len(blocks)
+    for page in PAGES:
+        text = page.read_text()
+        # the marker sits right before a block: none is left dangling
+        assert text.count(MARK) == len(marked_blocks(text)), page
 
 
-@pytest.mark.parametrize("index", range(len(marked_blocks(README.read_text()))))
-def test_marked_block_runs(index, tmp_path, monkeypatch):
+def test_every_python_block_runs_or_says_why_not():
+    for page in PAGES:
+        text = page.read_text()
+        for m in re.finditer(r"(?m)^```python\n", text):
+            before = text[:m.start()].rstrip("\n").rsplit("\n", 1)[-1]
+            assert before == MARK or NOT_RUN.fullmatch(before), (
+                f"{page.name} line {text.count(chr(10), 0, m.start()) + 1}: a python block neither marked "
+                f"'{MARK}' nor '<!-- not run: REASON -->'")
+
+
+@pytest.mark.parametrize("page, index, code", _all_blocks(), ids=lambda v: v if isinstance(v, str) else None)
+def test_marked_block_runs(page, index, code, tmp_path, monkeypatch):
     from jaxqnav.envs import registry
 
-    code = marked_blocks(README.read_text())[index]
     if "gymnasium" in code:
         pytest.importorskip("gymnasium")
     monkeypatch.chdir(tmp_path)  # files a block writes land in a fresh folder
     monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # a block's register() stays here
     namespace: dict = {}
-    exec(compile(code, f"README.md block {index}", "exec"), namespace)
+    exec(compile(code, f"{page} block {index}", "exec"), namespace)
     planning = namespace.get("planning")
     if "from_gymnasium" in code:  # FrozenLake through Gymnasium: the value jq.envs.frozen_lake() gives
         model = namespace["model"]

@@ -1,0 +1,23 @@
+"""The docs site (mkdocs.yml, docs/) builds with MkDocs in strict mode: every page in the nav,
+no broken link between pages or to a figure."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_site_builds_strictly(tmp_path):
+    pytest.importorskip("mkdocs")
+    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for page in ("index.html", "guide/index.html", "performance/index.html", "seed-studies/index.html",
+                 "departures/index.html"):
+        assert (tmp_path / "site" / page).exists(), page
+    # every page of docs/ is in the nav (none left unreachable)
+    nav = (ROOT / "mkdocs.yml").read_text()
+    assert all(p.name in nav for p in (ROOT / "docs").glob("*.md"))
