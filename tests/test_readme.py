@@ -74,3 +74,21 @@ def test_marked_block_runs(page, index, code, tmp_path, monkeypatch):
         omap = namespace["params"].obstacle_map
         assert round(planning.shortest_path(omap, (0, 1), (18, 19), 8).length, 2) == 29.56
         assert round(planning.shortest_path(omap, (0, 1), (18, 19), 8, corner_cutting=False).length, 2) == 31.90
+
+
+@pytest.mark.slow
+def test_the_floor_heatmap_numbers_the_guide_quotes(tmp_path):
+    """The user guide quotes the floor map's heatmap (deterministic: fixed keys): learned 0.660,
+    optimal 0.750 at T = 20, within 0.05 of optimal on 85 % of the 40 goal cells."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "jaxqnav.cli", "heatmap", "--map", str(ROOT / "docs" / "floor.txt"), "--max-steps",
+           "20,50", "--seeds", "20", "--episodes", "300", "--trials", "200", "--out", str(tmp_path)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert "40 goal cells" in r.stdout
+    assert "T=20: mean success random_fixed" in r.stdout and "learned 0.660, optimal 0.750" in r.stdout
+    assert "within 0.05 of optimal on 85% of cells" in r.stdout
+    guide = (ROOT / "docs" / "guide.md").read_text()
+    assert "85 % of the 40 goal cells" in guide and "0.660, optimal 0.750" in guide
