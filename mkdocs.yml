@@ -9,6 +9,7 @@ nav:
   - Performance: performance.md
   - Seed studies: seed-studies.md
   - Departures from the papers: departures.md
+  - Bad input: bad-input.md
 markdown_extensions:
   - tables
   - toc:

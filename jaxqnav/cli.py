@@ -1279,14 +1279,24 @@ def _heatmap(args) -> int:
             _budgets(episodes)
         except ValueError as err:
             raise ValueError(f"--episodes: {str(err).split(': ', 1)[1]}") from None
+        bad = [t for t in args.max_steps if t < 1]
+        if bad:
+            raise ValueError(f"--max-steps: horizons must be integers >= 1, got {bad[0]}")
+        created = not os.path.exists(args.out)
         os.makedirs(args.out, exist_ok=True)
     except (ValueError, OSError) as err:
         sys.stderr.write(f"jaxqnav heatmap: error: {err}\n")
         return 2
     t0 = time.perf_counter()
-    ds = jq.success_heatmap(env, params, hp, jax.random.key(args.root_seed), max_steps=args.max_steps,
-                            num_seeds=args.seeds, num_episodes=episodes, num_trials=args.trials,
-                            policies=args.policies, table=args.table, backend=args.backend)
+    try:
+        ds = jq.success_heatmap(env, params, hp, jax.random.key(args.root_seed), max_steps=args.max_steps,
+                                num_seeds=args.seeds, num_episodes=episodes, num_trials=args.trials,
+                                policies=args.policies, table=args.table, backend=args.backend)
+    except ValueError as err:
+        sys.stderr.write(f"jaxqnav heatmap: error: {err}\n")
+        if created and os.path.isdir(args.out) and not os.listdir(args.out):
+            os.rmdir(args.out)
+        return 2
     elapsed = time.perf_counter() - t0
     ds.attrs["command"] = " ".join(["jaxqnav"] + (sys.argv[1:] if sys.argv else ["heatmap"]))
     ds.attrs["wall_seconds"] = round(elapsed, 3)

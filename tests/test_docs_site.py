@@ -16,7 +16,7 @@ def test_the_site_builds_strictly(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     for page in ("index.html", "guide/index.html", "performance/index.html", "seed-studies/index.html",
-                 "departures/index.html"):
+                 "departures/index.html", "bad-input/index.html"):
         assert (tmp_path / "site" / page).exists(), page
     # every page of docs/ is in the nav (none left unreachable)
     nav = (ROOT / "mkdocs.yml").read_text()
