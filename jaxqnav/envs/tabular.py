@@ -244,6 +244,9 @@ def tabular_mdp(transitions, rewards, start, terminal, goal=None, *, name: str =
                 action_names=None):
     """An environment from the arrays of a finite MDP.
 
+    Every array may carry the same leading batch axes (a batch of MDPs of the same size, for
+    ``jax.vmap``).
+
     Args:
       transitions: ``[S, A, S]`` probabilities ``P(s' | s, a)`` (rows sum to 1).
       rewards: ``[S, A]`` or ``[S, A, S]``.
@@ -253,9 +256,6 @@ def tabular_mdp(transitions, rewards, start, terminal, goal=None, *, name: str =
         ``terminal``).
       name: the env's name (stored in sweep results).
       action_names: optional ``A`` labels (default ``a0, a1, ...``).
-
-      Every array may carry the same leading batch axes (a batch of MDPs of
-      the same size, for ``jax.vmap``).
 
     Returns:
       ``(env, params)``: a :class:`TabularMDP` and its :class:`TabularParams`.
