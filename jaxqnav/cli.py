@@ -478,16 +478,9 @@ def _warn_blind(env, settings, command: str) -> None:
 
 def _spec_values(items) -> dict:
     """``--spec NAME=VALUE`` flags -> ``{name: text}`` (typed by :func:`_typed_spec`)."""
-    out = {}
-    for text in items or []:
-        name, sep, value = str(text).partition("=")
-        name, value = name.strip(), value.strip()
-        if not sep or not name or not value:
-            raise ValueError(f"--spec: expected NAME=VALUE, got {text!r}")
-        if name in out:
-            raise ValueError(f"--spec {name}: given twice")
-        out[name] = value
-    return out
+    from .selection import parse_assignments
+
+    return parse_assignments(items or [], "--spec")
 
 
 def _typed_spec(spec_class, values: dict) -> dict:

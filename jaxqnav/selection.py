@@ -13,7 +13,28 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["parse_selection", "select"]
+__all__ = ["parse_assignments", "parse_selection", "select"]
+
+
+def parse_assignments(items, flag: str, context: str | None = None) -> dict[str, str]:
+    """``["NAME=VALUE", ...]`` -> ``{name: value}`` (text), for a flag such as ``--select`` or
+    ``--spec``.
+
+    Raises:
+      ValueError: an item without ``=``, an empty name or value, or a name given twice (the
+        message names ``flag`` and, where given, the whole ``context`` text).
+    """
+    where = f" in {context!r}" if context is not None else ""
+    out: dict[str, str] = {}
+    for item in items:
+        name, eq, value = str(item).partition("=")
+        name, value = name.strip(), value.strip()
+        if not eq or not name or not value:
+            raise ValueError(f"{flag}: expected NAME=VALUE, got {str(item).strip()!r}{where}")
+        if name in out:
+            raise ValueError(f"{flag}: {name!r} is given twice{where}")
+        out[name] = value
+    return out
 
 
 def parse_selection(text: str) -> dict[str, str]:
@@ -21,18 +42,9 @@ def parse_selection(text: str) -> dict[str, str]:
     :func:`select` reads them by the dimension's type).
 
     Raises:
-      ValueError: an item without ``=``, an empty name or value, or a name given twice.
+      ValueError: see :func:`parse_assignments`.
     """
-    out: dict[str, str] = {}
-    for item in str(text).split(","):
-        name, eq, value = item.partition("=")
-        name, value = name.strip(), value.strip()
-        if not eq or not name or not value:
-            raise ValueError(f"--select: expected NAME=VALUE[,NAME=VALUE...], got {item.strip()!r} in {text!r}")
-        if name in out:
-            raise ValueError(f"--select: {name!r} is given twice in {text!r}")
-        out[name] = value
-    return out
+    return parse_assignments(str(text).split(","), "--select", str(text))
 
 
 def _match(coord: np.ndarray, value) -> int | None:
