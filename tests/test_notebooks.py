@@ -38,6 +38,14 @@ def test_notebook_executes_at_toy_size(path, tmp_path, monkeypatch):
     limit = TIMEOUT_S.get(path.name, 120)
     client = nbclient.NotebookClient(nb, timeout=limit, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
+    if path.name == "02_sweep_analysis.ipynb":
+        # a sweep with other settings already in the notebook's folder (an earlier run's, say):
+        # the notebook must not analyse it, but replace it with its own
+        import jaxqnav as jq
+
+        env, params = jq.make("TeleportGrid-10x10")
+        jq.sweep(env, params, grid={"alpha": [0.5]}, num_seeds=2, num_episodes=3, hp=jq.HParams(max_steps=5),
+                 out=str(tmp_path / "results" / "notebook02-quick"), progress=False)
     before = sorted(p.name for p in path.parent.iterdir())
     client.execute()  # the timeout is per cell: a guard against a hang, not a speed test
     errors = [o for c in code_cells for o in c.outputs if o.output_type == "error"]
@@ -45,7 +53,11 @@ def test_notebook_executes_at_toy_size(path, tmp_path, monkeypatch):
     # files go under results/, never beside the notebooks
     assert sorted(p.name for p in path.parent.iterdir()) == before
     if path.name == "02_sweep_analysis.ipynb":
-        assert (tmp_path / "results" / "notebook02-quick" / "sweep.json").exists()
+        import json
+
+        manifest = json.loads((tmp_path / "results" / "notebook02-quick" / "sweep.json").read_text())
+        assert (manifest["num_seeds"], manifest["num_episodes"]) == (8, 60)  # its own settings, not the stale ones
+        assert manifest["grid_names"] == ["alpha", "gamma", "epsilon"]
     # no deprecated call (its warning would show on stderr)
     warned = [o.get("text", "") for c in code_cells for o in c.outputs
               if o.output_type == "stream" and "deprecat" in o.get("text", "").lower()]
