@@ -147,15 +147,27 @@ def test_wandb_offline_run_read_back(tmp_path, monkeypatch):
     logger = tracking.make_logger("wandb", str(tmp_path / "wb"))
     ds = _sweep(logger)
     logger.close()
+    import time
+
     (path,) = (tmp_path / "wb").glob("wandb/offline-run-*/run-*.wandb")
-    history = []
-    config = {}
-    for r in read_wandb_records(path):
-        if r.WhichOneof("record_type") == "history":
-            history.append({"/".join(i.nested_key) or i.key: json.loads(i.value_json) for i in r.history.item})
-        if r.WhichOneof("record_type") == "config":
-            config.update({i.key: json.loads(i.value_json) for i in r.config.update})
-    chunks = [h for h in history if "chunk/agent_steps" in h]
+    deadline = time.time() + 60
+    while True:  # W&B's writer process flushes on its own; under load give it time
+        history, config = [], {}
+        for r in read_wandb_records(path):
+            kind = r.WhichOneof("record_type")
+            items = None
+            if kind == "history":
+                items = r.history.item
+            elif kind == "request" and r.request.WhichOneof("request_type") == "partial_history":
+                items = r.request.partial_history.item
+            if items is not None:
+                history.append({"/".join(i.nested_key) or i.key: json.loads(i.value_json) for i in items})
+            if kind == "config":
+                config.update({i.key: json.loads(i.value_json) for i in r.config.update})
+        chunks = [h for h in history if "chunk/agent_steps" in h]
+        if (len(chunks) >= 3 and "grid" in config) or time.time() > deadline:
+            break
+        time.sleep(1)
     assert [h["chunk"] for h in chunks] == [0, 1, 2]
     assert sum(h["chunk/agent_steps"] for h in chunks) == int(ds["length"].sum())
     expected = _curves_by_hand(ds)
