@@ -256,8 +256,10 @@ def success_heatmaps(ds, policies=None, max_steps=None, cmap: str = "viridis", n
                     fontweight="bold")
             ax.set_xticks([])
             ax.set_yticks([])
-            mean = np.nanmean(values)
-            ax.set_title(f"T = {horizon}: mean {mean:.2f}", fontsize=8)
+            if np.isfinite(values).any():
+                ax.set_title(f"T = {horizon}: mean {np.nanmean(values):.2f}", fontsize=8)
+            else:  # the optimum of a world without an exact model
+                ax.set_title(f"T = {horizon}: n/a (no exact model)", fontsize=8)
             if j == 0:
                 ax.set_ylabel(_policy_title(ds, policy).replace(", ", ",\n", 1), fontsize=7)
     fig.subplots_adjust(right=0.86, hspace=0.35, wspace=0.08)
