@@ -343,3 +343,13 @@ def test_benchmark_tabular_quick(capsys):
     assert _load("benchmark_tabular").main(["--quick"]) == 0
     out = capsys.readouterr().out
     assert "native / JAX:" in out and "the same bits: yes" in out
+
+
+def test_benchmark_gym_quick(capsys):
+    pytest.importorskip("gymnasium")
+    bench = _load("benchmark_gym")
+    assert bench.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "command:" in out and "machine:" in out
+    for part in ("to_vector_env, num_envs = 16:", "to_gymnasium, one copy:", "SyncVectorEnv of 8 to_gymnasium copies:"):
+        assert part in out
