@@ -268,7 +268,9 @@ def test_seed003_quick(tmp_path, capsys):
     assert f"T=100, 10 episodes: random_fixed {np.abs(learned[ok] - written[ok]).mean():.3f}, r " in out
     assert (tmp_path / "seed003_difference.png").exists()
     assert xr.load_dataset(tmp_path / "seed003_heatmap_final.nc").attrs["table"] == "final"
-    assert "obstacle_overlap': True" in xr.load_dataset(tmp_path / "seed003_heatmap_overlap.nc").attrs["env_spec"]
+    import json
+
+    assert json.loads(xr.load_dataset(tmp_path / "seed003_heatmap_overlap.nc").attrs["env_spec"])["obstacle_overlap"]
     sw = xr.load_dataset(tmp_path / "seed003_sweep.nc")
     assert sw["success"].dims == ("alpha", "gamma", "epsilon", "seed", "episode")
     assert sw["greedy_success_mean"].dims == ("alpha", "gamma", "epsilon", "seed")
