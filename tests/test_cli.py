@@ -526,9 +526,11 @@ def test_ctrl_c_is_one_line_and_the_rerun_resumes(tmp_path):
     cmd = [_sys.executable, "-m", "jaxqnav.cli", "sweep", "--preset", "smoke", "--episodes", "3000", "--seeds", "64",
            "--chunk-agents", "16", "--backend", "jax", "--out", str(out)]
     # as a terminal's foreground job: SIGINT handled (a job started in the background of a
-    # non-interactive shell, as a CI runner may start the suite, inherits it ignored)
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # non-interactive shell, as a CI runner may start the suite, inherits it ignored); a small
+    # launcher restores the default and execs the command (no preexec_fn in this threaded process)
+    launch = [_sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+              "os.execv(sys.argv[1], sys.argv[1:])", *cmd]
+    proc = subprocess.Popen(launch, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 300
     while time.time() < deadline and len(list((out / "chunks").glob("*.nc.sha256"))) < 2:
         time.sleep(0.5)
