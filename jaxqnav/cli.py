@@ -514,7 +514,7 @@ def _typed_spec(spec_class, values: dict) -> dict:
                 number = float(value)
                 if kind is int and number != int(number):
                     raise ValueError
-                out[name] = kind(number) if kind is float else int(number)
+                out[name] = float(number) if kind is float else int(number)
             else:
                 if not isinstance(value, str):
                     raise ValueError
@@ -780,9 +780,7 @@ def _chunk_status(out: str):
     from . import results as results_lib
 
     try:
-        with open(os.path.join(out, results_lib.MANIFEST), encoding="utf-8") as f:
-            manifest = json.load(f)
-        store = results_lib.SweepStore(out, manifest)
+        store = results_lib.SweepStore(out, results_lib._read_manifest(os.path.join(out, results_lib.MANIFEST)))
         total = store.num_chunks
         return total - len(store.missing()), total
     except (OSError, ValueError, KeyError, TypeError):
@@ -1337,6 +1335,8 @@ def _redeliver_interrupts() -> None:
     import _thread
 
     default = sys.unraisablehook
+    if getattr(default, "_jaxqnav_redelivers", False):  # installed by an earlier main() in this process
+        return
 
     def hook(unraisable):
         if isinstance(unraisable.exc_value, KeyboardInterrupt):
@@ -1344,6 +1344,7 @@ def _redeliver_interrupts() -> None:
         else:
             default(unraisable)
 
+    hook._jaxqnav_redelivers = True
     sys.unraisablehook = hook
 
 

@@ -196,36 +196,43 @@ def to_gymnasium(env, params, max_steps: int = 100) -> JaxqnavEnv:
     return JaxqnavEnv(env, params, max_steps)
 
 
+def _rows_where(where, new, old):
+    """Per copy (leading axis), ``new`` where ``where`` else ``old``, leaf by leaf of a pytree."""
+    def one(a, b):
+        return jnp.where(where.reshape(where.shape + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(one, new, old)
+
+
 @functools.lru_cache(maxsize=64)
 def _vector_functions(env):
     """Jitted batched reset and step of :class:`JaxqnavVectorEnv` (one vmap over the copies)."""
     reset_one, step_one = _copy_functions(env)
-
-    def reset_all(base, episode, params):
-        return jax.vmap(reset_one, in_axes=(0, 0, None))(base, episode, params)
+    reset_batch = jax.vmap(reset_one, in_axes=(0, 0, None))
 
     def reset(base, episode, params, state, obs, mask, where):
-        o, s, m = jax.vmap(reset_one, in_axes=(0, 0, None))(base, episode, params)
-        pick = lambda new, old: jnp.where(where.reshape(where.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
-        return pick(o, obs), jax.tree.map(pick, s, state), pick(m, mask)
+        return _rows_where(where, reset_batch(base, episode, params), (obs, state, mask))
 
-    def step(base, episode, t, state, action, params, reset_first, same_step):
-        """One step of every copy; copies with ``reset_first`` reset instead (next-step
-        autoreset); with ``same_step``, copies whose episode ends reset at once."""
-        pick = lambda w, new, old: jnp.where(w.reshape(w.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
+    def step(base, episode, t, state, action, params, reset_first, same_step, max_steps):
+        """One step of every copy. Next-step autoreset: copies with ``reset_first`` reset
+        instead (reward 0, no end). Same-step autoreset (``same_step``): copies whose episode
+        ends reset at once; ``final_obs``/``final_mask`` keep what the step returned."""
         episode = episode + reset_first
         t = jnp.where(reset_first, 0, t + 1)
         obs, s, reward, term, trunc, info, mask = jax.vmap(step_one, in_axes=(0, 0, 0, 0, 0, None))(
             base, episode, t, state, action, params)
-        r_obs, r_state, r_mask = jax.vmap(reset_one, in_axes=(0, 0, None))(base, episode + same_step, params)
-        # next-step autoreset: the copies that reset take the reset's outputs, reward 0, no end
-        obs, s, mask = pick(reset_first, r_obs, obs), jax.tree.map(lambda a, b: pick(reset_first, a, b), r_state, s), \
-            pick(reset_first, r_mask, mask)
+        term = term & ~reset_first
+        trunc = (trunc | (t >= max_steps)) & ~reset_first
         reward = jnp.where(reset_first, 0.0, reward)
-        term, trunc = term & ~reset_first, trunc & ~reset_first
-        return obs, s, reward, term, trunc, info.collision, info.success, mask, r_obs, r_state, r_mask, episode, t
+        restart = same_step & (term | trunc)  # same-step autoreset: the next episode starts now
+        episode = episode + restart
+        again = reset_first | restart
+        final_obs, final_mask = obs, mask
+        obs, s, mask = _rows_where(again, reset_batch(base, episode, params), (obs, s, mask))
+        t = jnp.where(restart, 0, t)
+        return obs, s, reward, term, trunc, info.collision, info.success, mask, final_obs, final_mask, episode, t
 
-    return jax.jit(reset_all), jax.jit(reset), jax.jit(step)
+    return jax.jit(reset_batch), jax.jit(reset), jax.jit(step)
 
 
 class JaxqnavVectorEnv(VectorEnv):
@@ -338,32 +345,28 @@ class JaxqnavVectorEnv(VectorEnv):
         reset_first = self._autoreset if next_step else np.zeros(self.num_envs, bool)
         out = self._step_fn(self._base, jnp.asarray(self._episode), jnp.asarray(self._t), self._state,
                             jnp.asarray(a, jnp.int32), self.params, jnp.asarray(reset_first),
-                            jnp.int32(0 if next_step else 1))
-        obs, state, reward, term, trunc, collision, success, mask, r_obs, r_state, r_mask, episode, t = out
-        episode, t = np.array(episode), np.array(t)
-        term = np.array(term)
-        trunc = np.array(trunc) | (~reset_first & (t >= self.max_steps))
+                            jnp.bool_(not next_step), jnp.int32(self.max_steps))
+        obs, state, reward, term, trunc, collision, success, mask, final_obs, final_mask, episode, t = out
+        term, trunc = np.asarray(term), np.asarray(trunc)
         collision, success = np.asarray(collision), np.asarray(success)
-        stepped = ~reset_first
-        info = {}
         ended = term | trunc
-        if not next_step and ended.any():  # same-step autoreset: the final observation and info
-            final_info = self._step_info(collision, success, np.asarray(mask, np.int8), ended, ended)
-            info["final_obs"] = np.array([int(o) if e else None for o, e in zip(np.asarray(obs), ended)], object)
-            info["_final_obs"] = ended.copy()
-            info["final_info"] = final_info
-            info["_final_info"] = ended.copy()
-            pick = lambda new, old: jnp.where(jnp.asarray(ended).reshape(ended.shape + (1,) * (new.ndim - 1)),  # noqa: E731
-                                              new, old)
-            obs, state, mask = pick(r_obs, obs), jax.tree.map(pick, r_state, state), pick(r_mask, mask)
-            episode = np.where(ended, episode + 1, episode)
-            t = np.where(ended, 0, t)
+        info = {}
+        if next_step:
+            stepped = ~reset_first
+        else:  # same-step autoreset: the ended copies' last observation and info
             stepped = ~ended
+            if ended.any():
+                info["final_obs"] = np.array([int(o) if e else None for o, e in zip(np.asarray(final_obs), ended)],
+                                             object)
+                info["_final_obs"] = ended.copy()
+                info["final_info"] = self._step_info(collision, success, np.asarray(final_mask, np.int8), ended,
+                                                     ended)
+                info["_final_info"] = ended.copy()
         # every copy has a step's info or a reset's (which holds only the action mask)
         info.update(self._step_info(collision, success, np.asarray(mask, np.int8), stepped,
                                     np.ones(self.num_envs, bool)))
         self._obs, self._state, self._mask = obs, state, mask
-        self._episode, self._t = episode.astype(np.int32), t.astype(np.int32)
+        self._episode, self._t = np.array(episode, np.int32), np.array(t, np.int32)
         self._autoreset = ended if next_step else np.zeros(self.num_envs, bool)
         return (np.asarray(obs, np.int64), np.asarray(reward, np.float64), term, trunc, info)
 

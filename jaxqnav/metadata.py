@@ -103,15 +103,10 @@ def describe(ds, command: str | None = None):
     global attributes of :func:`provenance` (``history`` appended to any earlier lines)."""
     ds = ds.copy()
     for name in list(ds.data_vars) + list(ds.coords):
-        var = ds[name]
         long_name, units = UNITS.get(name, _fallback(str(name)))
-        attrs = dict(var.attrs)
+        attrs = ds[name].attrs  # the variable's own attrs (coordinates too)
         attrs.setdefault("long_name", long_name)
         attrs.setdefault("units", units)
-        if name in ds.coords:
-            ds.coords[name].attrs.update(attrs)
-        else:
-            ds[name].attrs.update(attrs)
     info = provenance(command)
     earlier = str(ds.attrs.get("history", "")).strip()
     ds.attrs.update(info)

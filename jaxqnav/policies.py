@@ -63,13 +63,12 @@ def greedy_policy(ds, table: str = "mean"):
     probabilities = (ties / ties.sum(axis=-1, keepdims=True)).astype(np.float32)
     first = np.argmax(ties, axis=-1).astype(np.int32)
     dims = q.dims
-    coords = {k: v for k, v in q.coords.items() if set(v.dims) <= set(dims)}
     out = xr.Dataset(
         {"policy": (dims[:-1], first, {"long_name": "greedy action (the first of tied actions)",
                                         "units": "1"}),
          "probabilities": (dims, probabilities, {"long_name": "greedy policy, uniform over tied actions",
                                                   "units": "1"})},
-        coords={k: v for k, v in coords.items() if k in dims or set(v.dims) <= set(dims)})
+        coords=q.coords)
     out.attrs.update({"table": table, "source_variable": _VARIABLE[table]})
     return out
 

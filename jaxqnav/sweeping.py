@@ -638,7 +638,7 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
     names, values, hps, updates = sweep_configs(grid, hp, params, env)
     per_seed = validate_per_seed_params(per_seed_params, env, params, num_seeds, names)
     if logger is not None:
-        from .tracking import Logger
+        from .tracking import Logger, chunk_record
 
         if not isinstance(logger, Logger):
             raise ValueError(f"logger: {type(logger).__name__} has no log_chunk, log_sweep and close methods "
@@ -708,13 +708,10 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
             elsewhere = []  # chunks another run sharing the folder is computing
             for i in queue:
                 if store is not None:
-                    if store.is_done(i):  # another run finished it meanwhile
-                        bar.update(size[i])
-                        continue
                     if not store.claim(i):
                         elsewhere.append(i)
                         continue
-                    if store.is_done(i):  # finished by another run between the check and the claim
+                    if store.is_done(i):  # another run finished it (and released its claim) meanwhile
                         store.release(i)
                         bar.update(size[i])
                         continue
@@ -728,8 +725,6 @@ def sweep(env, params, grid: Mapping[str, Sequence], num_seeds: int, num_episode
                 else:
                     collected[i] = part
                 if logger is not None:  # after the chunk is safe: a logger's failure loses no work
-                    from .tracking import chunk_record
-
                     logger.log_chunk(chunk_record(i, num_chunks, chunks[i][0][0], chunks[i][-1][1], part,
                                                   time.perf_counter() - t_chunk))
             # wait for the other run's chunks; those whose run died are computed here

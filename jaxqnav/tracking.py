@@ -32,7 +32,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Logger", "make_logger", "chunk_record", "curve_records", "JsonLinesLogger", "CsvLogger",
+__all__ = ["Logger", "make_logger", "chunk_record", "curve_records", "curves_by_episode", "JsonLinesLogger", "CsvLogger",
            "TensorBoardLogger", "WandbLogger", "KINDS", "EXTRAS"]
 
 KINDS = ("jsonl", "csv", "tensorboard", "wandb")
@@ -81,6 +81,18 @@ def curve_records(ds) -> list[dict[str, Any]]:
         coords = {d: ds[d].values[i].item() for d, i in zip(dims, index)}
         for e in range(ds.sizes["episode"]):
             out.append({**coords, "episode": e, **{m: float(v[index + (e,)]) for m, v in means.items()}})
+    return out
+
+
+def curves_by_episode(ds) -> list[dict[str, float]]:
+    """Per episode ``e`` (list index), ``{"<metric>/<configuration>": mean over seeds}``: the
+    curves of :func:`curve_records` keyed as the TensorBoard and W&B loggers name them
+    (``success/alpha=0.1,gamma=0.95``)."""
+    dims = [d for d in ds["success"].dims if d not in ("seed", "episode")]
+    out: list[dict[str, float]] = [{} for _ in range(ds.sizes["episode"])]
+    for row in curve_records(ds):
+        label = _label({d: row[d] for d in dims})
+        out[row["episode"]].update({f"{m}/{label}": row[m] for m in CURVE_METRICS if m in row})
     return out
 
 
@@ -169,12 +181,9 @@ class TensorBoardLogger(_FileLogger):
         self._writer.flush()
 
     def log_sweep(self, ds):
-        dims = [d for d in ds["success"].dims if d not in ("seed", "episode")]
-        for row in curve_records(ds):
-            label = _label({d: row[d] for d in dims})
-            for m in CURVE_METRICS:
-                if m in row:
-                    self._scalar(f"{m}/{label}", row[m], row["episode"])
+        for e, values in enumerate(curves_by_episode(ds)):
+            for tag, value in values.items():
+                self._scalar(tag, value, e)
         if self._writer is not None:
             self._writer.flush()
 
@@ -219,14 +228,8 @@ class WandbLogger(_FileLogger):
                            "base_hparams": ds.attrs.get("base_hparams", ""),
                            "num_seeds": int(ds.sizes["seed"]), "num_episodes": int(ds.sizes["episode"])},
                           allow_val_change=True)
-        rows = curve_records(ds)
-        for e in range(ds.sizes["episode"]):
-            values = {"episode": e}
-            for row in rows:
-                if row["episode"] == e:
-                    label = _label({d: row[d] for d in dims})
-                    values.update({f"{m}/{label}": row[m] for m in CURVE_METRICS if m in row})
-            run.log(values)
+        for e, values in enumerate(curves_by_episode(ds)):
+            run.log({"episode": e, **values})
 
     def close(self):
         if self._run is not None:
